@@ -1,0 +1,41 @@
+//! The errors of the log writer and reader.
+
+use std::path::PathBuf;
+
+/// What went wrong while writing or reading a log.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum LogError {
+    /// A file or folder could not be opened, read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The operating system's error.
+        source: std::io::Error,
+    },
+    /// The file is empty.
+    #[error("{0}: empty file, not an MCAP log")]
+    Empty(PathBuf),
+    /// The file does not start with the MCAP magic bytes.
+    #[error("{0}: not an MCAP file (bad magic bytes)")]
+    NotMcap(PathBuf),
+    /// The mcap library refused a write or a record.
+    #[error("MCAP: {0}")]
+    Mcap(#[from] mcap::McapError),
+    /// A message could not be encoded as CDR.
+    #[error("CDR encoding failed: {0}")]
+    Encode(String),
+    /// A message could not be decoded from CDR.
+    #[error("CDR decoding failed: {0}")]
+    Decode(String),
+    /// A message is on a topic this crate does not know.
+    #[error("unknown topic {0}")]
+    UnknownTopic(String),
+    /// The configuration is not usable.
+    #[error("bad logger configuration: {0}")]
+    Config(String),
+    /// The logging thread stopped with a failure.
+    #[error("logging failed: {0}")]
+    Failed(String),
+}

@@ -1,0 +1,461 @@
+//! The log reader: opens a file, recovers what a damaged or cut-off file still holds, and gives
+//! the messages back in log-time order, decoded into the structs of [`crate::msg`].
+//!
+//! The reader never trusts the summary section: it scans the file's records from the start,
+//! using each record's length to step to the next, and stops at the first record that does not
+//! fit in the file (a writer killed mid-write). A chunk whose contents fail to decompress or fail
+//! their CRC is skipped with a [`ChunkWarning`] naming its offset and time range; the scan goes
+//! on with the next record. A file that ends with its footer and magic bytes is complete.
+//! Decompression and record parsing are mcap's (`ChunkReader`, `parse_record`); only the outer
+//! framing is walked here, because that is what lets a damaged chunk be stepped over.
+
+use crate::codec::{decode_topic, to_record};
+use crate::error::LogError;
+use crate::msg::{Decoded, topic};
+use crate::record::{Record, SnapshotRecord};
+use mcap::records::{self, Record as McapRecord, op};
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+/// What the scan of a file found.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Recovery {
+    /// Messages read from the file.
+    pub messages_recovered: u64,
+    /// The byte offset at which the scan stopped: the file length for a complete file, else the
+    /// start of the first record that was cut off or unreadable.
+    pub stopped_at_offset: u64,
+    /// Whether the file ended with its footer and magic bytes.
+    pub complete: bool,
+    /// Why the scan stopped early, for an incomplete file.
+    pub reason: Option<String>,
+}
+
+/// A chunk that was skipped.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ChunkWarning {
+    /// The chunk record's byte offset in the file.
+    pub offset: u64,
+    /// The log time of the chunk's first message (ns).
+    pub start_time_ns: u64,
+    /// The log time of the chunk's last message (ns).
+    pub end_time_ns: u64,
+    /// Why it was skipped.
+    pub reason: String,
+}
+
+impl std::fmt::Display for ChunkWarning {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "skipped chunk at byte offset {} (log time {:.3} s to {:.3} s): {}",
+            self.offset,
+            self.start_time_ns as f64 * 1e-9,
+            self.end_time_ns as f64 * 1e-9,
+            self.reason
+        )
+    }
+}
+
+/// A channel of the file.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ChannelInfo {
+    /// The topic.
+    pub topic: String,
+    /// The message encoding (`cdr`).
+    pub message_encoding: String,
+    /// The schema's name, e.g. `sensor_msgs/msg/JointState`.
+    pub schema_name: String,
+    /// The schema's encoding (`ros2msg`).
+    pub schema_encoding: String,
+}
+
+/// One message, borrowed from the reader.
+#[derive(Clone, Copy, Debug)]
+pub struct LogMessage<'a> {
+    /// The topic.
+    pub topic: &'a str,
+    /// The log time (ns).
+    pub log_time: u64,
+    /// The publish time (ns).
+    pub publish_time: u64,
+    /// The per-channel sequence number.
+    pub sequence: u32,
+    /// The CDR bytes.
+    pub data: &'a [u8],
+}
+
+impl LogMessage<'_> {
+    /// Decodes the message according to its topic.
+    pub fn decode(&self) -> Result<Decoded, LogError> {
+        decode_topic(self.topic, self.data)
+    }
+}
+
+struct MessageRef {
+    log_time: u64,
+    publish_time: u64,
+    sequence: u32,
+    channel_id: u16,
+    buffer: usize,
+    start: usize,
+    end: usize,
+}
+
+/// An opened log.
+pub struct LogReader {
+    path: PathBuf,
+    metadata: Vec<(String, BTreeMap<String, String>)>,
+    channels: HashMap<u16, ChannelInfo>,
+    buffers: Vec<Vec<u8>>,
+    messages: Vec<MessageRef>,
+    recovery: Recovery,
+    warnings: Vec<ChunkWarning>,
+}
+
+fn read_u64(bytes: &[u8], at: usize) -> Option<u64> {
+    let slice = bytes.get(at..at.checked_add(8)?)?;
+    Some(u64::from_le_bytes(slice.try_into().ok()?))
+}
+
+#[derive(Default)]
+struct Scan {
+    schemas: HashMap<u16, (String, String)>,
+    channels: HashMap<u16, records::Channel>,
+    metadata: Vec<(String, BTreeMap<String, String>)>,
+    buffers: Vec<Vec<u8>>,
+    messages: Vec<MessageRef>,
+    warnings: Vec<ChunkWarning>,
+}
+
+impl Scan {
+    /// Takes a record found at the top level or inside a chunk.
+    fn take(&mut self, record: McapRecord<'_>, buffer: &mut Vec<u8>, buffer_index: usize) {
+        match record {
+            McapRecord::Schema { header, data } => {
+                // The data is the definition text; it is kept only to report the schema's name.
+                let _ = data;
+                self.schemas
+                    .insert(header.id, (header.name, header.encoding));
+            }
+            McapRecord::Channel(channel) => {
+                self.channels.insert(channel.id, channel);
+            }
+            McapRecord::Message { header, data } => {
+                let start = buffer.len();
+                buffer.extend_from_slice(&data);
+                self.messages.push(MessageRef {
+                    log_time: header.log_time,
+                    publish_time: header.publish_time,
+                    sequence: header.sequence,
+                    channel_id: header.channel_id,
+                    buffer: buffer_index,
+                    start,
+                    end: buffer.len(),
+                });
+            }
+            McapRecord::Metadata(m) => self.metadata.push((m.name, m.metadata)),
+            _ => {}
+        }
+    }
+
+    /// Reads a chunk whole; on any error nothing of it is kept.
+    fn take_chunk(&mut self, offset: u64, header: records::ChunkHeader, data: &[u8]) {
+        let (start_time_ns, end_time_ns) = (header.message_start_time, header.message_end_time);
+        let reader = match mcap::read::ChunkReader::new(header, data) {
+            Ok(r) => r,
+            Err(e) => {
+                self.warnings.push(ChunkWarning {
+                    offset,
+                    start_time_ns,
+                    end_time_ns,
+                    reason: e.to_string(),
+                });
+                return;
+            }
+        };
+        let mut inner = Vec::new();
+        for record in reader {
+            match record {
+                Ok(r) => inner.push(r),
+                Err(e) => {
+                    self.warnings.push(ChunkWarning {
+                        offset,
+                        start_time_ns,
+                        end_time_ns,
+                        reason: e.to_string(),
+                    });
+                    return;
+                }
+            }
+        }
+        let index = self.buffers.len();
+        let mut buffer = Vec::new();
+        for record in inner {
+            self.take(record, &mut buffer, index);
+        }
+        self.buffers.push(buffer);
+    }
+}
+
+impl LogReader {
+    /// Opens and scans a log file.
+    pub fn open(path: impl AsRef<Path>) -> Result<LogReader, LogError> {
+        let path = path.as_ref();
+        let bytes = std::fs::read(path).map_err(|source| LogError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_bytes(&bytes, path)
+    }
+
+    /// Scans a log held in memory; `path` only names it in errors.
+    pub fn from_bytes(bytes: &[u8], path: impl AsRef<Path>) -> Result<LogReader, LogError> {
+        let path = path.as_ref().to_path_buf();
+        if bytes.is_empty() {
+            return Err(LogError::Empty(path));
+        }
+        let magic = mcap::MAGIC;
+        let magic_len = magic.len().min(bytes.len());
+        if bytes[..magic_len] != magic[..magic_len] {
+            return Err(LogError::NotMcap(path));
+        }
+        let mut scan = Scan::default();
+        let mut loose = Vec::new();
+        let loose_index = usize::MAX;
+        let mut pos = magic.len();
+        let mut complete = false;
+        let mut reason = None;
+        if bytes.len() < magic.len() {
+            pos = 0;
+            reason = Some("file ends inside the magic bytes".to_string());
+        }
+        while reason.is_none() {
+            if pos == bytes.len() {
+                reason = Some("file ends without a footer".to_string());
+                break;
+            }
+            let (Some(&opcode), Some(len)) = (bytes.get(pos), read_u64(bytes, pos + 1)) else {
+                reason = Some(format!("record header cut off at byte {pos}"));
+                break;
+            };
+            let body_start = pos + 9;
+            let available = (bytes.len() - body_start) as u64;
+            if len > available {
+                reason = Some(format!(
+                    "record (opcode {opcode:#04x}) at byte {pos} needs {len} bytes, {available} remain"
+                ));
+                break;
+            }
+            let body = &bytes[body_start..body_start + len as usize];
+            match mcap::parse_record(opcode, body) {
+                Ok(McapRecord::Chunk { header, data }) => {
+                    scan.take_chunk(pos as u64, header, &data);
+                }
+                Ok(McapRecord::Footer(_)) => {
+                    let end = body_start + len as usize;
+                    if bytes.get(end..) == Some(magic) {
+                        complete = true;
+                        pos = bytes.len();
+                    } else {
+                        pos = end;
+                        reason = Some("footer not followed by the end magic bytes".to_string());
+                    }
+                    break;
+                }
+                Ok(record) => scan.take(record, &mut loose, loose_index),
+                Err(e) if opcode == op::CHUNK => {
+                    // A chunk whose header is damaged: its length still frames it, so skip it.
+                    scan.warnings.push(ChunkWarning {
+                        offset: pos as u64,
+                        start_time_ns: 0,
+                        end_time_ns: 0,
+                        reason: e.to_string(),
+                    });
+                }
+                Err(e) => {
+                    reason = Some(format!("unreadable record at byte {pos}: {e}"));
+                    break;
+                }
+            }
+            pos = body_start + len as usize;
+        }
+        // Messages outside chunks live in a buffer of their own, appended last.
+        let loose_slot = scan.buffers.len();
+        for m in &mut scan.messages {
+            if m.buffer == loose_index {
+                m.buffer = loose_slot;
+            }
+        }
+        scan.buffers.push(loose);
+
+        let mut channels = HashMap::new();
+        for (id, channel) in &scan.channels {
+            let (schema_name, schema_encoding) = scan
+                .schemas
+                .get(&channel.schema_id)
+                .cloned()
+                .unwrap_or_default();
+            channels.insert(
+                *id,
+                ChannelInfo {
+                    topic: channel.topic.clone(),
+                    message_encoding: channel.message_encoding.clone(),
+                    schema_name,
+                    schema_encoding,
+                },
+            );
+        }
+        // Messages on a channel that was never defined (its chunk was lost) cannot be named.
+        scan.messages
+            .retain(|m| channels.contains_key(&m.channel_id));
+        scan.messages.sort_by_key(|m| m.log_time);
+        let recovery = Recovery {
+            messages_recovered: scan.messages.len() as u64,
+            stopped_at_offset: if complete {
+                bytes.len() as u64
+            } else {
+                pos as u64
+            },
+            complete,
+            reason,
+        };
+        Ok(LogReader {
+            path,
+            metadata: scan.metadata,
+            channels,
+            buffers: scan.buffers,
+            messages: scan.messages,
+            recovery,
+            warnings: scan.warnings,
+        })
+    }
+
+    /// The file this reader read.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// What the scan found: how many messages, where it stopped, whether the file was complete.
+    pub fn recovery(&self) -> &Recovery {
+        &self.recovery
+    }
+
+    /// The chunks that were skipped.
+    pub fn warnings(&self) -> &[ChunkWarning] {
+        &self.warnings
+    }
+
+    /// Every metadata record, in file order.
+    pub fn all_metadata(&self) -> &[(String, BTreeMap<String, String>)] {
+        &self.metadata
+    }
+
+    /// The first metadata record called `name`.
+    pub fn metadata(&self, name: &str) -> Option<&BTreeMap<String, String>> {
+        self.metadata
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, m)| m)
+    }
+
+    /// The effective configuration (TOML text) the log was written with.
+    pub fn config_toml(&self) -> Option<&str> {
+        self.metadata(crate::CONFIG_METADATA)?
+            .get("config.toml")
+            .map(String::as_str)
+    }
+
+    fn name_table(&self, key: &str) -> Vec<String> {
+        match self.metadata(crate::LOG_METADATA).and_then(|m| m.get(key)) {
+            Some(text) if !text.is_empty() => text.split('\n').map(str::to_string).collect(),
+            _ => Vec::new(),
+        }
+    }
+
+    /// The joint names, in the order of the joint arrays.
+    pub fn joint_names(&self) -> Vec<String> {
+        self.name_table("joint_names")
+    }
+
+    /// The frame names `/tf` records index.
+    pub fn frame_names(&self) -> Vec<String> {
+        self.name_table("frame_names")
+    }
+
+    /// The channels, by id.
+    pub fn channels(&self) -> &HashMap<u16, ChannelInfo> {
+        &self.channels
+    }
+
+    /// The number of messages per topic.
+    pub fn topic_counts(&self) -> BTreeMap<String, u64> {
+        let mut counts = BTreeMap::new();
+        for m in &self.messages {
+            if let Some(c) = self.channels.get(&m.channel_id) {
+                *counts.entry(c.topic.clone()).or_insert(0) += 1;
+            }
+        }
+        counts
+    }
+
+    fn view(&self, m: &MessageRef) -> Option<LogMessage<'_>> {
+        let channel = self.channels.get(&m.channel_id)?;
+        let data = self.buffers.get(m.buffer)?.get(m.start..m.end)?;
+        Some(LogMessage {
+            topic: &channel.topic,
+            log_time: m.log_time,
+            publish_time: m.publish_time,
+            sequence: m.sequence,
+            data,
+        })
+    }
+
+    /// Every message in log-time order (file order among equal times).
+    pub fn messages(&self) -> impl Iterator<Item = LogMessage<'_>> + '_ {
+        self.messages.iter().filter_map(|m| self.view(m))
+    }
+
+    /// The messages on one topic in log-time order.
+    pub fn messages_on<'a>(&'a self, topic: &'a str) -> impl Iterator<Item = LogMessage<'a>> + 'a {
+        self.messages().filter(move |m| m.topic == topic)
+    }
+
+    /// Every message that maps back to a [`Record`], decoded, in log-time order.
+    ///
+    /// The URDF has no record and is left out; an undecodable message is an error item.
+    pub fn records(&self) -> impl Iterator<Item = Result<(LogMessage<'_>, Record), LogError>> + '_ {
+        let frames = self.frame_names();
+        self.messages()
+            .filter(|m| m.topic != topic::ROBOT_DESCRIPTION)
+            .filter_map(move |m| match m.decode() {
+                Ok(decoded) => to_record(&decoded, &frames).map(|r| Ok((m, r))),
+                Err(e) => Some(Err(e)),
+            })
+    }
+
+    /// The robot model (URDF text) of the first `/robot_description` message.
+    pub fn urdf(&self) -> Result<Option<String>, LogError> {
+        match self.messages_on(topic::ROBOT_DESCRIPTION).next() {
+            Some(m) => match m.decode()? {
+                Decoded::String(s) => Ok(Some(s.data)),
+                _ => Ok(None),
+            },
+            None => Ok(None),
+        }
+    }
+
+    /// The first controller snapshot: the state the file's replay starts from.
+    pub fn snapshot(&self) -> Result<Option<SnapshotRecord>, LogError> {
+        match self.messages_on(topic::CONTROLLER_SNAPSHOT).next() {
+            Some(m) => match to_record(&m.decode()?, &[]) {
+                Some(Record::Snapshot(s)) => Ok(Some(s)),
+                _ => Err(LogError::Decode(format!(
+                    "snapshot at {} ns is longer than a snapshot record holds",
+                    m.log_time
+                ))),
+            },
+            None => Ok(None),
+        }
+    }
+}
