@@ -179,3 +179,44 @@ fn refuses_bad_input() {
         Err(CoreError::InvalidParameter(_))
     ));
 }
+
+proptest::proptest! {
+    #[test]
+    fn recovers_random_loads_from_random_orientations(
+        axes in proptest::collection::vec((-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0, 0.0f64..6.28), 8),
+        mass in 0.05f64..3.0,
+        com in (-0.1f64..0.1, -0.1f64..0.1, -0.2f64..0.2),
+        bf in (-5.0f64..5.0, -5.0f64..5.0, -5.0f64..5.0),
+        bt in (-0.2f64..0.2, -0.2f64..0.2, -0.2f64..0.2),
+    ) {
+        let com = Vector3::new(com.0, com.1, com.2);
+        let bf = Vector3::new(bf.0, bf.1, bf.2);
+        let bt = Vector3::new(bt.0, bt.1, bt.2);
+        let mut samples = [(UnitQuaternion::identity(), Wrench::zero()); 8];
+        for (s, &(x, y, z, angle)) in samples.iter_mut().zip(axes.iter()) {
+            let axis = Vector3::new(x, y, z);
+            proptest::prop_assume!(axis.norm() > 1e-3);
+            let r = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(axis), angle);
+            let weight = r.to_rotation_matrix().matrix().transpose() * (G * mass);
+            *s = (r, Wrench::new(weight + bf, com.cross(&weight) + bt));
+        }
+        match identify_tool_load(&samples, &G) {
+            Ok(load) => {
+                proptest::prop_assert!((load.mass - mass).abs() < 1e-9 * mass.max(1.0));
+                proptest::prop_assert!((load.com - com).norm() < 1e-9);
+                proptest::prop_assert!((load.force_bias - bf).norm() < 1e-9);
+                proptest::prop_assert!((load.torque_bias - bt).norm() < 1e-9);
+            }
+            // A refusal is only acceptable for orientations that barely differ.
+            Err(e) => {
+                proptest::prop_assert_eq!(e, CoreError::Singular);
+                let u0 = samples[0].0.inverse_transform_vector(&Vector3::z());
+                let spread = samples
+                    .iter()
+                    .map(|(r, _)| (r.inverse_transform_vector(&Vector3::z()) - u0).norm())
+                    .fold(0.0f64, f64::max);
+                proptest::prop_assert!(spread < 0.5, "refused a spread of {}", spread);
+            }
+        }
+    }
+}

@@ -277,3 +277,65 @@ fn inertial_payload_wrench() {
     assert!(close(&w.force, &Vector3::new(0.0, -0.21, 0.0), 1e-14));
     assert!(close(&w.torque, &Vector3::new(0.0, 0.0, -0.0126), 1e-14));
 }
+
+/// Sensor pose along a smooth test trajectory: rotation (sensor to world) and origin (world, m).
+fn trajectory(t: f64) -> (UnitQuaternion<f64>, Vector3<f64>) {
+    let r = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.7 * t + 0.4 * t * t)
+        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 2.5 + 0.9 * (1.3 * t).sin())
+        * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.3 * t);
+    let p = Vector3::new(0.4 + 0.05 * (2.0 * t).sin(), 0.1 * t * t, 0.5 - 0.03 * t);
+    (r, p)
+}
+
+/// Angular velocity in the world (rad/s) by a central difference of the rotation.
+fn omega_fd(t: f64, h: f64) -> Vector3<f64> {
+    let (r1, _) = trajectory(t + h);
+    let (r0, _) = trajectory(t - h);
+    (r1 * r0.inverse()).scaled_axis() / (2.0 * h)
+}
+
+#[test]
+fn inertial_payload_wrench_matches_finite_differences_of_momentum() {
+    // A payload with a full inertia tensor (kg m^2, about its centre of mass, sensor axes).
+    let payload = Inertia {
+        mass: 0.42,
+        com: Vector3::new(0.01, -0.02, 0.07),
+        inertia: Matrix3::new(4e-4, 5e-5, -2e-5, 5e-5, 3e-4, 1e-5, -2e-5, 1e-5, 1.5e-4),
+    };
+    let h = 1e-4;
+    for t in [0.0, 0.37, 1.1] {
+        let (r, p) = trajectory(t);
+        // Centre of mass in the world and its acceleration by a second central difference.
+        let com_world = |s: f64| {
+            let (r, p) = trajectory(s);
+            p + r * payload.com
+        };
+        let a_c = (com_world(t + h) - 2.0 * com_world(t) + com_world(t - h)) / (h * h);
+        let accel = (trajectory(t + h).1 - 2.0 * p + trajectory(t - h).1) / (h * h);
+        let omega = omega_fd(t, h);
+        let alpha = (omega_fd(t + h, h) - omega_fd(t - h, h)) / (2.0 * h);
+        // Angular momentum about the centre of mass, world: H = R I R^T w; its rate by a
+        // central difference.
+        let momentum = |s: f64| {
+            let (r, _) = trajectory(s);
+            let m = r.to_rotation_matrix();
+            m.matrix() * payload.inertia * m.matrix().transpose() * omega_fd(s, h)
+        };
+        let h_dot = (momentum(t + h) - momentum(t - h)) / (2.0 * h);
+        // Newton-Euler for the payload alone: the sensor pushes it with m (a_c - g) and turns it
+        // with H_dot about the centre of mass; the sensor reads the opposite, about its origin.
+        let force = (G - a_c) * payload.mass;
+        let torque = (com_world(t) - p).cross(&force) - h_dot;
+        let w = payload_inertial_wrench(&payload, &r, &G, &accel, &omega, &alpha).rotated(&r);
+        assert!(
+            (w.force - force).norm() < 1e-5,
+            "t {t}: {:?} vs {force:?}",
+            w.force
+        );
+        assert!(
+            (w.torque - torque).norm() < 1e-6,
+            "t {t}: {:?} vs {torque:?}",
+            w.torque
+        );
+    }
+}
