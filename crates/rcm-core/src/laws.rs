@@ -1,1 +1,926 @@
-//! TODO
+//! The three control laws of the holder, each a step function: a pure function of
+//! (parameters, state, input) that either returns the new state and a joint command or an error
+//! that leaves the state untouched.
+//!
+//! - [`translate_step`]: the paper's fixed-attitude experiment (section V): the surgeon's force
+//!   moves the tool, the attitude is held. Used to bring the scope to the port before an RCM is
+//!   registered. Output: a joint position command.
+//! - [`command_step`]: the RCM at the command level (eq. 21) in RCM coordinates. The moment about
+//!   the trocar perpendicular to the shaft drives the pivot rate, the moment along the shaft the
+//!   roll, the axial force the insertion, each through the small-mass model; the lateral force at
+//!   the trocar drives nothing (that is the projector `N_p`). The orientation is integrated on
+//!   SO(3) by the exponential map; the pose reference puts the shaft through the trocar by
+//!   construction; closed-loop differential IK from the last command gives the joint position
+//!   command. Output: a joint position command.
+//! - [`servo_step`]: the RCM at the servo level (eq. 22):
+//!   `q_ddot = J_c+ (K_p e + K_d e_dot - Jdot_c q_dot) + (I - J_c+ J_c) xi_2`, with `xi_2` the joint
+//!   acceleration that tracks the same admittance's task reference (pivot, roll, insertion)
+//!   through the task Jacobian and its own drift term, optionally in task-priority form
+//!   `(J_t N_c)+`. Torques by inverse dynamics (eq. 9/15):
+//!   `tau = RNEA(q, q_dot, q_ddot) + armature q_ddot - k_ext J_s^T w_ext`, where `w_ext` is the
+//!   external wrench on the tool (world axes, about the sensor origin) and `J_s` the Jacobian at
+//!   the sensor origin: the robot's dynamics read `M q_ddot + h = tau + J_s^T w_ext`, so
+//!   `k_ext = 1` cancels the measured external load and the arm follows the admittance.
+//!   Output: a joint torque command.
+//!
+//! Every law enforces the Cartesian speed limit at each named point (tool origin, scope tip, grasp
+//! point), the joint limits and joint speed limits (no joint moves more than `q_dot_max dt` in one
+//! step), a bound on `|q_cmd - q_meas|`, and the patient-side limits (insertion depth range,
+//! pivot cone). Clamps are applied to the stored state, so they never cause a jump.
+
+use crate::chain::{Chain, ToolFrames};
+use crate::dynamics;
+use crate::error::CoreError;
+use crate::kinematics::{self, Fk};
+use crate::linalg::{self, PinvConfig};
+use crate::mass_damper::Admittance;
+use crate::rcm::{self, Shaft, Trocar};
+use crate::wrench::{self, Wrench};
+use nalgebra::{Isometry3, SVector, Translation3, UnitQuaternion, Vector2, Vector3, Vector6};
+
+/// Status flag: a Cartesian speed limit scaled the commanded motion down.
+pub const FLAG_SPEED_LIMITED: u32 = 1 << 0;
+/// Status flag: the insertion depth reached its minimum or maximum.
+pub const FLAG_DEPTH_LIMITED: u32 = 1 << 1;
+/// Status flag: the pivot reached the edge of its cone.
+pub const FLAG_CONE_LIMITED: u32 = 1 << 2;
+/// Status flag: a joint's step was clamped to `q_dot_max dt`.
+pub const FLAG_JOINT_STEP_LIMITED: u32 = 1 << 3;
+/// Status flag: `|q_cmd - q_meas|` was clamped.
+pub const FLAG_DEVIATION_LIMITED: u32 = 1 << 4;
+/// Status flag: a joint command was clamped into its position limits (minus margin).
+pub const FLAG_JOINT_LIMITED: u32 = 1 << 5;
+/// Status flag: a torque was clamped to the drive's effort limit.
+pub const FLAG_TORQUE_SATURATED: u32 = 1 << 6;
+/// Status flag: a measured joint speed exceeds its limit.
+pub const FLAG_JOINT_SPEED: u32 = 1 << 7;
+/// Status flag: the Jacobian's condition number is above half its guard.
+pub const FLAG_NEAR_SINGULAR: u32 = 1 << 8;
+
+/// Cartesian, joint and patient-side limits.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Limits {
+    /// Speed limit at the tool origin, m/s (the paper's 0.5 m/s).
+    pub tool_speed: f64,
+    /// Speed limit at the scope tip, m/s (inside the patient: well below the tool limit).
+    pub tip_speed: f64,
+    /// Speed limit at the grasp point, m/s.
+    pub grasp_speed: f64,
+    /// Where the surgeon holds the holder, in the tool frame, m.
+    pub grasp_point: Vector3<f64>,
+    /// Minimum insertion depth (tip past the trocar), m: the tip never leaves through the port.
+    pub depth_min: f64,
+    /// Maximum insertion depth, m.
+    pub depth_max: f64,
+    /// Largest angle between the shaft and the axis registered with the trocar, rad.
+    pub pivot_cone: f64,
+    /// Fraction of each joint's velocity limit a command may use, (0, 1].
+    pub joint_speed_scale: f64,
+    /// Largest `|q_cmd - q_meas|` per joint, rad (or m).
+    pub max_deviation: f64,
+    /// Distance kept from each joint position limit by the command, rad (or m).
+    pub joint_margin: f64,
+    /// Condition-number guard of every Jacobian the laws invert; above it the step refuses.
+    pub cond_max: f64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            tool_speed: 0.5,
+            tip_speed: 0.05,
+            grasp_speed: 0.25,
+            grasp_point: Vector3::new(0.0, 0.0, -0.05),
+            depth_min: 0.02,
+            depth_max: 0.25,
+            pivot_cone: 1.0,
+            joint_speed_scale: 1.0,
+            max_deviation: 0.05,
+            joint_margin: 0.02,
+            cond_max: 1.0e4,
+        }
+    }
+}
+
+/// Closed-loop differential IK settings (command level and translate).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IkParams {
+    /// Fraction of the remaining pose error corrected per step, (0, 1].
+    pub gain: f64,
+    /// Damping of the pseudoinverse's range-space term (m or rad).
+    pub damping: f64,
+}
+
+impl Default for IkParams {
+    fn default() -> Self {
+        Self {
+            gain: 0.5,
+            damping: 1e-4,
+        }
+    }
+}
+
+/// Gains of the servo-level law (eq. 22), each pair a second-order loop `s^2 + kd s + kp`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ServoGains {
+    /// RCM error stiffness `K_p`, 1/s^2.
+    pub kp_rcm: f64,
+    /// RCM error damping `K_d`, 1/s.
+    pub kd_rcm: f64,
+    /// Orientation tracking stiffness, 1/s^2.
+    pub kp_rot: f64,
+    /// Orientation tracking damping, 1/s.
+    pub kd_rot: f64,
+    /// Insertion tracking stiffness, 1/s^2.
+    pub kp_depth: f64,
+    /// Insertion tracking damping, 1/s.
+    pub kd_depth: f64,
+    /// Use the drift term `Jdot q_dot` (true is the exact law; false for comparison).
+    pub drift_correction: bool,
+    /// Task-priority form `(J_t N_c)+` for `xi_2` instead of `J_t+`.
+    pub task_priority: bool,
+    /// Fraction of the measured external wrench cancelled by the torques, [0, 1].
+    pub external_feedforward: f64,
+    /// Joint damping in the null space left by both tasks, 1/s (only a redundant arm has one).
+    pub null_damping: f64,
+    /// Largest joint acceleration commanded, rad/s^2.
+    pub max_joint_accel: f64,
+}
+
+impl Default for ServoGains {
+    fn default() -> Self {
+        Self {
+            kp_rcm: 900.0,
+            kd_rcm: 60.0,
+            kp_rot: 400.0,
+            kd_rot: 40.0,
+            kp_depth: 400.0,
+            kd_depth: 40.0,
+            drift_correction: true,
+            task_priority: true,
+            external_feedforward: 1.0,
+            null_damping: 10.0,
+            max_joint_accel: 50.0,
+        }
+    }
+}
+
+/// Everything a law needs that does not change while it runs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params<const N: usize> {
+    /// The robot model.
+    pub chain: Chain<N>,
+    /// The tool frames and the payload the sensor carries.
+    pub tool: ToolFrames,
+    /// The small-mass model and its deadbands.
+    pub admittance: Admittance,
+    /// Cartesian, joint and patient-side limits.
+    pub limits: Limits,
+    /// Differential IK settings.
+    pub ik: IkParams,
+    /// Servo-level gains.
+    pub servo: ServoGains,
+}
+
+impl<const N: usize> Params<N> {
+    /// Parameters with default limits and gains.
+    pub fn new(chain: Chain<N>, tool: ToolFrames, admittance: Admittance) -> Self {
+        Self {
+            chain,
+            tool,
+            admittance,
+            limits: Limits::default(),
+            ik: IkParams::default(),
+            servo: ServoGains::default(),
+        }
+    }
+
+    /// Check the parameters once, at construction, so that no step has to.
+    pub fn validate(&self) -> Result<(), CoreError> {
+        let l = &self.limits;
+        let positive = |x: f64| x.is_finite() && x > 0.0;
+        if !positive(l.tool_speed) || !positive(l.tip_speed) || !positive(l.grasp_speed) {
+            return Err(CoreError::InvalidParameter("speed limit"));
+        }
+        if !(l.depth_min.is_finite() && l.depth_max.is_finite() && l.depth_min < l.depth_max) {
+            return Err(CoreError::InvalidParameter("insertion depth range"));
+        }
+        if !positive(l.pivot_cone) || !positive(l.max_deviation) || !positive(l.cond_max) {
+            return Err(CoreError::InvalidParameter("limits"));
+        }
+        if !(positive(l.joint_speed_scale) && l.joint_speed_scale <= 1.0) {
+            return Err(CoreError::InvalidParameter("joint_speed_scale"));
+        }
+        if !(l.joint_margin.is_finite() && l.joint_margin >= 0.0) {
+            return Err(CoreError::InvalidParameter("joint_margin"));
+        }
+        if !(positive(self.ik.gain) && self.ik.gain <= 1.0 && self.ik.damping >= 0.0) {
+            return Err(CoreError::InvalidParameter("ik"));
+        }
+        let g = &self.servo;
+        let gains = [
+            g.kp_rcm, g.kd_rcm, g.kp_rot, g.kd_rot, g.kp_depth, g.kd_depth,
+        ];
+        if gains.iter().any(|k| !(k.is_finite() && *k >= 0.0))
+            || !(0.0..=1.0).contains(&g.external_feedforward)
+            || !(g.null_damping.is_finite() && g.null_damping >= 0.0)
+            || !positive(g.max_joint_accel)
+        {
+            return Err(CoreError::InvalidParameter("servo gains"));
+        }
+        for j in &self.chain.joints {
+            if !(positive(j.velocity) && j.lower <= j.upper && positive(j.effort)) {
+                return Err(CoreError::InvalidParameter("joint limits"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One control cycle's measurements.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Input<const N: usize> {
+    /// Measured joint positions, rad (m).
+    pub q: SVector<f64, N>,
+    /// Measured joint velocities, rad/s (m/s).
+    pub qd: SVector<f64, N>,
+    /// The load cell's raw reading (sensor frame, ATI convention), N and N m.
+    pub wrench: Wrench,
+    /// Time since the previous step, s.
+    pub dt: f64,
+}
+
+/// Which joint command a law produced.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CommandMode {
+    /// Track `q` (with velocity feed-forward `qd`) with the robot's position servo.
+    Position,
+    /// Apply the torques `tau`.
+    Torque,
+}
+
+/// A joint command and what the law saw while computing it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Output<const N: usize> {
+    /// Position or torque mode.
+    pub mode: CommandMode,
+    /// Joint position command (position mode; the measured position in torque mode), rad.
+    pub q: SVector<f64, N>,
+    /// Joint velocity feed-forward, rad/s.
+    pub qd: SVector<f64, N>,
+    /// Joint torques (torque mode; zero in position mode), N m.
+    pub tau: SVector<f64, N>,
+    /// Status of the step.
+    pub status: Status,
+}
+
+/// What a step measured and which limits acted.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Status {
+    /// RCM error vector `X^T (p_r - p_s)` at the measured pose, m (zero in translate).
+    pub rcm_error: Vector2<f64>,
+    /// Insertion depth at the measured pose, m.
+    pub depth: f64,
+    /// Pivot angle from the registered axis at the measured pose, rad.
+    pub pivot_angle: f64,
+    /// Largest condition number among the Jacobians inverted this step.
+    pub condition: f64,
+    /// The external wrench on the tool, world axes, moments about the trocar (translate: about
+    /// the tool origin), N and N m.
+    pub external: Wrench,
+    /// Magnitude of the lateral force at the trocar (the body-wall force estimate), N.
+    pub trocar_force: f64,
+    /// Commanded speed of the tool origin, m/s.
+    pub tool_speed: f64,
+    /// Commanded speed of the scope tip, m/s.
+    pub tip_speed: f64,
+    /// `FLAG_*` bits.
+    pub flags: u32,
+}
+
+impl Status {
+    /// The RCM error magnitude, m.
+    pub fn rcm_error_norm(&self) -> f64 {
+        rcm::rcm_error_norm(&self.rcm_error)
+    }
+
+    fn empty() -> Self {
+        Self {
+            rcm_error: Vector2::zeros(),
+            depth: 0.0,
+            pivot_angle: 0.0,
+            condition: 1.0,
+            external: Wrench::zero(),
+            trocar_force: 0.0,
+            tool_speed: 0.0,
+            tip_speed: 0.0,
+            flags: 0,
+        }
+    }
+}
+
+/// The tool frame's world pose at configuration `fk`.
+#[inline]
+fn tool_pose<const N: usize>(fk: &Fk<N>, tool: &ToolFrames) -> Isometry3<f64> {
+    fk.frame(&tool.tool)
+}
+
+/// Reject non-finite measurements and joints beyond their limits.
+fn check_input<const N: usize>(chain: &Chain<N>, input: &Input<N>) -> Result<(), CoreError> {
+    if !input.q.iter().all(|x| x.is_finite()) {
+        return Err(CoreError::NonFinite("joint positions"));
+    }
+    if !input.qd.iter().all(|x| x.is_finite()) {
+        return Err(CoreError::NonFinite("joint velocities"));
+    }
+    if !input.wrench.is_finite() {
+        return Err(CoreError::NonFinite("wrench"));
+    }
+    if !(input.dt.is_finite() && input.dt > 0.0) {
+        return Err(CoreError::InvalidParameter("dt"));
+    }
+    for (i, j) in chain.joints.iter().enumerate() {
+        if input.q[i] < j.lower || input.q[i] > j.upper {
+            return Err(CoreError::JointLimit(i));
+        }
+    }
+    Ok(())
+}
+
+/// The external wrench on the tool in world axes, moments about `point`: the raw reading minus
+/// the daemon's bias and the payload's modelled weight, rotated out of the sensor frame.
+pub fn external_wrench_world<const N: usize>(
+    params: &Params<N>,
+    fk: &Fk<N>,
+    measured: &Wrench,
+    bias: &Wrench,
+    point: &Vector3<f64>,
+) -> Wrench {
+    let sensor = fk.frame(&params.tool.sensor);
+    let ext = wrench::external_wrench(
+        measured,
+        bias,
+        &params.tool.payload,
+        &sensor.rotation,
+        &params.chain.gravity,
+    );
+    wrench::to_world_about(&ext, &sensor, point)
+}
+
+/// The daemon-side tare at a still configuration `q`: the bias to subtract from later readings.
+pub fn tare<const N: usize>(params: &Params<N>, q: &SVector<f64, N>, measured: &Wrench) -> Wrench {
+    let fk = kinematics::forward(&params.chain, q);
+    let sensor = fk.frame(&params.tool.sensor);
+    wrench::tare(
+        measured,
+        &params.tool.payload,
+        &sensor.rotation,
+        &params.chain.gravity,
+    )
+}
+
+/// Clamp a joint position command: the step from the previous command, the joint limits and the
+/// distance from the measured position. Returns the clamped command and the flags raised.
+fn bound_command<const N: usize>(
+    params: &Params<N>,
+    q_prev: &SVector<f64, N>,
+    q_new: &SVector<f64, N>,
+    q_meas: &SVector<f64, N>,
+    dt: f64,
+) -> (SVector<f64, N>, u32) {
+    let l = &params.limits;
+    let mut flags = 0;
+    let mut q = *q_new;
+    for i in 0..N {
+        let j = &params.chain.joints[i];
+        let max_step = j.velocity * l.joint_speed_scale * dt;
+        let step = q[i] - q_prev[i];
+        if step.abs() > max_step {
+            q[i] = q_prev[i] + max_step.copysign(step);
+            flags |= FLAG_JOINT_STEP_LIMITED;
+        }
+        let dev = q[i] - q_meas[i];
+        if dev.abs() > l.max_deviation {
+            q[i] = q_meas[i] + l.max_deviation.copysign(dev);
+            flags |= FLAG_DEVIATION_LIMITED;
+        }
+        let lo = j.lower + l.joint_margin;
+        let hi = j.upper - l.joint_margin;
+        if lo <= hi && (q[i] < lo || q[i] > hi) {
+            // Never step further than the speed limit allows, even to get back inside.
+            let target = q[i].clamp(lo, hi);
+            let back = target - q_prev[i];
+            q[i] = if back.abs() > max_step {
+                q_prev[i] + max_step.copysign(back)
+            } else {
+                target
+            };
+            flags |= FLAG_JOINT_LIMITED;
+        }
+    }
+    (q, flags)
+}
+
+/// One closed-loop differential IK step: the joint command that moves the tool frame from where
+/// the previous command put it toward `target`, with the feed-forward twist `twist` (tool-origin
+/// velocity and angular velocity, world).
+fn ik_step<const N: usize>(
+    params: &Params<N>,
+    q_prev: &SVector<f64, N>,
+    target: &Isometry3<f64>,
+    twist: &Vector6<f64>,
+    dt: f64,
+) -> Result<(SVector<f64, N>, f64), CoreError> {
+    let fk = kinematics::forward(&params.chain, q_prev);
+    let pose = tool_pose(&fk, &params.tool);
+    let j = fk.jacobian(&pose.translation.vector);
+    let err = kinematics::pose_error(target, &pose);
+    let p = linalg::pinv(
+        &j,
+        &PinvConfig {
+            rank_tolerance: 1e-12,
+            damping: params.ik.damping,
+        },
+    );
+    if !(p.condition <= params.limits.cond_max) {
+        return Err(CoreError::Singular);
+    }
+    let dq = p.pinv * (twist * dt + err * params.ik.gain);
+    Ok((q_prev + dq, p.condition))
+}
+
+/// State of the fixed-attitude translation law.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TranslateState<const N: usize> {
+    /// Tool pose reference (its rotation is the held attitude), world.
+    pub reference: Isometry3<f64>,
+    /// Tool origin velocity of the mass-damper, m/s, world.
+    pub velocity: Vector3<f64>,
+    /// The last joint position command, rad.
+    pub q_cmd: SVector<f64, N>,
+    /// The daemon-side sensor bias (sensor frame).
+    pub bias: Wrench,
+}
+
+impl<const N: usize> TranslateState<N> {
+    /// Bumpless start at the measured configuration: the reference is the current tool pose, the
+    /// velocity zero, the command the measured position.
+    pub fn start(params: &Params<N>, q: &SVector<f64, N>, bias: Wrench) -> Self {
+        let fk = kinematics::forward(&params.chain, q);
+        Self {
+            reference: tool_pose(&fk, &params.tool),
+            velocity: Vector3::zeros(),
+            q_cmd: *q,
+            bias,
+        }
+    }
+}
+
+/// Scale factor in (0, 1] that keeps every named point under its speed limit, given the speed
+/// each would have.
+#[inline]
+fn speed_scale(speeds: &[(f64, f64)]) -> f64 {
+    let mut scale = 1.0f64;
+    for &(speed, limit) in speeds {
+        if speed > limit {
+            scale = scale.min(limit / speed);
+        }
+    }
+    scale
+}
+
+/// The fixed-attitude translation law (section V, first experiment).
+pub fn translate_step<const N: usize>(
+    params: &Params<N>,
+    state: &mut TranslateState<N>,
+    input: &Input<N>,
+) -> Result<Output<N>, CoreError> {
+    check_input(&params.chain, input)?;
+    let dt = input.dt;
+    let fk = kinematics::forward(&params.chain, &input.q);
+    let pose = tool_pose(&fk, &params.tool);
+    let ext = external_wrench_world(
+        params,
+        &fk,
+        &input.wrench,
+        &state.bias,
+        &pose.translation.vector,
+    );
+    let adm = &params.admittance;
+    let force = adm.force_deadband.apply_vec(ext.force);
+    let mut v = adm.translation.step_vec(state.velocity, force, dt);
+    // A pure translation moves every point of the tool at the same speed.
+    let speed = v.norm();
+    let l = &params.limits;
+    let scale = speed_scale(&[
+        (speed, l.tool_speed),
+        (speed, l.tip_speed),
+        (speed, l.grasp_speed),
+    ]);
+    let mut flags = 0;
+    if scale < 1.0 {
+        v *= scale;
+        flags |= FLAG_SPEED_LIMITED;
+    }
+    let mut reference = state.reference;
+    reference.translation.vector += v * dt;
+    let twist = Vector6::new(v.x, v.y, v.z, 0.0, 0.0, 0.0);
+    let (q_ik, cond) = ik_step(params, &state.q_cmd, &reference, &twist, dt)?;
+    let (q_cmd, f) = bound_command(params, &state.q_cmd, &q_ik, &input.q, dt);
+    flags |= f;
+    if cond > 0.5 * l.cond_max {
+        flags |= FLAG_NEAR_SINGULAR;
+    }
+    let qd = (q_cmd - state.q_cmd) / dt;
+    *state = TranslateState {
+        reference,
+        velocity: v,
+        q_cmd,
+        bias: state.bias,
+    };
+    let mut status = Status::empty();
+    status.condition = cond;
+    status.external = ext;
+    status.tool_speed = v.norm();
+    status.tip_speed = v.norm();
+    status.flags = flags;
+    Ok(Output {
+        mode: CommandMode::Position,
+        q: q_cmd,
+        qd,
+        tau: SVector::zeros(),
+        status,
+    })
+}
+
+/// The admittance's reference in RCM coordinates, shared by the command and servo levels.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RcmReference {
+    /// The registered trocar.
+    pub trocar: Trocar,
+    /// Tool orientation reference, world.
+    pub rotation: UnitQuaternion<f64>,
+    /// Insertion depth reference, m.
+    pub depth: f64,
+    /// Angular velocity of the reference (pivot and roll), rad/s, world.
+    pub omega: Vector3<f64>,
+    /// Insertion rate of the reference, m/s.
+    pub depth_rate: f64,
+    /// Orientation the weak hold spring pulls toward, world.
+    pub hold_rotation: UnitQuaternion<f64>,
+    /// Depth the weak hold spring pulls toward, m.
+    pub hold_depth: f64,
+}
+
+impl RcmReference {
+    /// Bumpless start: the reference is the measured shaft's orientation and depth, at rest.
+    pub fn start(trocar: Trocar, shaft: &Shaft) -> Self {
+        let depth = shaft.depth(&trocar.point);
+        Self {
+            trocar,
+            rotation: shaft.rotation,
+            depth,
+            omega: Vector3::zeros(),
+            depth_rate: 0.0,
+            hold_rotation: shaft.rotation,
+            hold_depth: depth,
+        }
+    }
+
+    /// The tool pose the reference describes: rotation `R`, origin on the shaft so that the
+    /// shaft passes through the trocar and the tip is `depth` past it.
+    pub fn tool_pose(&self, tip_offset: f64) -> Isometry3<f64> {
+        let z = self.rotation * Vector3::z();
+        let origin = self.trocar.point + z * (self.depth - tip_offset);
+        Isometry3::from_parts(Translation3::from(origin), self.rotation)
+    }
+}
+
+/// Advance an RCM reference under an external wrench (world, about the trocar): the small-mass
+/// model in RCM coordinates, the hold springs, the speed limits per named point, the insertion
+/// range and the pivot cone. Returns the flags raised and the commanded tool-origin and tip
+/// speeds.
+fn advance_reference(
+    adm: &Admittance,
+    limits: &Limits,
+    tip_offset: f64,
+    r: &mut RcmReference,
+    ext: &Wrench,
+    dt: f64,
+) -> (u32, f64, f64) {
+    let z = r.rotation * Vector3::z();
+    let unit_z = nalgebra::Unit::new_unchecked(z);
+    let parts = wrench::rcm_decompose(ext, &unit_z);
+    // Moments about the trocar drive the pivot and roll, the axial force the insertion; the
+    // lateral force at the trocar drives nothing (the projector N_p of eq. 21).
+    let pivot = adm.moment_deadband.apply_vec(parts.pivot_moment);
+    let roll = adm.moment_deadband.apply(parts.roll_moment);
+    let axial = adm.force_deadband.apply(parts.axial_force);
+    let spring_rot = kinematics::log_rotation(&(r.hold_rotation * r.rotation.inverse()));
+    let moment = pivot + z * roll + spring_rot * adm.hold_stiffness_rot;
+    let force = axial + (r.hold_depth - r.depth) * adm.hold_stiffness;
+    let mut omega = adm.rotation.step_vec(r.omega, moment, dt);
+    let mut depth_rate = adm.translation.step(r.depth_rate, force, dt);
+    let mut flags = 0;
+
+    // Insertion range: never push past the maximum, never pull the tip out through the port.
+    if (r.depth >= limits.depth_max && depth_rate > 0.0)
+        || (r.depth <= limits.depth_min && depth_rate < 0.0)
+    {
+        depth_rate = 0.0;
+        flags |= FLAG_DEPTH_LIMITED;
+    }
+    // Pivot cone about the registered axis: remove the part of the pivot rate that opens the
+    // angle further once at the edge.
+    let axis = r.trocar.axis.into_inner();
+    let away = axis.cross(&z);
+    let s = away.norm();
+    let angle = nalgebra::RealField::atan2(s, z.dot(&axis));
+    if angle >= limits.pivot_cone && s > 0.0 {
+        let u = away / s;
+        let opening = omega.dot(&u);
+        if opening > 0.0 {
+            omega -= u * opening;
+            flags |= FLAG_CONE_LIMITED;
+        }
+    }
+    // Speeds of the named points: p = p_r + s z moves at w x (s z) + d_dot z.
+    let point_speed = |offset: &Vector3<f64>| (omega.cross(offset) + z * depth_rate).norm();
+    let tip = z * r.depth;
+    let origin = z * (r.depth - tip_offset);
+    let grasp = origin + r.rotation * limits.grasp_point;
+    let (v_tip, v_origin, v_grasp) = (point_speed(&tip), point_speed(&origin), point_speed(&grasp));
+    let scale = speed_scale(&[
+        (v_tip, limits.tip_speed),
+        (v_origin, limits.tool_speed),
+        (v_grasp, limits.grasp_speed),
+    ]);
+    if scale < 1.0 {
+        omega *= scale;
+        depth_rate *= scale;
+        flags |= FLAG_SPEED_LIMITED;
+    }
+    r.rotation = UnitQuaternion::from_scaled_axis(omega * dt) * r.rotation;
+    r.depth = (r.depth + depth_rate * dt).clamp(limits.depth_min, limits.depth_max);
+    r.omega = omega;
+    r.depth_rate = depth_rate;
+    (flags, v_origin * scale, v_tip * scale)
+}
+
+/// State of the command-level RCM law.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CommandState<const N: usize> {
+    /// The admittance's reference in RCM coordinates.
+    pub reference: RcmReference,
+    /// The last joint position command, rad.
+    pub q_cmd: SVector<f64, N>,
+    /// The daemon-side sensor bias (sensor frame).
+    pub bias: Wrench,
+}
+
+impl<const N: usize> CommandState<N> {
+    /// Bumpless start at the measured configuration with a registered trocar.
+    pub fn start(params: &Params<N>, q: &SVector<f64, N>, trocar: Trocar, bias: Wrench) -> Self {
+        let fk = kinematics::forward(&params.chain, q);
+        let shaft = Shaft::new(&fk, &params.tool);
+        Self {
+            reference: RcmReference::start(trocar, &shaft),
+            q_cmd: *q,
+            bias,
+        }
+    }
+}
+
+/// Measurements at the trocar shared by both RCM laws.
+fn rcm_status<const N: usize>(
+    params: &Params<N>,
+    fk: &Fk<N>,
+    input: &Input<N>,
+    bias: &Wrench,
+    trocar: &Trocar,
+) -> (Status, Wrench) {
+    let shaft = Shaft::new(fk, &params.tool);
+    let ext = external_wrench_world(params, fk, &input.wrench, bias, &trocar.point);
+    let z = nalgebra::Unit::new_unchecked(shaft.z);
+    let parts = wrench::rcm_decompose(&ext, &z);
+    let mut status = Status::empty();
+    status.rcm_error = shaft.rcm_error(&trocar.point);
+    status.depth = shaft.depth(&trocar.point);
+    status.pivot_angle = shaft.pivot_angle(&trocar.axis);
+    status.external = ext;
+    status.trocar_force = parts.lateral_force.norm();
+    (status, ext)
+}
+
+/// The command-level RCM law (eq. 21 in RCM coordinates).
+pub fn command_step<const N: usize>(
+    params: &Params<N>,
+    state: &mut CommandState<N>,
+    input: &Input<N>,
+) -> Result<Output<N>, CoreError> {
+    check_input(&params.chain, input)?;
+    let dt = input.dt;
+    let fk = kinematics::forward(&params.chain, &input.q);
+    let (mut status, ext) = rcm_status(params, &fk, input, &state.bias, &state.reference.trocar);
+    let mut reference = state.reference;
+    let (mut flags, v_origin, v_tip) = advance_reference(
+        &params.admittance,
+        &params.limits,
+        params.tool.tip_offset,
+        &mut reference,
+        &ext,
+        dt,
+    );
+    let target = reference.tool_pose(params.tool.tip_offset);
+    let z = reference.rotation * Vector3::z();
+    let rel = target.translation.vector - reference.trocar.point;
+    let v = reference.omega.cross(&rel) + z * reference.depth_rate;
+    let w = reference.omega;
+    let twist = Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z);
+    let (q_ik, cond) = ik_step(params, &state.q_cmd, &target, &twist, dt)?;
+    let (q_cmd, f) = bound_command(params, &state.q_cmd, &q_ik, &input.q, dt);
+    flags |= f;
+    if cond > 0.5 * params.limits.cond_max {
+        flags |= FLAG_NEAR_SINGULAR;
+    }
+    let qd = (q_cmd - state.q_cmd) / dt;
+    *state = CommandState {
+        reference,
+        q_cmd,
+        bias: state.bias,
+    };
+    status.condition = cond;
+    status.tool_speed = v_origin;
+    status.tip_speed = v_tip;
+    status.flags = flags;
+    Ok(Output {
+        mode: CommandMode::Position,
+        q: q_cmd,
+        qd,
+        tau: SVector::zeros(),
+        status,
+    })
+}
+
+/// State of the servo-level RCM law.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ServoState {
+    /// The admittance's reference in RCM coordinates.
+    pub reference: RcmReference,
+    /// The daemon-side sensor bias (sensor frame).
+    pub bias: Wrench,
+}
+
+impl ServoState {
+    /// Bumpless start at the measured configuration with a registered trocar.
+    pub fn start<const N: usize>(
+        params: &Params<N>,
+        q: &SVector<f64, N>,
+        trocar: Trocar,
+        bias: Wrench,
+    ) -> Self {
+        let fk = kinematics::forward(&params.chain, q);
+        let shaft = Shaft::new(&fk, &params.tool);
+        Self {
+            reference: RcmReference::start(trocar, &shaft),
+            bias,
+        }
+    }
+}
+
+/// The servo-level RCM law (eq. 22) with inverse dynamics.
+pub fn servo_step<const N: usize>(
+    params: &Params<N>,
+    state: &mut ServoState,
+    input: &Input<N>,
+) -> Result<Output<N>, CoreError> {
+    check_input(&params.chain, input)?;
+    let dt = input.dt;
+    let g = &params.servo;
+    let fk = kinematics::forward(&params.chain, &input.q);
+    let trocar = state.reference.trocar;
+    let (mut status, ext) = rcm_status(params, &fk, input, &state.bias, &trocar);
+    let rk = rcm::rcm_kinematics(&fk, &params.tool, &trocar.point, &input.qd);
+
+    // The task reference from the same admittance as the command level.
+    let mut reference = state.reference;
+    let omega_prev = reference.omega;
+    let rate_prev = reference.depth_rate;
+    let (mut flags, v_origin, v_tip) = advance_reference(
+        &params.admittance,
+        &params.limits,
+        params.tool.tip_offset,
+        &mut reference,
+        &ext,
+        dt,
+    );
+    let alpha_ref = (reference.omega - omega_prev) / dt;
+    let depth_acc_ref = (reference.depth_rate - rate_prev) / dt;
+
+    // RCM constraint: e_ddot = -J_c q_ddot - Jdot_c q_dot shall equal -K_p e - K_d e_dot.
+    let drift = if g.drift_correction { 1.0 } else { 0.0 };
+    let pc = linalg::pinv(&rk.jc, &PinvConfig::default());
+    let tc = linalg::pinv(&rk.jt, &PinvConfig::default());
+    let mut condition = pc.condition.max(tc.condition);
+    if !(condition <= params.limits.cond_max) {
+        return Err(CoreError::Singular);
+    }
+    let rhs_c = rk.e * g.kp_rcm + rk.e_dot * g.kd_rcm - rk.jc_dot_qd * drift;
+    let qdd_c = pc.pinv * rhs_c;
+
+    // Task: orientation (3) and insertion (1) tracking the reference.
+    let rot_err = kinematics::log_rotation(&(reference.rotation * rk.shaft.rotation.inverse()));
+    let acc_rot = alpha_ref + (reference.omega - rk.w) * g.kd_rot + rot_err * g.kp_rot;
+    let acc_depth = depth_acc_ref
+        + (reference.depth_rate - rk.depth_rate) * g.kd_depth
+        + (reference.depth - rk.depth) * g.kp_depth;
+    let a_t =
+        nalgebra::Vector4::new(acc_rot.x, acc_rot.y, acc_rot.z, acc_depth) - rk.jt_dot_qd * drift;
+    let xi = if g.task_priority {
+        let jtn = rk.jt * pc.null;
+        let p = linalg::pinv(
+            &jtn,
+            &PinvConfig {
+                rank_tolerance: 1e-9,
+                damping: 0.0,
+            },
+        );
+        p.pinv * (a_t - rk.jt * qdd_c)
+    } else {
+        tc.pinv * a_t
+    };
+    let mut qdd = qdd_c + pc.null * xi;
+
+    // A redundant arm keeps a self-motion: damp it in the null space of both tasks.
+    if g.null_damping > 0.0 && N > 6 {
+        let mut stacked = nalgebra::SMatrix::<f64, 6, N>::zeros();
+        stacked.fixed_rows_mut::<2>(0).copy_from(&rk.jc);
+        stacked.fixed_rows_mut::<4>(2).copy_from(&rk.jt);
+        let p = linalg::pinv(&stacked, &PinvConfig::default());
+        qdd -= p.null * input.qd * g.null_damping;
+    }
+
+    // Joint acceleration bound, then the joint speed and position limits as acceleration bounds
+    // over one step.
+    for i in 0..N {
+        let j = &params.chain.joints[i];
+        let vmax = j.velocity * params.limits.joint_speed_scale;
+        let a_hi = ((vmax - input.qd[i]) / dt).min(g.max_joint_accel);
+        let a_lo = ((-vmax - input.qd[i]) / dt).max(-g.max_joint_accel);
+        if qdd[i] > a_hi || qdd[i] < a_lo {
+            qdd[i] = qdd[i].clamp(a_lo.min(a_hi), a_hi.max(a_lo));
+            flags |= FLAG_JOINT_STEP_LIMITED;
+        }
+        if input.qd[i].abs() > vmax {
+            flags |= FLAG_JOINT_SPEED;
+        }
+        let lo = j.lower + params.limits.joint_margin;
+        let hi = j.upper - params.limits.joint_margin;
+        if (input.q[i] < lo && input.qd[i] < 0.0) || (input.q[i] > hi && input.qd[i] > 0.0) {
+            flags |= FLAG_JOINT_LIMITED;
+        }
+    }
+
+    // Inverse dynamics (eq. 9/15 with the pseudoinverse in place of J^-1).
+    let mut tau = dynamics::inverse_dynamics(&params.chain, &input.q, &input.qd, &qdd);
+    if g.external_feedforward > 0.0 {
+        let sensor = fk.frame(&params.tool.sensor).translation.vector;
+        let js = fk.jacobian(&sensor);
+        let w_s = ext.moved(&trocar.point, &sensor);
+        let w = Vector6::new(
+            w_s.force.x,
+            w_s.force.y,
+            w_s.force.z,
+            w_s.torque.x,
+            w_s.torque.y,
+            w_s.torque.z,
+        );
+        tau -= js.transpose() * w * g.external_feedforward;
+    }
+    for i in 0..N {
+        let e = params.chain.joints[i].effort;
+        if tau[i].abs() > e {
+            tau[i] = e.copysign(tau[i]);
+            flags |= FLAG_TORQUE_SATURATED;
+        }
+    }
+    if condition > 0.5 * params.limits.cond_max {
+        flags |= FLAG_NEAR_SINGULAR;
+    }
+    condition = condition.max(1.0);
+    *state = ServoState {
+        reference,
+        bias: state.bias,
+    };
+    status.condition = condition;
+    status.tool_speed = v_origin;
+    status.tip_speed = v_tip;
+    status.flags = flags;
+    Ok(Output {
+        mode: CommandMode::Torque,
+        q: input.q,
+        qd: input.qd,
+        tau,
+        status,
+    })
+}

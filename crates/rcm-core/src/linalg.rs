@@ -1,1 +1,193 @@
-//! TODO
+//! The rank-truncated singular value decomposition of a wide matrix, the pseudoinverse and the
+//! null-space projector built from it.
+//!
+//! The control laws need `J+` and `N = I - J+ J` for 2 x N and 4 x N Jacobians. We compute the SVD
+//! by one-sided Jacobi rotations on the rows of the matrix: for an M x N matrix with M <= N this
+//! converges in a few sweeps, needs no allocation, has a fixed iteration bound and gives
+//! orthonormal right singular vectors to machine precision, which is what makes `J N = 0` and
+//! `N N = N` hold.
+//!
+//! - The projector is undamped and rank-truncated: singular values at or below
+//!   `rank_tolerance * s_max` count as zero and their directions belong to the null space.
+//! - Damping (a damped least-squares factor) is applied only in the range-space term `J+`.
+//! - The condition number `s_max / s_min` (over all M singular values, infinite when rank is
+//!   lost) is reported so callers can guard it.
+
+use nalgebra::{ComplexField, SMatrix, SVector};
+
+/// Sweeps after which the Jacobi iteration stops even if not converged (it converges in far
+/// fewer for the sizes used here; the bound keeps the step time fixed).
+const MAX_SWEEPS: usize = 12;
+
+/// Relative off-diagonal threshold below which two rows count as orthogonal.
+const ORTHO_EPS: f64 = 1e-15;
+
+/// The SVD `A = U diag(s) Vt` of an M x N matrix, M <= N, singular values in descending order.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Svd<const M: usize, const N: usize> {
+    /// Left singular vectors as columns (M x M, orthogonal).
+    pub u: SMatrix<f64, M, M>,
+    /// Singular values, descending, >= 0.
+    pub s: SVector<f64, M>,
+    /// Right singular vectors as rows (M x N, orthonormal rows; a row whose singular value is
+    /// exactly zero is zero).
+    pub vt: SMatrix<f64, M, N>,
+}
+
+/// Settings of the pseudoinverse.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PinvConfig {
+    /// Singular values `<= rank_tolerance * s_max` are treated as zero (dimensionless).
+    pub rank_tolerance: f64,
+    /// Damping factor lambda of the range-space term, in the units of the singular values:
+    /// each retained direction is inverted as `s / (s^2 + lambda^2)`.
+    pub damping: f64,
+}
+
+impl Default for PinvConfig {
+    fn default() -> Self {
+        Self {
+            rank_tolerance: 1e-10,
+            damping: 0.0,
+        }
+    }
+}
+
+/// Pseudoinverse, projector and conditioning of one matrix.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pinv<const M: usize, const N: usize> {
+    /// The (range-damped) pseudoinverse, N x M.
+    pub pinv: SMatrix<f64, N, M>,
+    /// The undamped null-space projector `I - V_r V_r^T`, N x N.
+    pub null: SMatrix<f64, N, N>,
+    /// Number of retained singular values.
+    pub rank: usize,
+    /// `s_max / s_min` over all M singular values (infinite when one is zero).
+    pub condition: f64,
+    /// Smallest singular value.
+    pub s_min: f64,
+}
+
+/// One-sided Jacobi SVD of an M x N matrix with M <= N.
+pub fn svd<const M: usize, const N: usize>(a: &SMatrix<f64, M, N>) -> Svd<M, N> {
+    let mut b = *a;
+    let mut g = SMatrix::<f64, M, M>::identity();
+    for _ in 0..MAX_SWEEPS {
+        let mut rotated = false;
+        for i in 0..M {
+            for j in (i + 1)..M {
+                let mut alpha = 0.0;
+                let mut beta = 0.0;
+                let mut gamma = 0.0;
+                for k in 0..N {
+                    let bi = b[(i, k)];
+                    let bj = b[(j, k)];
+                    alpha += bi * bi;
+                    beta += bj * bj;
+                    gamma += bi * bj;
+                }
+                if gamma == 0.0 || gamma.abs() <= ORTHO_EPS * ComplexField::sqrt(alpha * beta) {
+                    continue;
+                }
+                rotated = true;
+                let zeta = (beta - alpha) / (2.0 * gamma);
+                let t = zeta.signum() / (zeta.abs() + ComplexField::sqrt(1.0 + zeta * zeta));
+                let c = 1.0 / ComplexField::sqrt(1.0 + t * t);
+                let s = c * t;
+                for k in 0..N {
+                    let bi = b[(i, k)];
+                    let bj = b[(j, k)];
+                    b[(i, k)] = c * bi - s * bj;
+                    b[(j, k)] = s * bi + c * bj;
+                }
+                for k in 0..M {
+                    let gi = g[(i, k)];
+                    let gj = g[(j, k)];
+                    g[(i, k)] = c * gi - s * gj;
+                    g[(j, k)] = s * gi + c * gj;
+                }
+            }
+        }
+        if !rotated {
+            break;
+        }
+    }
+    // Now b = G a has orthogonal rows: row k = s_k v_k^T, and a = G^T b.
+    let mut norms = SVector::<f64, M>::zeros();
+    for k in 0..M {
+        norms[k] = b.row(k).norm();
+    }
+    // Sort indices by descending singular value (insertion sort: M is tiny).
+    let mut order = [0usize; M];
+    for (k, o) in order.iter_mut().enumerate() {
+        *o = k;
+    }
+    for k in 1..M {
+        let mut m = k;
+        while m > 0 && norms[order[m - 1]] < norms[order[m]] {
+            order.swap(m - 1, m);
+            m -= 1;
+        }
+    }
+    let mut u = SMatrix::<f64, M, M>::zeros();
+    let mut s = SVector::<f64, M>::zeros();
+    let mut vt = SMatrix::<f64, M, N>::zeros();
+    for (dst, &src) in order.iter().enumerate() {
+        let sv = norms[src];
+        s[dst] = sv;
+        for k in 0..M {
+            u[(k, dst)] = g[(src, k)];
+        }
+        if sv > 0.0 {
+            for k in 0..N {
+                vt[(dst, k)] = b[(src, k)] / sv;
+            }
+        }
+    }
+    Svd { u, s, vt }
+}
+
+impl<const M: usize, const N: usize> Svd<M, N> {
+    /// The pseudoinverse (damped in the range space only), the undamped rank-truncated
+    /// null-space projector and the condition number.
+    pub fn pinv(&self, cfg: &PinvConfig) -> Pinv<M, N> {
+        let s_max = if M > 0 { self.s[0] } else { 0.0 };
+        let s_min = if M > 0 { self.s[M - 1] } else { 0.0 };
+        let cut = cfg.rank_tolerance * s_max;
+        let lambda2 = cfg.damping * cfg.damping;
+        let mut pinv = SMatrix::<f64, N, M>::zeros();
+        let mut null = SMatrix::<f64, N, N>::identity();
+        let mut rank = 0;
+        for k in 0..M {
+            let sv = self.s[k];
+            if !(sv > cut) || sv <= 0.0 {
+                continue;
+            }
+            rank += 1;
+            let v = self.vt.row(k).transpose();
+            let u = self.u.column(k);
+            pinv += v * u.transpose() * (sv / (sv * sv + lambda2));
+            null -= v * v.transpose();
+        }
+        let condition = if s_min > 0.0 {
+            s_max / s_min
+        } else {
+            f64::INFINITY
+        };
+        Pinv {
+            pinv,
+            null,
+            rank,
+            condition,
+            s_min,
+        }
+    }
+}
+
+/// Convenience: the SVD-based pseudoinverse and projector of `a`.
+pub fn pinv<const M: usize, const N: usize>(
+    a: &SMatrix<f64, M, N>,
+    cfg: &PinvConfig,
+) -> Pinv<M, N> {
+    svd(a).pinv(cfg)
+}
