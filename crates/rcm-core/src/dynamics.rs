@@ -1,1 +1,416 @@
-//! TODO
+//! Rigid-body dynamics of the serial chain: inverse dynamics by the recursive Newton-Euler
+//! algorithm (RNEA), the joint-space mass matrix by the composite-rigid-body algorithm (CRBA),
+//! gravity torques, the drives' reflected rotor inertia (armature), and the kinetic and potential
+//! energy of the links.
+//!
+//! ## Conventions
+//! - Joint positions q in rad (revolute) or m (prismatic), speeds in rad/s or m/s, accelerations
+//!   in rad/s^2 or m/s^2; generalised forces in N m (revolute) or N (prismatic).
+//! - The chain follows [`crate::chain`]: `T_{i+1} = T_i * origin_i * motion(axis_i, q_i)` with
+//!   `T_0 = chain.base`, and each link's inertia is given in its own frame.
+//! - Gravity is [`Chain::gravity`] (world axes, m/s^2). Every function works internally in the
+//!   base link's frame; the results (torques, energies) do not depend on that choice, and inputs
+//!   given in world axes are rotated into it.
+//! - The link inertias alone make up [`rnea`] and [`mass_matrix`]. The armature (each drive's
+//!   reflected rotor inertia, [`crate::Joint::armature`]) is added by [`inverse_dynamics`] and
+//!   [`mass_matrix_with_armature`]: it adds `armature_i * q_ddot_i` to joint i's torque, and
+//!   nothing else (the rotor's gyroscopic coupling with the link motion is neglected, as usual).
+//!
+//! ## Guarantees
+//! No allocation (every buffer is a stack array sized by `N`), no panic on any input. A NaN or an
+//! infinity in q, q_dot, q_ddot, an external wrench or the chain itself is not detected here: it
+//! propagates, and the output then holds NaN or infinite entries (callers that need a refusal
+//! check their inputs first, as the control laws do). Sines and cosines go through `libm`, so
+//! results are bit-identical in every build.
+//!
+//! ## Method
+//! Link poses, joint axes and velocities are propagated outwards in the base frame. RNEA forms
+//! each link's inertial force and moment (about the base origin) in that frame and sums them
+//! inwards, so the backward pass needs no coordinate transforms; the joint torque is the summed
+//! wrench's moment about the joint axis (revolute) or its force along it (prismatic). CRBA
+//! expresses every link's spatial inertia about the base origin, where composite inertias are
+//! plain sums, and projects them on the joints' motion subspaces.
+
+use nalgebra::{ComplexField, Matrix3, SMatrix, SVector, Vector3};
+
+use crate::chain::{Chain, Joint, JointKind};
+
+/// Pose of one link and the line of the joint that moves it, in the base link's frame.
+#[derive(Clone, Copy)]
+struct LinkFrame {
+    /// Rotation from the link's axes into base axes.
+    rot: Matrix3<f64>,
+    /// Origin of the link frame, m. For a revolute joint it lies on the joint axis.
+    origin: Vector3<f64>,
+    /// Unit joint axis in base axes.
+    axis: Vector3<f64>,
+}
+
+impl LinkFrame {
+    /// The base link itself.
+    #[inline(always)]
+    fn base() -> Self {
+        Self {
+            rot: Matrix3::identity(),
+            origin: Vector3::zeros(),
+            axis: Vector3::zeros(),
+        }
+    }
+
+    /// The frame of the link that `joint` moves, at joint position `q` (rad or m), given this
+    /// frame as its parent.
+    #[inline(always)]
+    fn child(&self, joint: &Joint, q: f64) -> Self {
+        let origin_in_parent = &joint.origin;
+        let joint_origin = self.origin + self.rot * origin_in_parent.translation.vector;
+        // Most models have joint origins without rotation; skipping the product there is exact.
+        let joint_rot = if origin_in_parent.rotation.imag() == Vector3::zeros() {
+            self.rot
+        } else {
+            self.rot * origin_in_parent.rotation.to_rotation_matrix().into_inner()
+        };
+        let local_axis = joint.axis.into_inner();
+        let axis = joint_rot * local_axis;
+        match joint.kind {
+            JointKind::Revolute => {
+                let (s, c) = ComplexField::sin_cos(q);
+                Self {
+                    rot: joint_rot * axis_rotation(&local_axis, s, c),
+                    origin: joint_origin,
+                    axis,
+                }
+            }
+            JointKind::Prismatic => Self {
+                rot: joint_rot,
+                origin: joint_origin + axis * q,
+                axis,
+            },
+        }
+    }
+}
+
+/// Rotation by an angle with sine `s` and cosine `c` about the unit axis `a` (Rodrigues).
+#[inline(always)]
+fn axis_rotation(a: &Vector3<f64>, s: f64, c: f64) -> Matrix3<f64> {
+    let t = 1.0 - c;
+    let (x, y, z) = (a.x, a.y, a.z);
+    let (tx, ty, tz) = (t * x, t * y, t * z);
+    Matrix3::new(
+        tx * x + c,
+        tx * y - s * z,
+        tx * z + s * y,
+        tx * y + s * z,
+        ty * y + c,
+        ty * z - s * x,
+        tx * z - s * y,
+        ty * z + s * x,
+        tz * z + c,
+    )
+}
+
+/// Gravity acceleration in base axes, m/s^2.
+#[inline(always)]
+fn base_gravity<const N: usize>(chain: &Chain<N>) -> Vector3<f64> {
+    chain.base.rotation.inverse_transform_vector(&chain.gravity)
+}
+
+/// RNEA with an optional external wrench on the last link, given in base axes as a force (N)
+/// and its moment about the base origin (N m).
+#[inline(always)]
+fn rnea_base<const N: usize>(
+    chain: &Chain<N>,
+    q: &SVector<f64, N>,
+    qd: &SVector<f64, N>,
+    qdd: &SVector<f64, N>,
+    external: Option<(Vector3<f64>, Vector3<f64>)>,
+) -> SVector<f64, N> {
+    let mut axes = [Vector3::zeros(); N];
+    let mut points = [Vector3::zeros(); N];
+    let mut forces = [Vector3::zeros(); N];
+    let mut moments = [Vector3::zeros(); N];
+
+    // Angular velocity and acceleration of the current link (rad/s, rad/s^2) and the classical
+    // acceleration of its origin (m/s^2). Accelerating the base upwards by -g puts gravity into
+    // every link's inertial force.
+    let mut frame = LinkFrame::base();
+    let mut w = Vector3::zeros();
+    let mut wd = Vector3::zeros();
+    let mut acc = -base_gravity(chain);
+
+    for i in 0..N {
+        let joint = &chain.joints[i];
+        let child = frame.child(joint, q[i]);
+        let d = child.origin - frame.origin;
+        acc += wd.cross(&d) + w.cross(&w.cross(&d));
+        match joint.kind {
+            JointKind::Revolute => {
+                let wz = child.axis * qd[i];
+                wd += child.axis * qdd[i] + w.cross(&wz);
+                w += wz;
+            }
+            JointKind::Prismatic => {
+                acc += w.cross(&child.axis) * (2.0 * qd[i]) + child.axis * qdd[i];
+            }
+        }
+
+        let body = &joint.inertia;
+        let r = child.rot * body.com;
+        let com_acc = acc + wd.cross(&r) + w.cross(&w.cross(&r));
+        let force = com_acc * body.mass;
+        // Euler's equation in link axes, where the inertia tensor is constant.
+        let w_link = child.rot.tr_mul(&w);
+        let wd_link = child.rot.tr_mul(&wd);
+        let euler = body.inertia * wd_link + w_link.cross(&(body.inertia * w_link));
+        moments[i] = child.rot * euler + (child.origin + r).cross(&force);
+        forces[i] = force;
+        axes[i] = child.axis;
+        points[i] = child.origin;
+        frame = child;
+    }
+
+    if let (Some((f_ext, m_ext)), Some(last)) = (external, N.checked_sub(1)) {
+        forces[last] -= f_ext;
+        moments[last] -= m_ext;
+    }
+
+    let mut tau = SVector::<f64, N>::zeros();
+    let mut f_sum = Vector3::zeros();
+    let mut m_sum = Vector3::zeros();
+    for i in (0..N).rev() {
+        f_sum += forces[i];
+        m_sum += moments[i];
+        tau[i] = match chain.joints[i].kind {
+            JointKind::Revolute => axes[i].dot(&(m_sum - points[i].cross(&f_sum))),
+            JointKind::Prismatic => axes[i].dot(&f_sum),
+        };
+    }
+    tau
+}
+
+/// Rigid-body inverse dynamics by the recursive Newton-Euler algorithm: the joint torques
+/// (N m; N for prismatic joints) that give the joint accelerations `qdd` (rad/s^2 or m/s^2) at
+/// positions `q` (rad or m) and speeds `qd` (rad/s or m/s), with the chain's gravity and no
+/// external load. The armature is NOT included (see [`inverse_dynamics`]).
+///
+/// Equals `M(q) qdd + C(q, qd) qd + G(q)` with `M` from [`mass_matrix`] and `G` from
+/// [`gravity`]. Non-finite input gives non-finite output, never a panic.
+pub fn rnea<const N: usize>(
+    chain: &Chain<N>,
+    q: &SVector<f64, N>,
+    qd: &SVector<f64, N>,
+    qdd: &SVector<f64, N>,
+) -> SVector<f64, N> {
+    rnea_base(chain, q, qd, qdd, None)
+}
+
+/// RNEA with an external wrench applied ON the last link by its surroundings: force `f_ext_world`
+/// (N) and moment `m_ext_world` (N m), both in world axes, the moment taken about the world point
+/// `point_world` (m).
+///
+/// Sign: `tau = rnea(q, qd, qdd) - J(point)^T [f; m]`, with `J(point)` the last link's Jacobian at
+/// that point (linear rows first, world axes). This is the torque the joints must produce while
+/// the surroundings push on the link; in a static pose, `-J^T [f; m]` is the torque that holds
+/// the arm against that push. A wrench applied by the link on its surroundings (for instance the
+/// force a tool exerts on tissue) enters with the opposite sign. Non-finite input gives
+/// non-finite output, never a panic.
+pub fn rnea_with_external<const N: usize>(
+    chain: &Chain<N>,
+    q: &SVector<f64, N>,
+    qd: &SVector<f64, N>,
+    qdd: &SVector<f64, N>,
+    f_ext_world: &Vector3<f64>,
+    m_ext_world: &Vector3<f64>,
+    point_world: &Vector3<f64>,
+) -> SVector<f64, N> {
+    let f = chain.base.rotation.inverse_transform_vector(f_ext_world);
+    let m = chain.base.rotation.inverse_transform_vector(m_ext_world);
+    let point = chain
+        .base
+        .rotation
+        .inverse_transform_vector(&(point_world - chain.base.translation.vector));
+    // Shift the moment from the application point to the base origin.
+    rnea_base(chain, q, qd, qdd, Some((f, m + point.cross(&f))))
+}
+
+/// The torque the drives must produce (N m or N): [`rnea`] plus `armature_i * qdd_i` for every
+/// joint, the reflected rotor inertia of the drives (kg m^2 or kg).
+pub fn inverse_dynamics<const N: usize>(
+    chain: &Chain<N>,
+    q: &SVector<f64, N>,
+    qd: &SVector<f64, N>,
+    qdd: &SVector<f64, N>,
+) -> SVector<f64, N> {
+    let mut tau = rnea(chain, q, qd, qdd);
+    for i in 0..N {
+        tau[i] += chain.joints[i].armature * qdd[i];
+    }
+    tau
+}
+
+/// Gravity torques `G(q)` (N m or N): the torques that hold the chain still at `q` (rad or m),
+/// equal to `rnea(q, 0, 0)` and to `dV/dq` for the [`potential_energy`] V. Computed directly from
+/// the links' centres of mass, without the velocity terms of a full RNEA.
+pub fn gravity<const N: usize>(chain: &Chain<N>, q: &SVector<f64, N>) -> SVector<f64, N> {
+    let g = base_gravity(chain);
+    let mut axes = [Vector3::zeros(); N];
+    let mut points = [Vector3::zeros(); N];
+    let mut first_moments = [Vector3::zeros(); N];
+    let mut frame = LinkFrame::base();
+    for i in 0..N {
+        let joint = &chain.joints[i];
+        let child = frame.child(joint, q[i]);
+        let body = &joint.inertia;
+        first_moments[i] = (child.origin + child.rot * body.com) * body.mass;
+        axes[i] = child.axis;
+        points[i] = child.origin;
+        frame = child;
+    }
+
+    // dV/dq_i with V = -sum_j m_j g . c_j: the outboard links' weight, seen from joint i.
+    let mut tau = SVector::<f64, N>::zeros();
+    let mut mass = 0.0;
+    let mut first_moment = Vector3::zeros();
+    for i in (0..N).rev() {
+        let joint = &chain.joints[i];
+        mass += joint.inertia.mass;
+        first_moment += first_moments[i];
+        tau[i] = match joint.kind {
+            JointKind::Revolute => -axes[i].dot(&(first_moment - points[i] * mass).cross(&g)),
+            JointKind::Prismatic => -mass * axes[i].dot(&g),
+        };
+    }
+    tau
+}
+
+/// Coriolis, centrifugal and gravity torques `h(q, qd) = C(q, qd) qd + G(q) = rnea(q, qd, 0)`
+/// (N m or N), for positions `q` (rad or m) and speeds `qd` (rad/s or m/s).
+pub fn bias_forces<const N: usize>(
+    chain: &Chain<N>,
+    q: &SVector<f64, N>,
+    qd: &SVector<f64, N>,
+) -> SVector<f64, N> {
+    rnea(chain, q, qd, &SVector::zeros())
+}
+
+/// Joint-space mass matrix `M(q)` (kg m^2 for revolute-revolute entries, kg m for mixed, kg for
+/// prismatic-prismatic) by the composite-rigid-body algorithm, from the link inertias only (no
+/// armature; see [`mass_matrix_with_armature`]). Symmetric by construction; positive definite
+/// when every link carries mass and inertia that the joints can move.
+pub fn mass_matrix<const N: usize>(chain: &Chain<N>, q: &SVector<f64, N>) -> SMatrix<f64, N, N> {
+    // Each joint's motion subspace as a spatial velocity about the base origin (angular part,
+    // linear part), and each link's spatial inertia about the base origin: mass (kg), first moment
+    // m c (kg m) and rotational inertia (kg m^2).
+    let mut s_ang = [Vector3::zeros(); N];
+    let mut s_lin = [Vector3::zeros(); N];
+    let mut masses = [0.0; N];
+    let mut first_moments = [Vector3::zeros(); N];
+    let mut rot_inertias = [Matrix3::zeros(); N];
+
+    let mut frame = LinkFrame::base();
+    for i in 0..N {
+        let joint = &chain.joints[i];
+        let child = frame.child(joint, q[i]);
+        match joint.kind {
+            JointKind::Revolute => {
+                s_ang[i] = child.axis;
+                s_lin[i] = child.origin.cross(&child.axis);
+            }
+            JointKind::Prismatic => {
+                s_lin[i] = child.axis;
+            }
+        }
+        let body = &joint.inertia;
+        let c = child.origin + child.rot * body.com;
+        let about_com = child.rot * body.inertia * child.rot.transpose();
+        // Parallel-axis theorem to the base origin.
+        let shift = Matrix3::from_diagonal_element(c.norm_squared()) - c * c.transpose();
+        rot_inertias[i] = about_com + shift * body.mass;
+        masses[i] = body.mass;
+        first_moments[i] = c * body.mass;
+        frame = child;
+    }
+
+    let mut m = SMatrix::<f64, N, N>::zeros();
+    let mut mass = 0.0;
+    let mut first_moment = Vector3::zeros();
+    let mut rot_inertia = Matrix3::zeros();
+    for i in (0..N).rev() {
+        // Composite inertia of links i+1..N, all about the base origin: a plain sum.
+        mass += masses[i];
+        first_moment += first_moments[i];
+        rot_inertia += rot_inertias[i];
+        // Its momentum (moment about the base origin, linear) when only joint i moves at unit
+        // speed.
+        let moment = rot_inertia * s_ang[i] + first_moment.cross(&s_lin[i]);
+        let linear = s_lin[i] * mass + s_ang[i].cross(&first_moment);
+        m[(i, i)] = s_ang[i].dot(&moment) + s_lin[i].dot(&linear);
+        for j in 0..i {
+            let mij = s_ang[j].dot(&moment) + s_lin[j].dot(&linear);
+            m[(i, j)] = mij;
+            m[(j, i)] = mij;
+        }
+    }
+    m
+}
+
+/// [`mass_matrix`] plus `diag(armature)`: the mass matrix the drives see (kg m^2 or kg on the
+/// diagonal).
+pub fn mass_matrix_with_armature<const N: usize>(
+    chain: &Chain<N>,
+    q: &SVector<f64, N>,
+) -> SMatrix<f64, N, N> {
+    let mut m = mass_matrix(chain, q);
+    for i in 0..N {
+        m[(i, i)] += chain.joints[i].armature;
+    }
+    m
+}
+
+/// Kinetic energy of the links, J: `1/2 qd^T M(q) qd`, computed from each link's centre-of-mass
+/// velocity (m/s) and angular velocity (rad/s), without forming M. The armature's energy
+/// `1/2 sum armature_i qd_i^2` is not included.
+pub fn kinetic_energy<const N: usize>(
+    chain: &Chain<N>,
+    q: &SVector<f64, N>,
+    qd: &SVector<f64, N>,
+) -> f64 {
+    let mut frame = LinkFrame::base();
+    let mut w = Vector3::zeros();
+    let mut v = Vector3::zeros();
+    let mut energy = 0.0;
+    for i in 0..N {
+        let joint = &chain.joints[i];
+        let child = frame.child(joint, q[i]);
+        v += w.cross(&(child.origin - frame.origin));
+        match joint.kind {
+            JointKind::Revolute => w += child.axis * qd[i],
+            JointKind::Prismatic => v += child.axis * qd[i],
+        }
+        let body = &joint.inertia;
+        let v_com = v + w.cross(&(child.rot * body.com));
+        let w_link = child.rot.tr_mul(&w);
+        energy += 0.5 * (body.mass * v_com.norm_squared() + w_link.dot(&(body.inertia * w_link)));
+        frame = child;
+    }
+    energy
+}
+
+/// Potential energy of the links in the chain's gravity, J: `sum_i m_i g . (-c_i)` with `c_i`
+/// each link's centre of mass in the world (m) and `g` the gravity vector (m/s^2). Zero at the
+/// world origin's height; its gradient in q is [`gravity`].
+pub fn potential_energy<const N: usize>(chain: &Chain<N>, q: &SVector<f64, N>) -> f64 {
+    let g = base_gravity(chain);
+    let mut frame = LinkFrame::base();
+    let mut mass = 0.0;
+    let mut energy = 0.0;
+    for i in 0..N {
+        let joint = &chain.joints[i];
+        let child = frame.child(joint, q[i]);
+        let body = &joint.inertia;
+        energy -= body.mass * g.dot(&(child.origin + child.rot * body.com));
+        mass += body.mass;
+        frame = child;
+    }
+    // The base's offset in the world, which the base-frame positions above leave out.
+    energy - mass * chain.gravity.dot(&chain.base.translation.vector)
+}
