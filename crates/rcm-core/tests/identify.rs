@@ -183,7 +183,7 @@ fn refuses_bad_input() {
 proptest::proptest! {
     #[test]
     fn recovers_random_loads_from_random_orientations(
-        axes in proptest::collection::vec((-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0, 0.0f64..6.28), 8),
+        axes in proptest::collection::vec((-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0, 0.0f64..core::f64::consts::TAU), 8),
         mass in 0.05f64..3.0,
         com in (-0.1f64..0.1, -0.1f64..0.1, -0.2f64..0.2),
         bf in (-5.0f64..5.0, -5.0f64..5.0, -5.0f64..5.0),
