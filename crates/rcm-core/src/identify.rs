@@ -89,6 +89,9 @@ macro_rules! solve_checked {
         fn $name(n: $mat, r: $vec) -> Result<$vec, CoreError> {
             let eig =
                 SymmetricEigen::try_new(n, f64::EPSILON, 10_000).ok_or(CoreError::Singular)?;
+            if !eig.eigenvalues.iter().all(|l| l.is_finite()) {
+                return Err(CoreError::NonFinite("tool load normal equations"));
+            }
             let max = eig.eigenvalues.iter().fold(0.0f64, |m, l| m.max(l.abs()));
             let min = eig.eigenvalues.iter().fold(f64::INFINITY, |m, &l| m.min(l));
             if !(max > 0.0 && min >= MIN_EXCITATION * max) {
@@ -98,7 +101,12 @@ macro_rules! solve_checked {
             for (yi, li) in y.iter_mut().zip(eig.eigenvalues.iter()) {
                 *yi /= *li;
             }
-            Ok(eig.eigenvectors * y)
+            let x = eig.eigenvectors * y;
+            if x.iter().all(|c| c.is_finite()) {
+                Ok(x)
+            } else {
+                Err(CoreError::NonFinite("tool load solution"))
+            }
         }
     };
 }
@@ -111,7 +119,8 @@ solve_checked!(solve_checked6, Matrix6<f64>, Vector6<f64>);
 /// convention, moments about the sensor origin, N and N m). `gravity_world` in m/s^2.
 ///
 /// # Errors
-/// - [`CoreError::NonFinite`] if a sample or gravity holds a NaN or an infinity;
+/// - [`CoreError::NonFinite`] if a sample or gravity holds a NaN or an infinity, or the
+///   readings are so large (beyond about 1e150) that the normal equations overflow;
 /// - [`CoreError::InvalidParameter`] if gravity is zero, or the identified mass is negative by
 ///   more than [`MIN_WEIGHT`] (a sign error in gravity or in the sensor convention);
 /// - [`CoreError::Singular`] if there are no samples or their orientations do not excite every

@@ -235,7 +235,8 @@ impl Deadband {
         if x < 0.0 { -m } else { m }
     }
 
-    /// The deadband applied to a vector's norm, direction kept. A non-finite input gives 0.
+    /// The deadband applied to a vector's norm, direction kept. A non-finite input, or one
+    /// whose norm overflows (components beyond about 1e154), gives 0.
     pub fn apply_vec(&self, v: Vector3<f64>) -> Vector3<f64> {
         if !v.iter().all(|c| c.is_finite()) {
             return Vector3::zeros();

@@ -220,3 +220,9 @@ proptest::proptest! {
         }
     }
 }
+
+#[test]
+fn overflowing_readings_are_refused_not_returned() {
+    let samples = orientations().map(|r| (r, Wrench::from_array([1e200; 6])));
+    assert!(identify_tool_load(&samples, &G).is_err());
+}
