@@ -200,6 +200,32 @@ pub fn external_wrench(
     *measured - *bias - payload_wrench(payload, r_world_sensor, gravity_world)
 }
 
+/// The external wrench on a moving tool: `measured - bias - payload_inertial_wrench(...)`, so
+/// that neither the payload's weight nor the force and moment that accelerate it are read as
+/// the surgeon's. Sensor frame, moments about the sensor origin; the motion arguments (world
+/// coordinates: m/s^2, rad/s, rad/s^2) are those of [`payload_inertial_wrench`].
+pub fn external_wrench_inertial(
+    measured: &Wrench,
+    bias: &Wrench,
+    payload: &Inertia,
+    r_world_sensor: &UnitQuaternion<f64>,
+    gravity_world: &Vector3<f64>,
+    accel_world: &Vector3<f64>,
+    omega_world: &Vector3<f64>,
+    alpha_world: &Vector3<f64>,
+) -> Wrench {
+    *measured
+        - *bias
+        - payload_inertial_wrench(
+            payload,
+            r_world_sensor,
+            gravity_world,
+            accel_world,
+            omega_world,
+            alpha_world,
+        )
+}
+
 /// A sensor-frame wrench (moments about the sensor origin) re-expressed in world axes with its
 /// moment about the world point `point_world` (m), e.g. the trocar. `pose_world_sensor` maps
 /// sensor coordinates to world coordinates.

@@ -10,8 +10,8 @@ use core::f64::consts::{FRAC_PI_2, FRAC_PI_6, PI};
 use nalgebra::{Isometry3, Matrix3, Translation3, Unit, UnitQuaternion, Vector3};
 use rcm_core::Inertia;
 use rcm_core::wrench::{
-    Wrench, external_wrench, payload_inertial_wrench, payload_wrench, rcm_decompose, tare,
-    to_world_about,
+    Wrench, external_wrench, external_wrench_inertial, payload_inertial_wrench, payload_wrench,
+    rcm_decompose, tare, to_world_about,
 };
 
 const G: Vector3<f64> = Vector3::new(0.0, 0.0, -9.81);
@@ -338,4 +338,40 @@ fn inertial_payload_wrench_matches_finite_differences_of_momentum() {
             w.torque
         );
     }
+}
+
+#[test]
+fn external_wrench_inertial_removes_the_payload_dynamics() {
+    // The off-axis 0.35 kg of the spin fixture, spinning at 2 rad/s about sensor z with the
+    // sensor z down (world -z): the payload alone pulls the sensor outward with 0.084 N.
+    let off_axis = Inertia {
+        mass: 0.35,
+        com: Vector3::new(0.06, 0.0, 0.0),
+        inertia: Matrix3::zeros(),
+    };
+    let r = z_down();
+    let omega_world = r * Vector3::new(0.0, 0.0, 2.0);
+    let still = Vector3::zeros();
+    let bias = Wrench::from_array([0.3, -0.2, 0.1, 0.01, 0.02, -0.005]);
+    let hand = Wrench::from_array([2.0, 0.0, 0.0, 0.0, 0.5, 0.0]);
+    let dynamic = payload_inertial_wrench(&off_axis, &r, &G, &still, &omega_world, &still);
+    let measured = dynamic + bias + hand;
+    let ext = external_wrench_inertial(
+        &measured,
+        &bias,
+        &off_axis,
+        &r,
+        &G,
+        &still,
+        &omega_world,
+        &still,
+    );
+    assert!(close(&ext.force, &hand.force, 1e-14) && close(&ext.torque, &hand.torque, 1e-14));
+    // The static compensation leaves the centripetal pull as a phantom 0.084 N along sensor x.
+    let ext = external_wrench(&measured, &bias, &off_axis, &r, &G);
+    assert!(close(
+        &(ext.force - hand.force),
+        &Vector3::new(0.084, 0.0, 0.0),
+        1e-14
+    ));
 }
