@@ -39,6 +39,7 @@ fn velocity_form_matches_the_eq18_recurrence() {
     // integrator): the bound grows linearly with the step count, 4e-11 here after 5000 steps.
     let rel = max_diff / max_x;
     let bound = 5000.0 * 2.0 * f64::EPSILON * (m + b * dt) / (b * dt);
+    eprintln!("velocity form vs eq. 18: relative difference {rel:.2e} (bound {bound:.2e})");
     assert!(
         rel < bound,
         "difference {max_diff:e} m for motion of {max_x} m, bound {bound:e}"
@@ -60,6 +61,7 @@ fn first_order_convergence_to_the_continuous_response() {
             (x, v) = md.step_position(x, v, f, dt);
         }
         errors[k] = (v - v_true).abs() / v_true + (x - x_true).abs() / x_true;
+        eprintln!("dt {dt:.1e} s: relative error {:.3e}", errors[k]);
     }
     for k in 0..2 {
         let ratio = errors[k] / errors[k + 1];
