@@ -1,1 +1,38 @@
-//! Placeholder.
+//! # holder-sim
+//!
+//! The virtual hardware of the endoscope holder: the arm (a rapier reduced-coordinate multibody
+//! built from the robot model) with its industrial servo controller, the patient's body wall at
+//! the trocar, the surgeon's hand, and the six-axis load cell between flange and tool.
+//!
+//! ## Map
+//! - [`arm`]: the rapier multibody built from [`rcm_core::Chain`] and [`rcm_core::ToolFrames`].
+//! - [`plant`]: what the simulated robot is, as opposed to what the controller believes (mass
+//!   and inertia perturbation, joint friction, torque delay, encoder quantisation).
+//! - [`servo`]: the drive's joint position and joint torque modes, saturation, command timeout.
+//! - [`patient`]: the trocar and the abdominal wall acting on the scope shaft.
+//! - [`hand`] and [`scenario`]: the surgeon's hand, from the TOML scenarios in `config/scenarios`.
+//! - [`loadcell`]: the wrench the sensor feels (ATI convention), with bias, noise, counts and
+//!   saturation.
+//! - [`sim`]: the fixed-step world that ties them together, and the start pose found from the
+//!   model.
+//!
+//! ## Architecture invariants
+//! - The simulator never re-implements the core's mathematics: the servo's gravity feed-forward
+//!   comes from the controller-side model through [`servo::GravityModel`], and the tests compare
+//!   the physics against `rcm_core::dynamics`.
+//! - A simulation step is a function of (state, command, scenario, seed): the same inputs give
+//!   bit-identical joint states and wrenches. Nothing reads the wall clock below the binary.
+//! - Units are SI throughout: m, rad, s, kg, N, N m.
+
+pub mod arm;
+pub mod error;
+pub mod hand;
+pub mod loadcell;
+pub mod patient;
+pub mod plant;
+pub mod reference;
+pub mod scenario;
+pub mod servo;
+pub mod sim;
+
+pub use error::SimError;

@@ -1,0 +1,31 @@
+//! Physics step rate of the simulated holder: the 6-DOF arm in position hold with the scope in
+//! the trocar and a hand spring dragging the shaft, at 1 kHz. Real time is 1000 steps per
+//! second; the target is 50x real time (20 us per step) or better.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use holder_sim::hand::{Axes, HandAction};
+use holder_sim::reference::{endoscope_tool, ra605_chain};
+use holder_sim::scenario::Scenario;
+use holder_sim::sim::{Sim, SimConfig};
+
+fn bench_step(c: &mut Criterion) {
+    let mut scenario = Scenario::hands_off(1.0e6);
+    scenario.hand.push(HandAction::Spring {
+        grasp: 0.1,
+        axes: Axes::World,
+        start: 0.0,
+        end: 1.0e6,
+        velocity: [0.001, 0.0, 0.0],
+        stiffness: 300.0,
+        damping: 5.0,
+        max_force: 10.0,
+    });
+    let mut sim = Sim::new(&ra605_chain(), &endoscope_tool(), &SimConfig::default(), scenario)
+        .expect("the reference world builds");
+    c.bench_function("sim_step_1khz_arm_trocar_hand", |b| {
+        b.iter(|| std::hint::black_box(sim.step()))
+    });
+}
+
+criterion_group!(benches, bench_step);
+criterion_main!(benches);

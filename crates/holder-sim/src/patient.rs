@@ -1,0 +1,108 @@
+//! The patient: the trocar in the abdominal wall, acting on the scope shaft.
+//!
+//! The shaft is the segment from the tool origin to the tip along the tool z axis. The wall acts
+//! at the shaft point nearest the trocar: a lateral spring-damper pulling that point toward the
+//! trocar (the "trocar force", stiffness x offset - damping x lateral speed) and an axial Coulomb
+//! friction against insertion and retraction, smoothed by tanh near zero speed. With the trocar
+//! past the tip or behind the tool origin the shaft is out of the port and the wall does nothing.
+
+use nalgebra::{Isometry3, Vector3};
+use serde::Deserialize;
+
+/// The trocar and the body wall's mechanics.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrocarConfig {
+    /// Trocar point in the world, m.
+    pub position: [f64; 3],
+    /// Lateral wall stiffness, N/m (0.5 N/mm nominal).
+    pub stiffness: f64,
+    /// Lateral wall damping, N s/m.
+    pub damping: f64,
+    /// Axial Coulomb friction, N.
+    pub friction: f64,
+    /// Axial speed below which the friction is smoothed, m/s.
+    pub friction_speed: f64,
+}
+
+impl Default for TrocarConfig {
+    fn default() -> Self {
+        Self {
+            position: [0.0, 0.45, 0.25],
+            stiffness: 500.0,
+            damping: 10.0,
+            friction: 1.0,
+            friction_speed: 0.002,
+        }
+    }
+}
+
+/// The body wall's action on the shaft at one instant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WallForce {
+    /// The shaft is in the port.
+    pub engaged: bool,
+    /// Shaft point where the wall acts, m, world.
+    pub point: Vector3<f64>,
+    /// Lateral force on the shaft (the trocar force), N, world.
+    pub lateral: Vector3<f64>,
+    /// Axial friction force on the shaft, N, world.
+    pub axial: Vector3<f64>,
+    /// Trocar offset from the shaft axis, m, world (points from the shaft to the trocar).
+    pub offset: Vector3<f64>,
+    /// Distance from the tool origin to the acting point along the shaft, m.
+    pub depth_along_shaft: f64,
+}
+
+impl WallForce {
+    /// The total force on the shaft, N, world.
+    pub fn total(&self) -> Vector3<f64> {
+        self.lateral + self.axial
+    }
+}
+
+impl TrocarConfig {
+    /// The trocar point, m, world.
+    pub fn point(&self) -> Vector3<f64> {
+        Vector3::from(self.position)
+    }
+
+    /// The wall's force on the shaft for the tool pose `tool` (world), scope length `tip_offset`
+    /// (m) and the velocity (m/s, world) of the shaft material point given by `velocity_at`.
+    pub fn wall_force(
+        &self,
+        tool: &Isometry3<f64>,
+        tip_offset: f64,
+        velocity_at: impl Fn(&Vector3<f64>) -> Vector3<f64>,
+    ) -> WallForce {
+        let z = tool.rotation * Vector3::z();
+        let origin = tool.translation.vector;
+        let trocar = self.point();
+        let s = (trocar - origin).dot(&z);
+        let point = origin + z * s;
+        let offset = trocar - point;
+        if !(0.0..=tip_offset).contains(&s) {
+            return WallForce {
+                engaged: false,
+                point,
+                lateral: Vector3::zeros(),
+                axial: Vector3::zeros(),
+                offset,
+                depth_along_shaft: s,
+            };
+        }
+        let v = velocity_at(&point);
+        let v_axial = v.dot(&z);
+        let v_lateral = v - z * v_axial;
+        let lateral = offset * self.stiffness - v_lateral * self.damping;
+        let axial = -z * (self.friction * (v_axial / self.friction_speed).tanh());
+        WallForce {
+            engaged: true,
+            point,
+            lateral,
+            axial,
+            offset,
+            depth_along_shaft: s,
+        }
+    }
+}

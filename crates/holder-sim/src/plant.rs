@@ -1,0 +1,193 @@
+//! The plant: what the simulated robot physically is, as opposed to what the controller's model
+//! says. A plant file perturbs the model's masses and inertias, adds joint friction, delays the
+//! drives' torque and quantises the encoders, so that inverse dynamics is not flattered by
+//! cancelling itself exactly.
+//!
+//! File format (TOML, every field optional, defaults = the nominal plant, equal to the model):
+//! ```toml
+//! name = "realistic"
+//! mass_error_percent = 10.0     # each link and the payload: mass x (1 + e), |e| <= 10 %
+//! inertia_error_percent = 15.0  # each inertia tensor x (1 + e'), |e'| <= 15 %
+//! perturbation_seed = 7         # which perturbation (seeded, reproducible)
+//! coulomb = [4.0, 4.0, 2.0, 0.8, 0.4, 0.2]   # N m per joint
+//! coulomb_speed = 0.01          # rad/s: tanh smoothing of the Coulomb term near zero speed
+//! viscous = [6.0, 6.0, 3.0, 1.0, 0.4, 0.2]   # N m s/rad per joint
+//! torque_delay_steps = 2        # physics steps between the servo's torque and the joint
+//! encoder_counts_per_rev = 131072 # motor-side encoder; 0 = exact positions
+//! gear_ratios = [80, 100, 80, 108, 80, 50]
+//! ```
+//! Encoder quantisation: a 17-bit encoder on the motor side of a gear with ratio r resolves
+//! `2 pi / (131072 r)` rad at the joint (about 6e-7 rad for r = 80).
+
+use std::collections::VecDeque;
+use std::path::Path;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rcm_core::{Chain, ToolFrames};
+use serde::Deserialize;
+
+use crate::error::SimError;
+use crate::reference::GEAR_RATIOS;
+
+/// The plant's deviations from the model. `Default` is the nominal plant.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlantConfig {
+    /// A name for logs.
+    pub name: String,
+    /// Largest relative mass error of every link and of the payload, percent.
+    pub mass_error_percent: f64,
+    /// Largest relative inertia-tensor error of every link and of the payload, percent.
+    pub inertia_error_percent: f64,
+    /// Seed that picks the perturbation within those bounds.
+    pub perturbation_seed: u64,
+    /// Coulomb friction per joint, N m.
+    pub coulomb: [f64; 6],
+    /// Speed below which the Coulomb term is smoothed (tanh(qd / coulomb_speed)), rad/s.
+    pub coulomb_speed: f64,
+    /// Viscous friction per joint, N m s/rad.
+    pub viscous: [f64; 6],
+    /// Delay between the servo's torque and its application, in physics steps.
+    pub torque_delay_steps: usize,
+    /// Motor encoder counts per motor revolution; 0 reports exact joint positions.
+    pub encoder_counts_per_rev: f64,
+    /// Gear ratio of each drive.
+    pub gear_ratios: [f64; 6],
+}
+
+impl Default for PlantConfig {
+    fn default() -> Self {
+        Self {
+            name: "nominal".into(),
+            mass_error_percent: 0.0,
+            inertia_error_percent: 0.0,
+            perturbation_seed: 0,
+            coulomb: [0.0; 6],
+            coulomb_speed: 0.01,
+            viscous: [0.0; 6],
+            torque_delay_steps: 0,
+            encoder_counts_per_rev: 0.0,
+            gear_ratios: GEAR_RATIOS,
+        }
+    }
+}
+
+impl PlantConfig {
+    /// Reads a plant file.
+    pub fn from_file(path: &Path) -> Result<Self, SimError> {
+        let text = std::fs::read_to_string(path).map_err(|source| SimError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    /// Parses a plant file's text; `origin` names it in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, SimError> {
+        let config: Self = toml::from_str(text).map_err(|source| SimError::Toml {
+            path: origin.to_string(),
+            source,
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Checks ranges: errors below 100 %, non-negative friction, a positive smoothing speed.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let bad = |what: &str| Err(SimError::Config(format!("plant {}: {what}", self.name)));
+        if !(0.0..100.0).contains(&self.mass_error_percent)
+            || !(0.0..100.0).contains(&self.inertia_error_percent)
+        {
+            return bad("mass_error_percent and inertia_error_percent must be in [0, 100)");
+        }
+        if self
+            .coulomb
+            .iter()
+            .chain(&self.viscous)
+            .any(|c| !(c.is_finite() && *c >= 0.0))
+        {
+            return bad("coulomb and viscous must be finite and non-negative");
+        }
+        if !(self.coulomb_speed.is_finite() && self.coulomb_speed > 0.0) {
+            return bad("coulomb_speed must be positive");
+        }
+        if self.encoder_counts_per_rev < 0.0 || self.gear_ratios.iter().any(|r| *r <= 0.0) {
+            return bad("encoder_counts_per_rev must be >= 0 and gear ratios positive");
+        }
+        Ok(())
+    }
+
+    /// The physical chain and tool: the model with masses and inertias perturbed.
+    pub fn perturb<const N: usize>(
+        &self,
+        chain: &Chain<N>,
+        tool: &ToolFrames,
+    ) -> (Chain<N>, ToolFrames) {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.perturbation_seed);
+        let mut factor = |percent: f64| 1.0 + percent / 100.0 * rng.random_range(-1.0..=1.0);
+        let mut chain = *chain;
+        let mut tool = *tool;
+        for joint in chain.joints.iter_mut() {
+            joint.inertia.mass *= factor(self.mass_error_percent);
+            joint.inertia.inertia *= factor(self.inertia_error_percent);
+        }
+        tool.payload.mass *= factor(self.mass_error_percent);
+        tool.payload.inertia *= factor(self.inertia_error_percent);
+        (chain, tool)
+    }
+
+    /// Joint-side encoder resolution of joint `i`, rad (0 when quantisation is off).
+    pub fn joint_resolution(&self, i: usize) -> f64 {
+        if self.encoder_counts_per_rev <= 0.0 {
+            return 0.0;
+        }
+        let ratio = self.gear_ratios.get(i).copied().unwrap_or(1.0);
+        core::f64::consts::TAU / (self.encoder_counts_per_rev * ratio)
+    }
+
+    /// The position the encoder of joint `i` reports for the true position `q`, rad.
+    pub fn quantise(&self, i: usize, q: f64) -> f64 {
+        let res = self.joint_resolution(i);
+        if res > 0.0 {
+            (q / res).round() * res
+        } else {
+            q
+        }
+    }
+
+    /// Coulomb friction torque on joint `i` at speed `qd` (rad/s), N m, opposing the motion.
+    pub fn coulomb_torque(&self, i: usize, qd: f64) -> f64 {
+        let c = self.coulomb.get(i).copied().unwrap_or(0.0);
+        -c * (qd / self.coulomb_speed).tanh()
+    }
+}
+
+/// A fixed delay line for the drives' torque: what goes in comes out `delay` pushes later
+/// (zeros until then).
+#[derive(Clone, Debug)]
+pub struct TorqueDelay<const N: usize> {
+    queue: VecDeque<[f64; N]>,
+}
+
+impl<const N: usize> TorqueDelay<N> {
+    /// A delay of `steps` physics steps.
+    pub fn new(steps: usize) -> Self {
+        let mut queue = VecDeque::with_capacity(steps + 1);
+        queue.extend(std::iter::repeat_n([0.0; N], steps));
+        Self { queue }
+    }
+
+    /// Pushes the newest torque and returns the one due now.
+    pub fn push(&mut self, tau: [f64; N]) -> [f64; N] {
+        self.queue.push_back(tau);
+        self.queue.pop_front().unwrap_or(tau)
+    }
+
+    /// Fills the line with `tau` (used at start so the arm does not drop during the delay).
+    pub fn fill(&mut self, tau: [f64; N]) {
+        for t in self.queue.iter_mut() {
+            *t = tau;
+        }
+    }
+}

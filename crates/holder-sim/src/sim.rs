@@ -1,0 +1,438 @@
+//! The simulated world: the arm (plant) with its servo, the patient and the hand, stepped at a
+//! fixed rate, and the load cell read from the physics after every step.
+//!
+//! ## One step (tick n -> n + 1)
+//! 1. The servo computes the drive torques from the measured joint state of tick n (encoder
+//!    positions; speeds from the encoder difference when the encoders quantise) and the newest
+//!    command; the model's gravity feed-forward comes from `rcm_core::dynamics::gravity`.
+//! 2. The torques pass the plant's delay line; Coulomb friction is added (viscous friction is
+//!    rapier's implicit joint damping).
+//! 3. The body wall and the hand act on the payload with the pose and speed of tick n.
+//! 4. Rapier advances one step; joint speeds are clamped to the velocity limits.
+//! 5. The load cell reads Newton-Euler on the payload with the step's mean acceleration
+//!    `(v_{n+1} - v_n) / dt` and the forces that acted during the step.
+//!
+//! ## The start pose
+//! Found from the model, not hard-coded: damped least-squares IK from a seed configuration puts
+//! the tool frame at the pose where the scope points straight down (tool z = -world z, tool x =
+//! world x) with the trocar on the shaft at `insertion_depth` above the tip. The default seed
+//! `[0, 0.5, 0.5, 0, -1.0, 0]` rad with the default trocar at (0, 0.45, 0.25) m and 0.08 m
+//! insertion converges to about `[0, -0.254, -0.047, 0, -1.270, 0]` rad: upper arm leaning back,
+//! forearm near horizontal, wrist bent 73 degrees down, every joint at least 0.7 rad from its
+//! limits and the wrist well away from its singularity (q5 = 0). The result is checked against
+//! the joint limits and a minimum singular value of the tool Jacobian.
+
+use nalgebra::{Isometry3, Matrix3, Matrix6, SVector, Translation3, UnitQuaternion, Vector3};
+use rcm_core::kinematics;
+use rcm_core::{Chain, ToolFrames};
+
+use crate::arm::{Arm, ArmOptions, BodyTwist, PointForce};
+use crate::error::SimError;
+use crate::hand::{Hand, HandWrench};
+use crate::loadcell::{LoadCell, LoadCellConfig, PayloadState, Reading, Wrench, ideal_reading};
+use crate::patient::{TrocarConfig, WallForce};
+use crate::plant::{PlantConfig, TorqueDelay};
+use crate::scenario::Scenario;
+use crate::servo::{Command, GravityModel, ModelGravity, Servo, ServoConfig};
+
+/// Number of joints of the simulated arm.
+pub const DOF: usize = 6;
+
+/// Everything the world needs besides the model and the scenario.
+#[derive(Clone, Debug)]
+pub struct SimConfig {
+    /// Physics rate, Hz (1 kHz default).
+    pub rate_hz: f64,
+    /// The plant's deviations from the model.
+    pub plant: PlantConfig,
+    /// Servo gains and timeout.
+    pub servo: ServoConfig,
+    /// Load cell characteristics (its `seed` fixes the noise).
+    pub loadcell: LoadCellConfig,
+    /// Seed configuration of the start-pose search, rad.
+    pub seed_pose: [f64; DOF],
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 1000.0,
+            plant: PlantConfig::default(),
+            servo: ServoConfig::default(),
+            loadcell: LoadCellConfig::default(),
+            seed_pose: [0.0, 0.5, 0.5, 0.0, -1.0, 0.0],
+        }
+    }
+}
+
+/// The joint state the robot reports.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointState {
+    /// Physics tick (sequence number), starting at 0.
+    pub tick: u64,
+    /// Simulation time, s.
+    pub time: f64,
+    /// Measured positions (encoders), rad.
+    pub q: [f64; DOF],
+    /// Measured speeds, rad/s.
+    pub qd: [f64; DOF],
+    /// Torque the drives delivered in the last step, N m.
+    pub tau: [f64; DOF],
+    /// The brakes are on.
+    pub braked: bool,
+}
+
+/// Ground truth the controller never sees.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Truth {
+    /// Sum of the hand's forces, N, world.
+    pub hand_force: Vector3<f64>,
+    /// Sum of the hand's moments about the sensor origin, N m, world.
+    pub hand_moment: Vector3<f64>,
+    /// The body wall on the shaft.
+    pub wall: WallForce,
+    /// True tool pose, world.
+    pub tool_pose: Isometry3<f64>,
+    /// True joint positions, rad.
+    pub q: [f64; DOF],
+    /// The ideal load-cell wrench (ATI convention, sensor frame) before the measuring chain.
+    pub wrench: Wrench,
+}
+
+/// What one step produced.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepOutput {
+    /// The joint state after the step.
+    pub state: JointState,
+    /// The load cell's reading for the step.
+    pub reading: Reading,
+    /// Ground truth.
+    pub truth: Truth,
+    /// Some drive saturated this step.
+    pub torque_saturated: bool,
+}
+
+/// The model chain with the payload folded into the last link (what the servo's gravity
+/// feed-forward and the dynamics comparisons use).
+pub fn with_payload(chain: &Chain<DOF>, tool: &ToolFrames) -> Chain<DOF> {
+    let mut c = *chain;
+    let last = &mut c.joints[DOF - 1].inertia;
+    *last = last.combined(&tool.payload.transformed(&tool.sensor));
+    c
+}
+
+/// The tool pose of the start: scope straight down with the trocar `depth` (m) above the tip.
+pub fn start_tool_pose(trocar: &Vector3<f64>, tip_offset: f64, depth: f64) -> Isometry3<f64> {
+    let r = Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0);
+    let rotation = UnitQuaternion::from_matrix(&r);
+    let origin = trocar + Vector3::new(0.0, 0.0, tip_offset - depth);
+    Isometry3::from_parts(Translation3::from(origin), rotation)
+}
+
+/// Smallest singular value of the tool Jacobian below which a start pose is refused.
+pub const MIN_SINGULAR_VALUE: f64 = 0.02;
+
+/// Solves the start pose by damped least squares from `seed` (rad).
+pub fn find_start_pose(
+    chain: &Chain<DOF>,
+    tool: &ToolFrames,
+    target: &Isometry3<f64>,
+    seed: &[f64; DOF],
+) -> Result<[f64; DOF], SimError> {
+    let mut q = SVector::<f64, DOF>::from(*seed);
+    let lambda2 = 1e-4;
+    for _ in 0..200 {
+        let fk = kinematics::forward(chain, &q);
+        let pose = fk.frame(&tool.tool);
+        let e = kinematics::pose_error(target, &pose);
+        if e.norm() < 1e-12 {
+            break;
+        }
+        let j = fk.jacobian(&pose.translation.vector);
+        let jjt = j * j.transpose() + Matrix6::identity() * lambda2;
+        let Some(inv) = jjt.try_inverse() else {
+            return Err(SimError::StartPose(
+                "singular Jacobian during the search".into(),
+            ));
+        };
+        q += j.transpose() * (inv * e);
+    }
+    let fk = kinematics::forward(chain, &q);
+    let pose = fk.frame(&tool.tool);
+    let e = kinematics::pose_error(target, &pose);
+    if e.norm() > 1e-9 {
+        return Err(SimError::StartPose(format!(
+            "no convergence, residual {:.3e}",
+            e.norm()
+        )));
+    }
+    for (i, joint) in chain.joints.iter().enumerate() {
+        if q[i] < joint.lower || q[i] > joint.upper {
+            return Err(SimError::StartPose(format!(
+                "joint {} at {:.3} rad is outside [{:.3}, {:.3}]",
+                i + 1,
+                q[i],
+                joint.lower,
+                joint.upper
+            )));
+        }
+    }
+    let sv = fk.jacobian(&pose.translation.vector).singular_values();
+    let smallest = sv.iter().cloned().fold(f64::INFINITY, f64::min);
+    if smallest < MIN_SINGULAR_VALUE {
+        return Err(SimError::StartPose(format!(
+            "near-singular pose (sigma_min {smallest:.4})"
+        )));
+    }
+    Ok(q.into())
+}
+
+/// The simulated world.
+pub struct Sim {
+    arm: Arm<DOF>,
+    tool: ToolFrames,
+    plant: PlantConfig,
+    velocity_limit: [f64; DOF],
+    gravity_model: ModelGravity<DOF>,
+    servo: Servo<DOF>,
+    delay: TorqueDelay<DOF>,
+    trocar: TrocarConfig,
+    hand: Hand,
+    loadcell: LoadCell,
+    scenario: Scenario,
+    tick: u64,
+    dt: f64,
+    q_meas: [f64; DOF],
+    qd_meas: [f64; DOF],
+    tau_last: [f64; DOF],
+    twist: BodyTwist,
+    start_pose: [f64; DOF],
+}
+
+impl Sim {
+    /// Builds the world for `scenario` from the controller's model (`chain`, `tool`): the plant
+    /// perturbs it, the arm starts at rest in the start pose found from the model.
+    pub fn new(
+        chain: &Chain<DOF>,
+        tool: &ToolFrames,
+        config: &SimConfig,
+        scenario: Scenario,
+    ) -> Result<Self, SimError> {
+        if !(config.rate_hz.is_finite() && config.rate_hz > 0.0) {
+            return Err(SimError::Config(format!(
+                "rate {} Hz is not positive",
+                config.rate_hz
+            )));
+        }
+        config.plant.validate()?;
+        let dt = 1.0 / config.rate_hz;
+        let target = start_tool_pose(
+            &scenario.trocar.point(),
+            tool.tip_offset,
+            scenario.insertion_depth,
+        );
+        let q0 = find_start_pose(chain, tool, &target, &config.seed_pose)?;
+
+        let (plant_chain, plant_tool) = config.plant.perturb(chain, tool);
+        let options = ArmOptions {
+            dt,
+            viscous: config.plant.viscous,
+            substeps: 1,
+        };
+        let mut arm = Arm::new(&plant_chain, &plant_tool, &options)?;
+        arm.set_state(&q0, &[0.0; DOF]);
+
+        let gravity_model = ModelGravity {
+            chain: with_payload(chain, tool),
+        };
+        let effort = chain.joints.map(|j| j.effort);
+        let velocity_limit = chain.joints.map(|j| j.velocity);
+        let servo = Servo::new(config.servo.clone(), effort, q0);
+        let mut delay = TorqueDelay::new(config.plant.torque_delay_steps);
+        delay.fill(gravity_model.gravity(&q0));
+        let q_meas = core::array::from_fn(|i| config.plant.quantise(i, q0[i]));
+        let twist = arm.payload_twist();
+        Ok(Self {
+            arm,
+            tool: *tool,
+            plant: config.plant.clone(),
+            velocity_limit,
+            gravity_model,
+            servo,
+            delay,
+            trocar: scenario.trocar.clone(),
+            hand: Hand::new(scenario.hand.clone()),
+            loadcell: LoadCell::new(config.loadcell.clone()),
+            scenario,
+            tick: 0,
+            dt,
+            q_meas,
+            qd_meas: [0.0; DOF],
+            tau_last: [0.0; DOF],
+            twist,
+            start_pose: q0,
+        })
+    }
+
+    /// The physics step, s.
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    /// The current tick.
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+
+    /// Simulation time, s.
+    pub fn time(&self) -> f64 {
+        self.tick as f64 * self.dt
+    }
+
+    /// The scenario being played.
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// The joint positions the run started from, rad.
+    pub fn start_pose(&self) -> [f64; DOF] {
+        self.start_pose
+    }
+
+    /// The trocar point, m, world.
+    pub fn trocar(&self) -> Vector3<f64> {
+        self.trocar.point()
+    }
+
+    /// Direct access to the physics (tests and diagnostics).
+    pub fn arm(&self) -> &Arm<DOF> {
+        &self.arm
+    }
+
+    /// The joint state as the robot reports it now.
+    pub fn joint_state(&self) -> JointState {
+        JointState {
+            tick: self.tick,
+            time: self.time(),
+            q: self.q_meas,
+            qd: self.qd_meas,
+            tau: self.tau_last,
+            braked: self.servo.braked(),
+        }
+    }
+
+    /// Hands a command to the servo (it takes effect in the next step).
+    pub fn command(&mut self, command: Command<DOF>) {
+        self.servo.command(self.time(), command);
+    }
+
+    /// The true tool pose, world.
+    pub fn tool_pose(&self) -> Isometry3<f64> {
+        self.arm.link_pose(DOF) * self.tool.tool
+    }
+
+    /// Advances one physics step.
+    pub fn step(&mut self) -> StepOutput {
+        let t = self.time();
+        let g = self.gravity_model.gravity(&self.q_meas);
+        let servo = self.servo.update(t, &self.q_meas, &self.qd_meas, &g);
+        let mut tau = self.delay.push(servo.tau);
+        let qd_true = self.arm.qd();
+        for i in 0..DOF {
+            tau[i] += self.plant.coulomb_torque(i, qd_true[i]);
+        }
+
+        let sensor0 = self.arm.sensor_pose();
+        let tool_pose = self.tool_pose();
+        let arm = &self.arm;
+        let wall = self
+            .trocar
+            .wall_force(&tool_pose, self.tool.tip_offset, |p| {
+                arm.payload_point_velocity(p)
+            });
+        let hands: Vec<HandWrench> = self
+            .hand
+            .wrenches(t, &tool_pose, |p| arm.payload_point_velocity(p));
+        let mut forces: Vec<PointForce> = hands
+            .iter()
+            .map(|h| PointForce {
+                force: h.force,
+                moment: h.moment,
+                point: h.point,
+            })
+            .collect();
+        if wall.engaged {
+            forces.push(PointForce {
+                force: wall.total(),
+                moment: Vector3::zeros(),
+                point: wall.point,
+            });
+        }
+
+        self.arm.step(&tau, &forces);
+        self.arm.clamp_velocities(&self.velocity_limit);
+        self.tick += 1;
+
+        let twist = self.arm.payload_twist();
+        let (mass, com, inertia) = self.arm.payload_inertia();
+        let payload = PayloadState {
+            sensor: self.arm.sensor_pose(),
+            mass,
+            com,
+            inertia,
+            acceleration: (twist.linear - self.twist.linear) / self.dt,
+            angular_velocity: twist.angular,
+            angular_acceleration: (twist.angular - self.twist.angular) / self.dt,
+        };
+        // The forces acted at the pose of the step's start; their lever arms are taken there
+        // too, moved with the payload so they stay the same material points.
+        let moved = payload.sensor * sensor0.inverse();
+        let external = forces.iter().map(|f| {
+            (
+                moved.rotation * f.force,
+                moved.rotation * f.moment,
+                moved * nalgebra::Point3::from(f.point),
+            )
+        });
+        let external: Vec<_> = external.map(|(f, m, p)| (f, m, p.coords)).collect();
+        let wrench = ideal_reading(&payload, &self.arm.gravity(), external);
+        let reading = self.loadcell.measure(&wrench);
+        self.twist = twist;
+
+        let q = self.arm.q();
+        let qd = self.arm.qd();
+        let mut q_meas = [0.0; DOF];
+        let mut qd_meas = [0.0; DOF];
+        for i in 0..DOF {
+            q_meas[i] = self.plant.quantise(i, q[i]);
+            qd_meas[i] = if self.plant.joint_resolution(i) > 0.0 {
+                (q_meas[i] - self.q_meas[i]) / self.dt
+            } else {
+                qd[i]
+            };
+        }
+        self.q_meas = q_meas;
+        self.qd_meas = qd_meas;
+        self.tau_last = servo.tau;
+
+        let o = sensor0.translation.vector;
+        let hand_force = hands.iter().map(|h| h.force).sum();
+        let hand_moment = hands
+            .iter()
+            .map(|h| (h.point - o).cross(&h.force) + h.moment)
+            .sum();
+        StepOutput {
+            state: self.joint_state(),
+            reading,
+            truth: Truth {
+                hand_force,
+                hand_moment,
+                wall,
+                tool_pose: self.tool_pose(),
+                q,
+                wrench,
+            },
+            torque_saturated: servo.saturated.iter().any(|s| *s),
+        }
+    }
+}
