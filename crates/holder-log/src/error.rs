@@ -21,7 +21,7 @@ pub enum LogError {
     #[error("{0}: not an MCAP file (bad magic bytes)")]
     NotMcap(PathBuf),
     /// The mcap library refused a write or a record.
-    #[error("MCAP: {0}")]
+    #[error("MCAP: {}", describe(.0))]
     Mcap(#[from] mcap::McapError),
     /// A message could not be encoded as CDR.
     #[error("CDR encoding failed: {0}")]
@@ -38,4 +38,12 @@ pub enum LogError {
     /// The logging thread stopped with a failure.
     #[error("logging failed: {0}")]
     Failed(String),
+}
+
+/// The mcap error's text, with the operating system's reason for an I/O error.
+fn describe(error: &mcap::McapError) -> String {
+    match error {
+        mcap::McapError::Io(source) => format!("{error}: {source}"),
+        other => other.to_string(),
+    }
 }

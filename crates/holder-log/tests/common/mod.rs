@@ -123,7 +123,7 @@ pub fn records_at(g: &mut Gen, tick: u64, t_ns: u64) -> Vec<Record> {
         Record::JointCommand(JointCommandRecord {
             time_ns: t_ns,
             tick,
-            mode: if tick % 2 == 0 {
+            mode: if tick.is_multiple_of(2) {
                 CommandMode::Position
             } else {
                 CommandMode::Torque
@@ -136,7 +136,7 @@ pub fn records_at(g: &mut Gen, tick: u64, t_ns: u64) -> Vec<Record> {
             mode: (tick % 5) as u8,
             level: (tick % 2) as u8,
             fault_code: (tick % 3) as u32,
-            fault_text: FixedText::new(if tick % 3 == 0 {
+            fault_text: FixedText::new(if tick.is_multiple_of(3) {
                 ""
             } else {
                 "RCM error over limit: 1.2 mm"
