@@ -70,12 +70,24 @@ impl LinkFrame {
             self.rot * origin_in_parent.rotation.to_rotation_matrix().into_inner()
         };
         let local_axis = joint.axis.into_inner();
-        let axis = joint_rot * local_axis;
+        let along = coordinate_axis(&local_axis);
+        let axis = match along {
+            CoordinateAxis::X(sign) => joint_rot.column(0) * sign,
+            CoordinateAxis::Y(sign) => joint_rot.column(1) * sign,
+            CoordinateAxis::Z(sign) => joint_rot.column(2) * sign,
+            CoordinateAxis::Other => joint_rot * local_axis,
+        };
         match joint.kind {
             JointKind::Revolute => {
                 let (s, c) = ComplexField::sin_cos(q);
+                let rot = match along {
+                    CoordinateAxis::X(sign) => turn_columns::<1, 2>(&joint_rot, s * sign, c),
+                    CoordinateAxis::Y(sign) => turn_columns::<2, 0>(&joint_rot, s * sign, c),
+                    CoordinateAxis::Z(sign) => turn_columns::<0, 1>(&joint_rot, s * sign, c),
+                    CoordinateAxis::Other => joint_rot * axis_rotation(&local_axis, s, c),
+                };
                 Self {
-                    rot: joint_rot * axis_rotation(&local_axis, s, c),
+                    rot,
                     origin: joint_origin,
                     axis,
                 }
@@ -87,6 +99,52 @@ impl LinkFrame {
             },
         }
     }
+}
+
+/// Where a unit joint axis points: along a coordinate axis of its frame (most joints), with the
+/// sign +1 or -1, or anywhere else.
+#[derive(Clone, Copy)]
+enum CoordinateAxis {
+    /// Along `sign * e_x`.
+    X(f64),
+    /// Along `sign * e_y`.
+    Y(f64),
+    /// Along `sign * e_z`.
+    Z(f64),
+    /// Oblique.
+    Other,
+}
+
+/// Classifies the unit axis `a` by exact comparison, so the fast paths give the same result as
+/// the general formula would.
+#[inline(always)]
+fn coordinate_axis(a: &Vector3<f64>) -> CoordinateAxis {
+    if a.y == 0.0 && a.z == 0.0 {
+        CoordinateAxis::X(a.x)
+    } else if a.z == 0.0 && a.x == 0.0 {
+        CoordinateAxis::Y(a.y)
+    } else if a.x == 0.0 && a.y == 0.0 {
+        CoordinateAxis::Z(a.z)
+    } else {
+        CoordinateAxis::Other
+    }
+}
+
+/// `rot * Rot(e_m, angle)` for the coordinate axis `e_m` with `(K, L, m)` cyclic, the angle given
+/// by its sine `s` and cosine `c`: columns K and L turn into `c K + s L` and `c L - s K`.
+#[inline(always)]
+fn turn_columns<const K: usize, const L: usize>(
+    rot: &Matrix3<f64>,
+    s: f64,
+    c: f64,
+) -> Matrix3<f64> {
+    let mut out = *rot;
+    for r in 0..3 {
+        let (x, y) = (rot[(r, K)], rot[(r, L)]);
+        out[(r, K)] = c * x + s * y;
+        out[(r, L)] = c * y - s * x;
+    }
+    out
 }
 
 /// Rotation by an angle with sine `s` and cosine `c` about the unit axis `a` (Rodrigues).
@@ -106,6 +164,93 @@ fn axis_rotation(a: &Vector3<f64>, s: f64, c: f64) -> Matrix3<f64> {
         ty * z + s * x,
         tz * z + c,
     )
+}
+
+/// A symmetric 3 x 3 matrix (a rotational inertia, kg m^2) stored as its six distinct entries.
+#[derive(Clone, Copy, Default)]
+struct Symmetric3 {
+    xx: f64,
+    yy: f64,
+    zz: f64,
+    xy: f64,
+    xz: f64,
+    yz: f64,
+}
+
+impl Symmetric3 {
+    /// The rotational inertia, about the base origin and in base axes, of a body with mass `mass`
+    /// (kg) whose centre of mass sits at `c` (m, base frame) and whose inertia about its centre
+    /// of mass is `about_com` (kg m^2) in the axes `rot` (link axes into base axes):
+    /// `rot I rot^T + m (|c|^2 1 - c c^T)` by the parallel-axis theorem. `about_com` is taken
+    /// as symmetric (only the upper triangle of the product is formed).
+    #[inline(always)]
+    fn about_origin(
+        rot: &Matrix3<f64>,
+        about_com: &Matrix3<f64>,
+        mass: f64,
+        c: &Vector3<f64>,
+    ) -> Self {
+        let i = about_com;
+        // A tensor in principal axes (the common case) scales the columns of `rot`; the full
+        // product is needed otherwise.
+        let a = if is_diagonal(i) {
+            let mut a = *rot;
+            for k in 0..3 {
+                for r in 0..3 {
+                    a[(r, k)] *= i[(k, k)];
+                }
+            }
+            a
+        } else {
+            rot * about_com
+        };
+        let entry = |i: usize, j: usize| {
+            a[(i, 0)] * rot[(j, 0)] + a[(i, 1)] * rot[(j, 1)] + a[(i, 2)] * rot[(j, 2)]
+        };
+        let mc = c * mass;
+        let (xx, yy, zz) = (mc.x * c.x, mc.y * c.y, mc.z * c.z);
+        Self {
+            xx: entry(0, 0) + yy + zz,
+            yy: entry(1, 1) + xx + zz,
+            zz: entry(2, 2) + xx + yy,
+            xy: entry(0, 1) - mc.x * c.y,
+            xz: entry(0, 2) - mc.x * c.z,
+            yz: entry(1, 2) - mc.y * c.z,
+        }
+    }
+
+    /// Adds `other` entry by entry.
+    #[inline(always)]
+    fn add(&mut self, other: &Self) {
+        self.xx += other.xx;
+        self.yy += other.yy;
+        self.zz += other.zz;
+        self.xy += other.xy;
+        self.xz += other.xz;
+        self.yz += other.yz;
+    }
+
+    /// The product with the vector `v`.
+    #[inline(always)]
+    fn mul(&self, v: &Vector3<f64>) -> Vector3<f64> {
+        Vector3::new(
+            self.xx * v.x + self.xy * v.y + self.xz * v.z,
+            self.xy * v.x + self.yy * v.y + self.yz * v.z,
+            self.xz * v.x + self.yz * v.y + self.zz * v.z,
+        )
+    }
+}
+
+/// Whether every off-diagonal entry of `m` is exactly zero, as for an inertia tensor given in
+/// its principal axes.
+#[inline(always)]
+fn is_diagonal(m: &Matrix3<f64>) -> bool {
+    m[(0, 1)] == 0.0
+        && m[(0, 2)] == 0.0
+        && m[(1, 2)] == 0.0
+        && m[(1, 0)] == 0.0
+        && m[(2, 0)] == 0.0
+        && m[(2, 1)] == 0.0
 }
 
 /// Gravity acceleration in base axes, m/s^2.
@@ -160,7 +305,12 @@ fn rnea_base<const N: usize>(
         // Euler's equation in link axes, where the inertia tensor is constant.
         let w_link = child.rot.tr_mul(&w);
         let wd_link = child.rot.tr_mul(&wd);
-        let euler = body.inertia * wd_link + w_link.cross(&(body.inertia * w_link));
+        let euler = if is_diagonal(&body.inertia) {
+            let d = body.inertia.diagonal();
+            d.component_mul(&wd_link) + w_link.cross(&d.component_mul(&w_link))
+        } else {
+            body.inertia * wd_link + w_link.cross(&(body.inertia * w_link))
+        };
         moments[i] = child.rot * euler + (child.origin + r).cross(&force);
         forces[i] = force;
         axes[i] = child.axis;
@@ -304,7 +454,7 @@ pub fn mass_matrix<const N: usize>(chain: &Chain<N>, q: &SVector<f64, N>) -> SMa
     let mut s_lin = [Vector3::zeros(); N];
     let mut masses = [0.0; N];
     let mut first_moments = [Vector3::zeros(); N];
-    let mut rot_inertias = [Matrix3::zeros(); N];
+    let mut rot_inertias = [Symmetric3::default(); N];
 
     let mut frame = LinkFrame::base();
     for i in 0..N {
@@ -321,10 +471,7 @@ pub fn mass_matrix<const N: usize>(chain: &Chain<N>, q: &SVector<f64, N>) -> SMa
         }
         let body = &joint.inertia;
         let c = child.origin + child.rot * body.com;
-        let about_com = child.rot * body.inertia * child.rot.transpose();
-        // Parallel-axis theorem to the base origin.
-        let shift = Matrix3::from_diagonal_element(c.norm_squared()) - c * c.transpose();
-        rot_inertias[i] = about_com + shift * body.mass;
+        rot_inertias[i] = Symmetric3::about_origin(&child.rot, &body.inertia, body.mass, &c);
         masses[i] = body.mass;
         first_moments[i] = c * body.mass;
         frame = child;
@@ -333,15 +480,15 @@ pub fn mass_matrix<const N: usize>(chain: &Chain<N>, q: &SVector<f64, N>) -> SMa
     let mut m = SMatrix::<f64, N, N>::zeros();
     let mut mass = 0.0;
     let mut first_moment = Vector3::zeros();
-    let mut rot_inertia = Matrix3::zeros();
+    let mut rot_inertia = Symmetric3::default();
     for i in (0..N).rev() {
         // Composite inertia of links i+1..N, all about the base origin: a plain sum.
         mass += masses[i];
         first_moment += first_moments[i];
-        rot_inertia += rot_inertias[i];
+        rot_inertia.add(&rot_inertias[i]);
         // Its momentum (moment about the base origin, linear) when only joint i moves at unit
         // speed.
-        let moment = rot_inertia * s_ang[i] + first_moment.cross(&s_lin[i]);
+        let moment = rot_inertia.mul(&s_ang[i]) + first_moment.cross(&s_lin[i]);
         let linear = s_lin[i] * mass + s_ang[i].cross(&first_moment);
         m[(i, i)] = s_ang[i].dot(&moment) + s_lin[i].dot(&linear);
         for j in 0..i {
