@@ -136,6 +136,15 @@ fn ra605() -> Chain<6> {
     }
 }
 
+/// The RA605-like arm with the axes of joints 2, 4 and 6 reversed (-x, -y, -y).
+fn ra605_reversed() -> Chain<6> {
+    let mut chain = ra605();
+    for i in [1, 3, 5] {
+        chain.joints[i].axis = -chain.joints[i].axis;
+    }
+    chain
+}
+
 /// Seven joints with rotated origins, oblique axes, one prismatic joint, rotated non-diagonal
 /// inertias and a rotated, shifted base.
 fn seven_joint() -> Chain<7> {
@@ -429,6 +438,7 @@ fn energy_balance<const N: usize>(chain: &Chain<N>, seed: u64, with_armature: bo
 #[test]
 fn energy_balance_holds_for_rnea() {
     energy_balance(&ra605(), 1, false);
+    energy_balance(&ra605_reversed(), 8, false);
     energy_balance(&seven_joint(), 2, false);
     energy_balance(&sliders(), 3, false);
 }
@@ -676,6 +686,32 @@ fn torques_do_not_depend_on_where_the_base_frame_is() {
 }
 
 #[test]
+fn reversing_a_joint_axis_reverses_its_coordinate() {
+    // Turning about -x by q is turning about +x by -q: with the reversed joints' positions, speeds
+    // and accelerations negated, the arm moves the same way and those joints' torques flip sign.
+    let mut rng = Rng(45);
+    let (plain, reversed) = (ra605(), ra605_reversed());
+    let flip = SVector::<f64, 6>::from_column_slice(&[1.0, -1.0, 1.0, -1.0, 1.0, -1.0]);
+    for _ in 0..5 {
+        let q = rng.vector::<6>(2.0);
+        let qd = rng.vector::<6>(2.0);
+        let qdd = rng.vector::<6>(3.0);
+        let a = rnea(&plain, &q, &qd, &qdd);
+        let b = rnea(
+            &reversed,
+            &q.component_mul(&flip),
+            &qd.component_mul(&flip),
+            &qdd.component_mul(&flip),
+        );
+        assert!(max_abs(&(a - b.component_mul(&flip))) < 1e-11 * (1.0 + a.norm()));
+        let ma = mass_matrix(&plain, &q);
+        let mb = mass_matrix(&reversed, &q.component_mul(&flip));
+        let flipped = SMatrix::<f64, 6, 6>::from_fn(|i, j| mb[(i, j)] * flip[i] * flip[j]);
+        assert!(max_abs(&(ma - flipped)) < 1e-12);
+    }
+}
+
+#[test]
 fn armature_adds_exactly_its_rotor_torque() {
     let mut rng = Rng(51);
     let chain = ra605();
@@ -840,6 +876,34 @@ fn lifted_slider_by_hand() {
     let by_hand = 3.0 * (0.7 + STANDARD_GRAVITY) + 0.5 * 0.7;
     assert!((f - by_hand).abs() < 1e-12, "{f} vs {by_hand}");
     assert!((mass_matrix_with_armature(&chain, &s1(0.2))[(0, 0)] - 3.5).abs() < 1e-14);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Random configurations within the limits.
+// ---------------------------------------------------------------------------------------------
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+
+    #[test]
+    fn outputs_are_finite_and_mass_matrix_positive_within_limits(
+        u in proptest::array::uniform6(0.0f64..1.0),
+        v in proptest::array::uniform6(-1.0f64..1.0),
+        w in proptest::array::uniform6(-1.0f64..1.0),
+    ) {
+        let chain = ra605();
+        let q = SVector::<f64, 6>::from_fn(|i, _| {
+            let j = &chain.joints[i];
+            j.lower + (j.upper - j.lower) * u[i]
+        });
+        let qd = SVector::<f64, 6>::from_fn(|i, _| chain.joints[i].velocity * v[i]);
+        let qdd = SVector::<f64, 6>::from_fn(|i, _| 20.0 * w[i]);
+        proptest::prop_assert!(inverse_dynamics(&chain, &q, &qd, &qdd).iter().all(|x| x.is_finite()));
+        proptest::prop_assert!(gravity(&chain, &q).iter().all(|x| x.is_finite()));
+        let m = mass_matrix_with_armature(&chain, &q);
+        proptest::prop_assert!(m.iter().all(|x| x.is_finite()));
+        proptest::prop_assert!(smallest_cholesky_pivot(&m) > 0.0);
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
