@@ -1,0 +1,107 @@
+//! `LoggerHandle::push` and `LoggerHandle::health` allocate nothing: a counting global
+//! allocator counts the pushing thread's allocations over 100,000 pushes while the logging
+//! thread encodes, compresses and writes.
+
+mod common;
+
+use common::*;
+use holder_log::*;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+static BYTES: AtomicU64 = AtomicU64::new(0);
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+fn count(size: usize) {
+    if COUNTING.try_with(Cell::get).unwrap_or(false) {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        BYTES.fetch_add(size as u64, Ordering::Relaxed);
+    }
+}
+
+// SAFETY: every call is forwarded unchanged to the system allocator; counting touches only
+// atomics and a const-initialised thread-local, neither of which allocates.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        count(layout.size());
+        // SAFETY: the caller upholds `alloc`'s contract, which is passed on as is.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: `ptr` was allocated by `System` with this layout.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        count(layout.size());
+        // SAFETY: as for `alloc`.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        count(new_size);
+        // SAFETY: as for `alloc`; `ptr` came from `System` with `layout`.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn one_hundred_thousand_pushes_allocate_zero_bytes() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut c = config(dir.path(), "alloc");
+    c.queue_capacity = 4096;
+    let (logger, handle) = Logger::start(c, header(b"a")).expect("starts");
+    let mut g = Gen::new(4);
+    // Records are built before counting starts; the control thread builds them on its stack.
+    let batch: Vec<Vec<Record>> = (1..=64).map(|t| records_at(&mut g, t, t * 1000)).collect();
+
+    // The instrument itself: one allocation on this thread while counting is seen.
+    COUNTING.with(|c| c.set(true));
+    drop(std::hint::black_box(Vec::<u8>::with_capacity(16)));
+    COUNTING.with(|c| c.set(false));
+    assert_eq!(ALLOCATIONS.swap(0, Ordering::Relaxed), 1);
+    assert_eq!(BYTES.swap(0, Ordering::Relaxed), 16);
+
+    COUNTING.with(|c| c.set(true));
+    let mut pushes = 0u64;
+    let mut refused = 0u64;
+    let mut failed = false;
+    'outer: loop {
+        for step in &batch {
+            for &r in step {
+                if handle.push(r).is_err() {
+                    refused += 1;
+                }
+                pushes += 1;
+                if pushes == 100_000 {
+                    break 'outer;
+                }
+            }
+            failed |= handle.health().failed;
+        }
+    }
+    COUNTING.with(|c| c.set(false));
+
+    assert_eq!(
+        ALLOCATIONS.load(Ordering::Relaxed),
+        0,
+        "allocations on the pushing thread"
+    );
+    assert_eq!(BYTES.load(Ordering::Relaxed), 0);
+    assert!(!failed);
+    let summary = logger.finish().expect("finishes");
+    // The logging thread really was busy writing while we pushed.
+    assert!(summary.written > 10_000, "{summary:?}");
+    assert_eq!(summary.written + summary.dropped + refused, 100_000 + 2);
+}
