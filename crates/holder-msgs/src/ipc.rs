@@ -577,6 +577,13 @@ impl Listener {
     }
 }
 
+/// Lowers iceoryx2's own logging to errors, unless the `IOX2_LOG_LEVEL` environment variable
+/// says otherwise. iceoryx2 reports recoverable conditions (such as running without a config
+/// file) as warnings, which would only clutter a service's log. Affects the whole process.
+pub fn quiet_ipc_logging() {
+    set_log_level_from_env_or(LogLevel::Error);
+}
+
 fn view_named(view: &impl NodeView, name: &str) -> bool {
     view.details()
         .as_ref()
