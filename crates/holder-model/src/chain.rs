@@ -216,6 +216,8 @@ pub(crate) fn structure(text: &str, opts: &LoadOptions) -> Result<Structure, Mod
     for &j in &path {
         let joint = &robot.joints[j];
         let child = link_index[&joint.child.link];
+        // The path runs from the base down, so each joint's parent was attached one step
+        // earlier (the base before the first).
         let (k, parent_pose) = attach[link_index[&joint.parent.link]].expect("path order");
         attach[child] = Some(if is_moving(&joint.joint_type) {
             moving.push(j);
@@ -228,7 +230,9 @@ pub(crate) fn structure(text: &str, opts: &LoadOptions) -> Result<Structure, Mod
         .filter(|&i| attach[i].is_some())
         .collect();
     while let Some(link) = queue.pop() {
-        let (k, here) = attach[link].expect("queued links are attached");
+        let Some((k, here)) = attach[link] else {
+            continue;
+        };
         // Down to fixed children.
         for &j in &children[link] {
             let joint = &robot.joints[j];
@@ -465,7 +469,12 @@ pub(crate) fn analyse(text: &str, opts: &LoadOptions) -> Result<Analysis, ModelE
             },
             velocity: joint.limit.velocity,
             effort: joint.limit.effort,
-            armature: s.raw.joints[&joint.name].armature.unwrap_or(0.0),
+            armature: s
+                .raw
+                .joints
+                .get(&joint.name)
+                .and_then(|j| j.armature)
+                .unwrap_or(0.0),
             inertia: folded[k + 1],
         });
         joint_names.push(joint.name.clone());

@@ -62,6 +62,17 @@ pub enum ModelError {
         /// The URDF parser's description.
         message: String,
     },
+    /// An element lacks a child element or attribute that URDF requires (a joint's `<parent>`,
+    /// `<child>` or `type`, an inertial's `<mass>` or `<inertia>`, a link's or joint's name).
+    #[error("{element}{line} has no {missing}")]
+    MissingElement {
+        /// The incomplete element, e.g. "joint `joint_2`".
+        element: String,
+        /// What it lacks, e.g. "<child link=...>".
+        missing: &'static str,
+        /// The element's line.
+        line: Line,
+    },
     /// Two links or two joints share a name.
     #[error("{kind} `{name}`{line} is defined twice; the first definition is at line {first}")]
     Duplicate {

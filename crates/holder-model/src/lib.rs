@@ -18,6 +18,15 @@
 //! A robot without a sensor or a camera loads by naming one frame for several roles: for a bare
 //! arm, `tool_frame`, `sensor_frame`, `tip_frame` and `view_frame` may all name the last link.
 //!
+//! ```
+//! use holder_model::{LoadOptions, load_file};
+//! let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/ra605_710.urdf");
+//! let model = load_file::<6>(path.as_ref(), &LoadOptions::default())?;
+//! assert_eq!(model.joint_names[1], "joint_2");
+//! assert!((model.tool.tip_offset - 0.32).abs() < 1e-12);
+//! # Ok::<(), holder_model::ModelError>(())
+//! ```
+//!
 //! Architecture invariant: this crate knows URDF and rcm-core's model types, nothing of IPC,
 //! logging or control.
 

@@ -69,17 +69,43 @@ pub(crate) fn scan(text: &str) -> Result<RawDoc, ModelError> {
     let line_of = |node: roxmltree::Node<'_, '_>| doc.text_pos_at(node.range().start).row;
     let mut raw = RawDoc::default();
     for node in doc.root_element().children().filter(|n| n.is_element()) {
-        let Some(name) = node.attribute("name") else {
-            // urdf-rs reports a nameless link or joint; other top-level elements are not ours.
+        let tag = node.tag_name().name();
+        if tag != "link" && tag != "joint" {
             continue;
-        };
+        }
         let line = line_of(node);
-        match node.tag_name().name() {
+        let Some(name) = node.attribute("name") else {
+            return Err(ModelError::MissingElement {
+                element: format!("a <{tag}>"),
+                missing: "name attribute",
+                line: Line(Some(line)),
+            });
+        };
+        let missing = |missing| ModelError::MissingElement {
+            element: format!("{tag} `{name}`"),
+            missing,
+            line: Line(Some(line)),
+        };
+        let child = |child: &str| {
+            node.children()
+                .find(|c| c.is_element() && c.tag_name().name() == child)
+        };
+        match tag {
             "link" => {
-                let inertial_line = node
-                    .children()
-                    .find(|c| c.is_element() && c.tag_name().name() == "inertial")
-                    .map(line_of);
+                if let Some(inertial) = child("inertial") {
+                    let has = |what: &str| {
+                        inertial
+                            .children()
+                            .any(|c| c.is_element() && c.tag_name().name() == what)
+                    };
+                    if !has("mass") {
+                        return Err(missing("<mass> in its <inertial>"));
+                    }
+                    if !has("inertia") {
+                        return Err(missing("<inertia> in its <inertial>"));
+                    }
+                }
+                let inertial_line = child("inertial").map(line_of);
                 let previous = raw.links.insert(
                     name.to_owned(),
                     RawLink {
@@ -92,6 +118,17 @@ pub(crate) fn scan(text: &str) -> Result<RawDoc, ModelError> {
                 }
             }
             "joint" => {
+                if node.attribute("type").is_none() {
+                    return Err(missing("type attribute"));
+                }
+                for (what, text) in [
+                    ("parent", "<parent link=...>"),
+                    ("child", "<child link=...>"),
+                ] {
+                    if child(what).and_then(|c| c.attribute("link")).is_none() {
+                        return Err(missing(text));
+                    }
+                }
                 let has_limit = node
                     .children()
                     .any(|c| c.is_element() && c.tag_name().name() == "limit");

@@ -320,3 +320,42 @@ fn urdf_rs_reads_every_model_with_the_extension() {
         assert!(robot.links.iter().any(|l| l.name == "scope_tip"));
     }
 }
+
+#[test]
+fn ra605_gravity_torques_at_zero_pose_match_a_hand_sum() {
+    // G = dV/dq at q = 0. For a joint about +x through the point (y0, z0), a mass m at height
+    // z and forward offset y rises by (y - y0) per radian, so G = g sum m (y - y0); about +y,
+    // a mass at lateral offset x falls by x per radian, so G = -g sum m x.
+    // World centres of mass at q = 0 (every frame parallel to the base):
+    //   link_3 y = 0.03 + 0.03, link_4 y = 0.03 + 0.18, link_5 y = 0.368 + 0.03,
+    //   link_6 y = 0.4545 - 0.008, sensor body y = 0.4545 + 0.0157 - 0.00785,
+    //   bracket y = 0.4702 + 0.01 (x = 0.03125), scope y = 0.4702 + 0.065714 (x = 0.07);
+    //   link_2's centre of mass lies on joint 2's axis line (y = 0.03).
+    let g = rcm_core::chain::STANDARD_GRAVITY;
+    let masses_y = [
+        (3.5, 0.06),
+        (2.0, 0.21),
+        (0.8, 0.398),
+        (0.2, 0.4465),
+        (0.092, 0.46235),
+        (0.15, 0.4802),
+        (0.35, 0.535914),
+    ];
+    let about = |y0: f64, from: usize| -> f64 {
+        g * masses_y[from..]
+            .iter()
+            .map(|(m, y)| m * (y - y0))
+            .sum::<f64>()
+    };
+    let g2 = about(0.03, 0);
+    let g5 = about(0.368, 2);
+    let g4 = -g * (0.15 * 0.03125 + 0.35 * 0.07);
+    let m = ra605();
+    let tau = rcm_core::dynamics::gravity(&m.chain, &nalgebra::SVector::<f64, 6>::zeros());
+    let hand = [0.0, g2, g2, g4, g5, g4];
+    for (i, (t, h)) in tau.iter().zip(hand).enumerate() {
+        assert!((t - h).abs() < 1e-4, "joint {}: {t} vs {h}", i + 1);
+    }
+    // About 11 N m on joint 2: well within the drive (380 N m peak, 127 N m rated).
+    assert!((10.0..12.0).contains(&g2));
+}

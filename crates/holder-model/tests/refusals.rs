@@ -490,3 +490,32 @@ fn io_error_names_the_path() {
     assert!(matches!(err, ModelError::Io { .. }), "{err:?}");
     assert_names(&err, &["/nonexistent/holder/robot.urdf"]);
 }
+
+#[test]
+fn joint_without_child_element() {
+    let text = broken("<child link=\"link_2\"/>", "");
+    let err = err2(&text);
+    assert!(matches!(err, ModelError::MissingElement { .. }), "{err:?}");
+    let line = line_of(&text, "name=\"joint_2\"");
+    assert_names(
+        &err,
+        &["joint `joint_2`", "<child", &format!("line {line}")],
+    );
+}
+
+#[test]
+fn inertial_without_mass() {
+    let text = broken("<mass value=\"0.5\"/>", "");
+    let err = err2(&text);
+    assert!(matches!(err, ModelError::MissingElement { .. }), "{err:?}");
+    assert_names(&err, &["link `link_2`", "<mass>"]);
+}
+
+#[test]
+fn nameless_link() {
+    let text = broken("<link name=\"view\"/>", "<link/>");
+    let err = err2(&text);
+    assert!(matches!(err, ModelError::MissingElement { .. }), "{err:?}");
+    let line = line_of(&text, "<link/>");
+    assert_names(&err, &["<link>", "name", &format!("line {line}")]);
+}
