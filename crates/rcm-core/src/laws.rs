@@ -221,9 +221,10 @@ impl<const N: usize> Params<N> {
         let gains = [
             g.kp_rcm, g.kd_rcm, g.kp_rot, g.kd_rot, g.kp_depth, g.kd_depth,
         ];
-        if gains.iter().any(|k| !(k.is_finite() && *k >= 0.0))
+        let non_negative = |x: f64| x.is_finite() && x >= 0.0;
+        if !gains.iter().all(|k| non_negative(*k))
             || !(0.0..=1.0).contains(&g.external_feedforward)
-            || !(g.null_damping.is_finite() && g.null_damping >= 0.0)
+            || !non_negative(g.null_damping)
             || !positive(g.max_joint_accel)
         {
             return Err(CoreError::InvalidParameter("servo gains"));
@@ -421,20 +422,19 @@ fn bound_command<const N: usize>(
     (q, flags)
 }
 
-/// One closed-loop differential IK step: the joint command that moves the tool frame from where
-/// the previous command put it toward `target`, with the feed-forward twist `twist` (tool-origin
-/// velocity and angular velocity, world).
+/// One closed-loop differential IK step from the previous command: the reference's motion over
+/// this step (from `previous` to `target`, as a pose error), plus the fraction `gain` of the
+/// residual between the previous reference and where the previous command put the tool.
 fn ik_step<const N: usize>(
     params: &Params<N>,
     q_prev: &SVector<f64, N>,
+    previous: &Isometry3<f64>,
     target: &Isometry3<f64>,
-    twist: &Vector6<f64>,
-    dt: f64,
 ) -> Result<(SVector<f64, N>, f64), CoreError> {
     let fk = kinematics::forward(&params.chain, q_prev);
     let pose = tool_pose(&fk, &params.tool);
     let j = fk.jacobian(&pose.translation.vector);
-    let err = kinematics::pose_error(target, &pose);
+    let err = kinematics::pose_error(previous, &pose);
     let p = linalg::pinv(
         &j,
         &PinvConfig {
@@ -445,7 +445,8 @@ fn ik_step<const N: usize>(
     if !(p.condition <= params.limits.cond_max) {
         return Err(CoreError::Singular);
     }
-    let dq = p.pinv * (twist * dt + err * params.ik.gain);
+    let delta = kinematics::pose_error(target, previous);
+    let dq = p.pinv * (delta + err * params.ik.gain);
     Ok((q_prev + dq, p.condition))
 }
 
@@ -524,8 +525,7 @@ pub fn translate_step<const N: usize>(
     }
     let mut reference = state.reference;
     reference.translation.vector += v * dt;
-    let twist = Vector6::new(v.x, v.y, v.z, 0.0, 0.0, 0.0);
-    let (q_ik, cond) = ik_step(params, &state.q_cmd, &reference, &twist, dt)?;
+    let (q_ik, cond) = ik_step(params, &state.q_cmd, &state.reference, &reference)?;
     let (q_cmd, f) = bound_command(params, &state.q_cmd, &q_ik, &input.q, dt);
     flags |= f;
     if cond > 0.5 * l.cond_max {
@@ -732,12 +732,8 @@ pub fn command_step<const N: usize>(
         dt,
     );
     let target = reference.tool_pose(params.tool.tip_offset);
-    let z = reference.rotation * Vector3::z();
-    let rel = target.translation.vector - reference.trocar.point;
-    let v = reference.omega.cross(&rel) + z * reference.depth_rate;
-    let w = reference.omega;
-    let twist = Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z);
-    let (q_ik, cond) = ik_step(params, &state.q_cmd, &target, &twist, dt)?;
+    let previous = state.reference.tool_pose(params.tool.tip_offset);
+    let (q_ik, cond) = ik_step(params, &state.q_cmd, &previous, &target)?;
     let (q_cmd, f) = bound_command(params, &state.q_cmd, &q_ik, &input.q, dt);
     flags |= f;
     if cond > 0.5 * params.limits.cond_max {

@@ -1,6 +1,8 @@
 //! Test models built in code (rcm-core cannot read URDF): an RA605-710-like 6-joint arm with a
 //! holder tool, a 7-joint arm with the same tool, and helpers shared by the test files.
 #![allow(dead_code)]
+// Joint limits are the datasheet's rounded figures (6.2832 rad/s, 3.1416 rad), not constants.
+#![allow(clippy::approx_constant)]
 
 use nalgebra::{Isometry3, Matrix3, SVector, Translation3, Unit, UnitQuaternion, Vector3};
 use rcm_core::chain::STANDARD_GRAVITY;

@@ -1,0 +1,484 @@
+//! Behaviour of the three control laws in closed loop with ideal plants: a position servo that
+//! reaches every command (command level, translate) and a rigid-body plant integrated from
+//! rcm-core's own dynamics (servo level). The hand's wrench is converted into the load cell's
+//! raw reading, weight of the tool included, so the laws see what they would see on the robot.
+
+mod common;
+
+use nalgebra::{Isometry3, SVector, Unit, UnitQuaternion, Vector3};
+use rcm_core::dynamics;
+use rcm_core::kinematics::forward;
+use rcm_core::laws::{
+    self, CommandMode, CommandState, Input, Params, ServoState, TranslateState, command_step,
+    servo_step, translate_step,
+};
+use rcm_core::rcm::{Shaft, Trocar};
+use rcm_core::wrench::{self, Wrench};
+use rcm_core::{Chain, CoreError};
+
+const DT: f64 = 0.001;
+
+/// What the load cell reads at `q` when the hand applies `force` (world, N) at the world point
+/// `at`, with a sensor bias `bias`.
+fn reading<const N: usize>(
+    p: &Params<N>,
+    q: &SVector<f64, N>,
+    force: Vector3<f64>,
+    at: Vector3<f64>,
+    bias: Wrench,
+) -> Wrench {
+    let sensor: Isometry3<f64> = forward(&p.chain, q).frame(&p.tool.sensor);
+    let weight = wrench::payload_wrench(&p.tool.payload, &sensor.rotation, &p.chain.gravity);
+    let hand = Wrench::new(force, Vector3::zeros())
+        .moved(&at, &sensor.translation.vector)
+        .rotated(&sensor.rotation.inverse());
+    weight + hand + bias
+}
+
+fn setup<const N: usize>(chain: Chain<N>, q0: SVector<f64, N>) -> (Params<N>, Trocar) {
+    let params = Params::new(chain, common::tool(), common::admittance());
+    params.validate().unwrap();
+    let shaft = Shaft::new(&forward(&params.chain, &q0), &params.tool);
+    let trocar = Trocar {
+        point: shaft.tip - shaft.z * 0.08,
+        axis: Unit::new_normalize(shaft.z),
+    };
+    (params, trocar)
+}
+
+/// The predicted pivot angle after `t` s under a constant moment `m` (N m): the deadband takes
+/// `threshold + ramp/2`, then `w(t) = m_eff / B (1 - e^(-t/tau))` integrates to the angle.
+fn predicted_angle(p: &Params<6>, m: f64, t: f64) -> f64 {
+    let db = p.admittance.moment_deadband;
+    let m_eff = m - db.threshold() - 0.5 * db.ramp();
+    let rot = p.admittance.rotation;
+    let tau = rot.time_constant();
+    m_eff / rot.damping() * (t - tau * (1.0 - (-t / tau).exp()))
+}
+
+#[test]
+fn command_level_pivots_about_the_trocar_under_a_lateral_push() {
+    let q0 = common::ra605_pose();
+    let (params, trocar) = setup(common::ra605(), q0);
+    let mut state = CommandState::start(&params, &q0, trocar, Wrench::zero());
+    let mut q = q0;
+    let shaft0 = Shaft::new(&forward(&params.chain, &q0), &params.tool);
+    // A 1 N push perpendicular to the shaft, 0.24 m above the trocar (at the tool origin).
+    let push = shaft0.x * 1.0;
+    let lever = 0.24;
+    let mut max_e = 0.0f64;
+    let steps = 1500;
+    for _ in 0..steps {
+        let shaft = Shaft::new(&forward(&params.chain, &q), &params.tool);
+        let at = trocar.point - shaft.z * lever;
+        let input = Input {
+            q,
+            qd: SVector::zeros(),
+            wrench: reading(&params, &q, push, at, Wrench::zero()),
+            dt: DT,
+        };
+        let out = command_step(&params, &mut state, &input).unwrap();
+        assert_eq!(out.mode, CommandMode::Position);
+        for i in 0..6 {
+            assert!((out.q[i] - q[i]).abs() <= params.chain.joints[i].velocity * DT + 1e-12);
+        }
+        q = out.q;
+        let e = Shaft::new(&forward(&params.chain, &q), &params.tool).rcm_error(&trocar.point);
+        max_e = max_e.max(e.norm());
+    }
+    let shaft = Shaft::new(&forward(&params.chain, &q), &params.tool);
+    let angle = shaft.pivot_angle(&trocar.axis);
+    let expected = predicted_angle(&params, lever * 1.0, steps as f64 * DT);
+    assert!(
+        max_e < 1e-5,
+        "RCM error stays under 0.01 mm with an ideal servo: {max_e}"
+    );
+    assert!(
+        (angle - expected).abs() < 0.2 * expected,
+        "pivot {angle} rad vs predicted {expected}"
+    );
+    // The hand point moved with the push: the shaft above the trocar went along +x.
+    let moved = (shaft.origin - shaft0.origin).dot(&shaft0.x);
+    assert!(moved > 0.0, "the tool origin follows the hand: {moved}");
+    // The depth did not change (no axial force).
+    assert!((shaft.depth(&trocar.point) - 0.08).abs() < 1e-4);
+}
+
+#[test]
+fn command_level_ignores_a_pure_lateral_force_at_the_trocar() {
+    let q0 = common::ra605_pose();
+    let (params, trocar) = setup(common::ra605(), q0);
+    let mut state = CommandState::start(&params, &q0, trocar, Wrench::zero());
+    let shaft0 = Shaft::new(&forward(&params.chain, &q0), &params.tool);
+    let mut q = q0;
+    for _ in 0..1000 {
+        // 8 N from the body wall, applied at the trocar, perpendicular to the shaft: N_p removes it.
+        let input = Input {
+            q,
+            qd: SVector::zeros(),
+            wrench: reading(&params, &q, shaft0.y * 8.0, trocar.point, Wrench::zero()),
+            dt: DT,
+        };
+        q = command_step(&params, &mut state, &input).unwrap().q;
+    }
+    let shaft = Shaft::new(&forward(&params.chain, &q), &params.tool);
+    assert!(
+        (shaft.origin - shaft0.origin).norm() < 1e-9,
+        "moved {}",
+        (shaft.origin - shaft0.origin).norm()
+    );
+}
+
+#[test]
+fn command_level_inserts_under_an_axial_force_and_respects_the_depth_range() {
+    let q0 = common::ra605_pose();
+    let (params, trocar) = setup(common::ra605(), q0);
+    let mut state = CommandState::start(&params, &q0, trocar, Wrench::zero());
+    let mut q = q0;
+    let z = Shaft::new(&forward(&params.chain, &q0), &params.tool).z;
+    // 3 N along the shaft: steady speed (3 - 0.75) / 60 = 0.0375 m/s after the deadband.
+    for _ in 0..1000 {
+        let at = Shaft::new(&forward(&params.chain, &q), &params.tool).origin;
+        let input = Input {
+            q,
+            qd: SVector::zeros(),
+            wrench: reading(&params, &q, z * 3.0, at, Wrench::zero()),
+            dt: DT,
+        };
+        q = command_step(&params, &mut state, &input).unwrap().q;
+    }
+    let depth = Shaft::new(&forward(&params.chain, &q), &params.tool).depth(&trocar.point);
+    let tau = params.admittance.translation.time_constant();
+    let expected = 0.08 + (3.0 - 0.75) / 60.0 * (1.0 - tau * (1.0 - (-1.0f64 / tau).exp()));
+    assert!(
+        (depth - expected).abs() < 0.1 * (expected - 0.08),
+        "depth {depth} vs {expected}"
+    );
+    // Pull out hard: the tip never comes closer than depth_min to the port.
+    for _ in 0..6000 {
+        let at = Shaft::new(&forward(&params.chain, &q), &params.tool).origin;
+        let input = Input {
+            q,
+            qd: SVector::zeros(),
+            wrench: reading(&params, &q, z * -20.0, at, Wrench::zero()),
+            dt: DT,
+        };
+        q = command_step(&params, &mut state, &input).unwrap().q;
+    }
+    let depth = Shaft::new(&forward(&params.chain, &q), &params.tool).depth(&trocar.point);
+    assert!(depth >= params.limits.depth_min - 1e-4, "depth {depth}");
+    assert!(
+        depth < params.limits.depth_min + 1e-3,
+        "pulled back to the minimum: {depth}"
+    );
+}
+
+#[test]
+fn hands_off_holder_does_not_creep_after_tare() {
+    let q0 = common::ra605_pose();
+    let (params, trocar) = setup(common::ra605(), q0);
+    // The cell reads a 3 N / 0.2 N m bias on top of the tool's weight.
+    let bias = Wrench::new(Vector3::new(3.0, -1.0, 2.0), Vector3::new(0.2, 0.0, -0.1));
+    let raw = reading(&params, &q0, Vector3::zeros(), trocar.point, bias);
+    let tared = laws::tare(&params, &q0, &raw);
+    let mut state = CommandState::start(&params, &q0, trocar, tared);
+    let mut untared = CommandState::start(&params, &q0, trocar, Wrench::zero());
+    let (mut q, mut q_bad) = (q0, q0);
+    for _ in 0..3000 {
+        let input = Input {
+            q,
+            qd: SVector::zeros(),
+            wrench: reading(&params, &q, Vector3::zeros(), trocar.point, bias),
+            dt: DT,
+        };
+        q = command_step(&params, &mut state, &input).unwrap().q;
+        let input = Input {
+            q: q_bad,
+            qd: SVector::zeros(),
+            wrench: reading(&params, &q_bad, Vector3::zeros(), trocar.point, bias),
+            dt: DT,
+        };
+        q_bad = command_step(&params, &mut untared, &input).unwrap().q;
+    }
+    let tip = |q: &SVector<f64, 6>| Shaft::new(&forward(&params.chain, q), &params.tool).tip;
+    assert!((tip(&q) - tip(&q0)).norm() < 1e-9, "tared: no drift");
+    assert!(
+        (tip(&q_bad) - tip(&q0)).norm() > 1e-3,
+        "an untared bias makes it creep"
+    );
+}
+
+#[test]
+fn translate_moves_the_tool_and_holds_its_attitude() {
+    let q0 = common::ra605_pose();
+    let (params, _) = setup(common::ra605(), q0);
+    let mut state = TranslateState::start(&params, &q0, Wrench::zero());
+    let mut q = q0;
+    let pose0 = forward(&params.chain, &q0).frame(&params.tool.tool);
+    for _ in 0..1000 {
+        let at = forward(&params.chain, &q)
+            .frame(&params.tool.tool)
+            .translation
+            .vector;
+        let input = Input {
+            q,
+            qd: SVector::zeros(),
+            wrench: reading(&params, &q, Vector3::new(0.0, 4.0, 0.0), at, Wrench::zero()),
+            dt: DT,
+        };
+        q = translate_step(&params, &mut state, &input).unwrap().q;
+    }
+    let pose = forward(&params.chain, &q).frame(&params.tool.tool);
+    let moved = pose.translation.vector - pose0.translation.vector;
+    let tau = params.admittance.translation.time_constant();
+    let expected = (4.0 - 0.75) / 60.0 * (1.0 - tau * (1.0 - (-1.0f64 / tau).exp()));
+    assert!(
+        (moved.y - expected).abs() < 0.1 * expected,
+        "moved {} vs {expected}",
+        moved.y
+    );
+    assert!(moved.x.abs() < 1e-6 && moved.z.abs() < 1e-6);
+    assert!(
+        (pose.rotation * pose0.rotation.inverse()).angle() < 1e-6,
+        "attitude held"
+    );
+}
+
+/// A rigid-body plant from rcm-core's dynamics: M(q) q_ddot = tau - h + J_s^T w_ext.
+fn plant_step(
+    p: &Params<6>,
+    q: &mut SVector<f64, 6>,
+    qd: &mut SVector<f64, 6>,
+    tau: &SVector<f64, 6>,
+    force: Vector3<f64>,
+    at: Vector3<f64>,
+) {
+    let m = dynamics::mass_matrix_with_armature(&p.chain, q);
+    let h = dynamics::bias_forces(&p.chain, q, qd);
+    let fk = forward(&p.chain, q);
+    let j = fk.jacobian(&at);
+    let ext = j.fixed_rows::<3>(0).transpose() * force;
+    let qdd = m.cholesky().unwrap().solve(&(tau - h + ext));
+    *qd += qdd * DT;
+    *q += *qd * DT;
+}
+
+fn run_servo(drift: bool, seconds: f64) -> (f64, f64, f64) {
+    let q0 = common::ra605_pose();
+    let (mut params, trocar) = setup(common::ra605(), q0);
+    params.servo.drift_correction = drift;
+    let mut state = ServoState::start(&params, &q0, trocar, Wrench::zero());
+    let (mut q, mut qd) = (q0, SVector::<f64, 6>::zeros());
+    let shaft0 = Shaft::new(&forward(&params.chain, &q0), &params.tool);
+    let push = shaft0.x * 1.0;
+    let mut max_e = 0.0f64;
+    let steps = (seconds / DT) as usize;
+    for _ in 0..steps {
+        let shaft = Shaft::new(&forward(&params.chain, &q), &params.tool);
+        let at = trocar.point - shaft.z * 0.24;
+        let input = Input {
+            q,
+            qd,
+            wrench: reading(&params, &q, push, at, Wrench::zero()),
+            dt: DT,
+        };
+        let out = servo_step(&params, &mut state, &input).unwrap();
+        assert_eq!(out.mode, CommandMode::Torque);
+        plant_step(&params, &mut q, &mut qd, &out.tau, push, at);
+        let e = Shaft::new(&forward(&params.chain, &q), &params.tool).rcm_error(&trocar.point);
+        max_e = max_e.max(e.norm());
+    }
+    let angle = Shaft::new(&forward(&params.chain, &q), &params.tool).pivot_angle(&trocar.axis);
+    (max_e, angle, predicted_angle(&params, 0.24, seconds))
+}
+
+#[test]
+fn servo_level_holds_the_rcm_while_pivoting() {
+    let (max_e, angle, expected) = run_servo(true, 1.5);
+    assert!(
+        max_e < 1e-4,
+        "RCM error under 0.1 mm on an exact plant: {max_e}"
+    );
+    assert!(
+        (angle - expected).abs() < 0.2 * expected,
+        "pivot {angle} vs {expected}"
+    );
+}
+
+#[test]
+fn drift_correction_reduces_the_servo_level_rcm_error() {
+    let (with, _, _) = run_servo(true, 1.0);
+    let (without, _, _) = run_servo(false, 1.0);
+    assert!(
+        with < without,
+        "with drift term {with} m, without {without} m"
+    );
+}
+
+#[test]
+fn non_finite_inputs_are_refused_and_leave_the_state_untouched() {
+    let q0 = common::ra605_pose();
+    let (params, trocar) = setup(common::ra605(), q0);
+    let good = Input {
+        q: q0,
+        qd: SVector::zeros(),
+        wrench: reading(&params, &q0, Vector3::zeros(), trocar.point, Wrench::zero()),
+        dt: DT,
+    };
+    let mut cases = Vec::new();
+    let mut i = good;
+    i.q[2] = f64::NAN;
+    cases.push((i, CoreError::NonFinite("joint positions")));
+    let mut i = good;
+    i.qd[0] = f64::INFINITY;
+    cases.push((i, CoreError::NonFinite("joint velocities")));
+    let mut i = good;
+    i.wrench.force.y = f64::NAN;
+    cases.push((i, CoreError::NonFinite("wrench")));
+    let mut i = good;
+    i.dt = f64::NAN;
+    cases.push((i, CoreError::InvalidParameter("dt")));
+    let mut i = good;
+    i.dt = 0.0;
+    cases.push((i, CoreError::InvalidParameter("dt")));
+    let mut i = good;
+    i.q[1] = params.chain.joints[1].upper + 0.01;
+    cases.push((i, CoreError::JointLimit(1)));
+    for (input, expected) in cases {
+        let mut c = CommandState::start(&params, &q0, trocar, Wrench::zero());
+        let before = c;
+        assert_eq!(command_step(&params, &mut c, &input).unwrap_err(), expected);
+        assert_eq!(c, before);
+        let mut s = ServoState::start(&params, &q0, trocar, Wrench::zero());
+        let before = s;
+        assert_eq!(servo_step(&params, &mut s, &input).unwrap_err(), expected);
+        assert_eq!(s, before);
+        let mut t = TranslateState::start(&params, &q0, Wrench::zero());
+        let before = t;
+        assert_eq!(
+            translate_step(&params, &mut t, &input).unwrap_err(),
+            expected
+        );
+        assert_eq!(t, before);
+    }
+}
+
+#[test]
+fn a_singular_configuration_is_refused_with_a_typed_error() {
+    // Wrist singularity: J5 = 0 aligns J4 and J6.
+    let mut q0 = common::ra605_pose();
+    q0[4] = 0.0;
+    let (params, trocar) = setup(common::ra605(), common::ra605_pose());
+    let mut state = TranslateState::start(&params, &q0, Wrench::zero());
+    let input = Input {
+        q: q0,
+        qd: SVector::zeros(),
+        wrench: reading(&params, &q0, Vector3::zeros(), trocar.point, Wrench::zero()),
+        dt: DT,
+    };
+    assert_eq!(
+        translate_step(&params, &mut state, &input).unwrap_err(),
+        CoreError::Singular
+    );
+}
+
+#[test]
+fn speed_limits_bound_the_tip_under_a_hard_push() {
+    let q0 = common::ra605_pose();
+    let (params, trocar) = setup(common::ra605(), q0);
+    let mut state = CommandState::start(&params, &q0, trocar, Wrench::zero());
+    let mut q = q0;
+    let x = Shaft::new(&forward(&params.chain, &q0), &params.tool).x;
+    let mut tip_prev = Shaft::new(&forward(&params.chain, &q0), &params.tool).tip;
+    let mut limited = false;
+    for _ in 0..400 {
+        let shaft = Shaft::new(&forward(&params.chain, &q), &params.tool);
+        let input = Input {
+            q,
+            qd: SVector::zeros(),
+            wrench: reading(&params, &q, x * 40.0, shaft.origin, Wrench::zero()),
+            dt: DT,
+        };
+        let out = command_step(&params, &mut state, &input).unwrap();
+        limited |= out.status.flags & laws::FLAG_SPEED_LIMITED != 0;
+        assert!(out.status.tip_speed <= params.limits.tip_speed + 1e-12);
+        q = out.q;
+        let tip = Shaft::new(&forward(&params.chain, &q), &params.tool).tip;
+        assert!(
+            (tip - tip_prev).norm() / DT < params.limits.tip_speed * 1.05 + 1e-6,
+            "tip speed {}",
+            (tip - tip_prev).norm() / DT
+        );
+        tip_prev = tip;
+    }
+    assert!(limited);
+}
+
+#[test]
+fn the_seven_joint_arm_runs_both_rcm_laws() {
+    let q0 = common::arm7_pose();
+    let params = Params::new(common::arm7(), common::tool(), common::admittance());
+    let shaft = Shaft::new(&forward(&params.chain, &q0), &params.tool);
+    let trocar = Trocar {
+        point: shaft.tip - shaft.z * 0.08,
+        axis: Unit::new_normalize(shaft.z),
+    };
+    let mut c = CommandState::start(&params, &q0, trocar, Wrench::zero());
+    let mut q = q0;
+    for _ in 0..500 {
+        let s = Shaft::new(&forward(&params.chain, &q), &params.tool);
+        let sensor = forward(&params.chain, &q).frame(&params.tool.sensor);
+        let w = wrench::payload_wrench(
+            &params.tool.payload,
+            &sensor.rotation,
+            &params.chain.gravity,
+        ) + Wrench::new(s.y * 1.5, Vector3::zeros())
+            .moved(&s.origin, &sensor.translation.vector)
+            .rotated(&sensor.rotation.inverse());
+        q = command_step(
+            &params,
+            &mut c,
+            &Input {
+                q,
+                qd: SVector::zeros(),
+                wrench: w,
+                dt: DT,
+            },
+        )
+        .unwrap()
+        .q;
+        assert!(
+            Shaft::new(&forward(&params.chain, &q), &params.tool)
+                .rcm_error(&trocar.point)
+                .norm()
+                < 1e-5
+        );
+    }
+    let mut s = ServoState::start(&params, &q0, trocar, Wrench::zero());
+    let sensor = forward(&params.chain, &q0).frame(&params.tool.sensor);
+    let w = wrench::payload_wrench(
+        &params.tool.payload,
+        &sensor.rotation,
+        &params.chain.gravity,
+    );
+    let out = servo_step(
+        &params,
+        &mut s,
+        &Input {
+            q: q0,
+            qd: SVector::zeros(),
+            wrench: w,
+            dt: DT,
+        },
+    )
+    .unwrap();
+    // Hands off and at rest: the torques hold the arm against gravity.
+    let g = dynamics::gravity(&params.chain, &q0);
+    assert!(
+        (out.tau - g).norm() < 1e-6 * g.norm().max(1.0),
+        "{:?} vs {:?}",
+        out.tau,
+        g
+    );
+    let _ = UnitQuaternion::<f64>::identity();
+}
