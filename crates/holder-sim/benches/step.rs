@@ -1,3 +1,7 @@
+#![allow(
+    missing_docs,
+    reason = "criterion_group! generates an undocumented public function"
+)]
 //! Physics step rate of the simulated holder: the 6-DOF arm in position hold with the scope in
 //! the trocar and a hand spring dragging the shaft, at 1 kHz. Real time is 1000 steps per
 //! second; the target is 50x real time (20 us per step) or better.
@@ -20,12 +24,21 @@ fn bench_step(c: &mut Criterion) {
         damping: 5.0,
         max_force: 10.0,
     });
-    let mut sim = Sim::new(&ra605_chain(), &endoscope_tool(), &SimConfig::default(), scenario)
-        .expect("the reference world builds");
+    let mut sim = Sim::new(
+        &ra605_chain(),
+        &endoscope_tool(),
+        &SimConfig::default(),
+        scenario,
+    )
+    .expect("the reference world builds");
     c.bench_function("sim_step_1khz_arm_trocar_hand", |b| {
         b.iter(|| std::hint::black_box(sim.step()))
     });
 }
 
-criterion_group!(benches, bench_step);
+criterion_group! {
+    name = benches;
+    config = Criterion::default();
+    targets = bench_step
+}
 criterion_main!(benches);

@@ -304,6 +304,11 @@ impl Sim {
         self.trocar.point()
     }
 
+    /// Moves the trocar or changes the body wall (a patient who shifts, a test fixture).
+    pub fn set_trocar(&mut self, trocar: TrocarConfig) {
+        self.trocar = trocar;
+    }
+
     /// Direct access to the physics (tests and diagnostics).
     pub fn arm(&self) -> &Arm<DOF> {
         &self.arm

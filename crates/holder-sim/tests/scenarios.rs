@@ -1,0 +1,143 @@
+//! The shipped scenario and plant files parse, run, and a run is bit-identical when repeated
+//! (a SHA-256 digest of every joint state and load-cell record).
+
+use std::path::PathBuf;
+
+use holder_sim::plant::PlantConfig;
+use holder_sim::reference::{endoscope_tool, ra605_chain};
+use holder_sim::scenario::Scenario;
+use holder_sim::servo::Command;
+use holder_sim::sim::{Sim, SimConfig};
+use sha2::{Digest, Sha256};
+
+fn config_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config")
+}
+
+fn digest_run(scenario: &Scenario, plant: &PlantConfig, seconds: f64) -> ([u8; 32], Sim) {
+    let config = SimConfig {
+        plant: plant.clone(),
+        ..SimConfig::default()
+    };
+    let mut sim = Sim::new(&ra605_chain(), &endoscope_tool(), &config, scenario.clone()).unwrap();
+    let q0 = sim.start_pose();
+    let mut hash = Sha256::new();
+    let steps = (seconds / sim.dt()).round() as usize;
+    for _ in 0..steps {
+        sim.command(Command::Position {
+            q: q0,
+            qd: [0.0; 6],
+        });
+        let out = sim.step();
+        for v in out
+            .state
+            .q
+            .iter()
+            .chain(&out.state.qd)
+            .chain(&out.state.tau)
+        {
+            hash.update(v.to_bits().to_le_bytes());
+        }
+        for c in out.reading.counts {
+            hash.update(c.to_le_bytes());
+        }
+    }
+    (hash.finalize().into(), sim)
+}
+
+#[test]
+fn every_shipped_scenario_parses_and_names_itself() {
+    let dir = config_dir().join("scenarios");
+    let expected = [
+        "push-x",
+        "push-y",
+        "pivot",
+        "insert",
+        "twist",
+        "hands-off",
+        "bump",
+    ];
+    for name in expected {
+        let s = Scenario::resolve(name, &dir).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(s.name, name);
+        assert!(s.duration > 0.0);
+    }
+    let bad = Scenario::from_toml("name = \"x\"\nduration = 1.0\nspeed = 3\n", "bad.toml");
+    assert!(bad.is_err(), "unknown fields are refused");
+}
+
+#[test]
+fn shipped_plants_parse() {
+    let dir = config_dir().join("plants");
+    let nominal = PlantConfig::from_file(&dir.join("nominal.toml")).unwrap();
+    assert_eq!(
+        nominal,
+        PlantConfig {
+            name: "nominal".into(),
+            ..PlantConfig::default()
+        }
+    );
+    let realistic = PlantConfig::from_file(&dir.join("realistic.toml")).unwrap();
+    assert_eq!(realistic.torque_delay_steps, 2);
+    // 17-bit encoder behind an 80:1 gear: 2 pi / (131072 * 80) rad.
+    let res = realistic.joint_resolution(0);
+    assert!((res - 5.992e-7).abs() < 1e-9, "resolution {res}");
+}
+
+#[test]
+fn a_run_repeats_bit_for_bit() {
+    let dir = config_dir();
+    let scenario = Scenario::resolve("push-x", &dir.join("scenarios")).unwrap();
+    let plant = PlantConfig::from_file(&dir.join("plants/realistic.toml")).unwrap();
+    let (a, _) = digest_run(&scenario, &plant, 2.0);
+    let (b, _) = digest_run(&scenario, &plant, 2.0);
+    assert_eq!(a, b);
+    // A different plant perturbation must change the digest (the digest sees the physics).
+    let mut other = plant.clone();
+    other.perturbation_seed += 1;
+    let (c, _) = digest_run(&scenario, &other, 2.0);
+    assert_ne!(a, c);
+}
+
+#[test]
+fn hands_off_on_the_realistic_plant_does_not_drift() {
+    let dir = config_dir();
+    let scenario = Scenario::resolve("hands-off", &dir.join("scenarios")).unwrap();
+    let plant = PlantConfig::from_file(&dir.join("plants/realistic.toml")).unwrap();
+    let (_, sim) = digest_run(&scenario, &plant, 3.0);
+    let q0 = sim.start_pose();
+    let q = sim.arm().q();
+    let drift = (0..6).map(|i| (q[i] - q0[i]).abs()).fold(0.0, f64::max);
+    // The model's gravity feed-forward is off by up to 10 % of the true load; the servo's
+    // stiffness keeps the resulting offset below a milliradian.
+    println!("hands-off drift on the realistic plant after 3 s: {drift:.2e} rad");
+    assert!(drift < 1e-3, "drift {drift}");
+}
+
+#[test]
+fn push_x_pushes_the_shaft_into_the_wall() {
+    let dir = config_dir();
+    let scenario = Scenario::resolve("push-x", &dir.join("scenarios")).unwrap();
+    let mut sim = Sim::new(
+        &ra605_chain(),
+        &endoscope_tool(),
+        &SimConfig::default(),
+        scenario,
+    )
+    .unwrap();
+    let q0 = sim.start_pose();
+    let mut peak_hand: f64 = 0.0;
+    let mut peak_fx: f64 = 0.0;
+    for _ in 0..3000 {
+        sim.command(Command::Position {
+            q: q0,
+            qd: [0.0; 6],
+        });
+        let out = sim.step();
+        peak_hand = peak_hand.max(out.truth.hand_force.x);
+        peak_fx = peak_fx.max(out.reading.si[0]);
+    }
+    // A stiff holder passes the whole push to the sensor (sensor x = world x in the start pose).
+    assert!((peak_hand - 5.0).abs() < 1e-9);
+    assert!((peak_fx - 5.0).abs() < 0.2, "peak Fx {peak_fx}");
+}
