@@ -52,9 +52,10 @@ pub(crate) struct Analysis {
     pub base_inertia: Inertia,
 }
 
-/// The pose a URDF `<origin>` describes: translation xyz, then fixed-axis roll, pitch, yaw
-/// (R = Rz(yaw) Ry(pitch) Rx(roll)).
-fn pose(origin: &urdf_rs::Pose) -> Isometry3<f64> {
+/// The pose a URDF `<origin>` describes: translation xyz (m), then fixed-axis roll, pitch, yaw
+/// (rad; R = Rz(yaw) Ry(pitch) Rx(roll)). Use it to place a `<visual>` or `<collision>` in its
+/// link's frame, and `NamedFrame::pose` to place that link on the chain.
+pub fn urdf_pose(origin: &urdf_rs::Pose) -> Isometry3<f64> {
     let [x, y, z] = origin.xyz.0;
     let [roll, pitch, yaw] = origin.rpy.0;
     Isometry3::from_parts(
@@ -101,7 +102,7 @@ fn link_inertia(link: &urdf_rs::Link) -> Inertia {
         com: Vector3::zeros(),
         inertia: tensor(&link.inertial.inertia),
     };
-    body.transformed(&pose(&link.inertial.origin))
+    body.transformed(&urdf_pose(&link.inertial.origin))
 }
 
 fn is_moving(kind: &JointType) -> bool {
@@ -208,6 +209,16 @@ pub(crate) fn structure(text: &str, opts: &LoadOptions) -> Result<Structure, Mod
         at = link_index[&robot.joints[j].parent.link];
     }
     path.reverse();
+    for &j in &path {
+        let joint = &robot.joints[j];
+        if joint.mimic.is_some() && is_moving(&joint.joint_type) {
+            return Err(ModelError::UnsupportedJointType {
+                joint: joint.name.clone(),
+                kind: format!("{} with <mimic>", joint_type_name(&joint.joint_type)),
+                line: raw.joint_line(&joint.name),
+            });
+        }
+    }
 
     // Attach the path links, then everything reachable from them over fixed joints.
     let mut attach: Vec<Option<(usize, Isometry3<f64>)>> = vec![None; robot.links.len()];
@@ -223,7 +234,7 @@ pub(crate) fn structure(text: &str, opts: &LoadOptions) -> Result<Structure, Mod
             moving.push(j);
             (moving.len(), Isometry3::identity())
         } else {
-            (k, parent_pose * pose(&joint.origin))
+            (k, parent_pose * urdf_pose(&joint.origin))
         });
     }
     let mut queue: Vec<usize> = (0..robot.links.len())
@@ -238,7 +249,7 @@ pub(crate) fn structure(text: &str, opts: &LoadOptions) -> Result<Structure, Mod
             let joint = &robot.joints[j];
             let child = link_index[&joint.child.link];
             if attach[child].is_none() && joint.joint_type == JointType::Fixed {
-                attach[child] = Some((k, here * pose(&joint.origin)));
+                attach[child] = Some((k, here * urdf_pose(&joint.origin)));
                 queue.push(child);
             }
         }
@@ -247,7 +258,7 @@ pub(crate) fn structure(text: &str, opts: &LoadOptions) -> Result<Structure, Mod
             let joint = &robot.joints[j];
             let up = link_index[&joint.parent.link];
             if attach[up].is_none() && joint.joint_type == JointType::Fixed {
-                attach[up] = Some((k, here * pose(&joint.origin).inverse()));
+                attach[up] = Some((k, here * urdf_pose(&joint.origin).inverse()));
                 queue.push(up);
             }
         }
@@ -455,7 +466,7 @@ pub(crate) fn analyse(text: &str, opts: &LoadOptions) -> Result<Analysis, ModelE
             } else {
                 JointKind::Revolute
             },
-            origin: parent_pose * pose(&joint.origin),
+            origin: parent_pose * urdf_pose(&joint.origin),
             axis: Unit::new_normalize(Vector3::from(joint.axis.xyz.0)),
             lower: if continuous {
                 f64::NEG_INFINITY

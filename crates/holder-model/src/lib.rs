@@ -39,8 +39,11 @@ use std::path::Path;
 use nalgebra::Isometry3;
 use rcm_core::{Chain, Inertia, ToolFrames};
 
+pub use chain::urdf_pose;
 pub use error::{ElementKind, Line, ModelError};
 pub use raw::HOLDER_URDF_NAMESPACE;
+/// The URDF parser this crate uses, for callers that read geometry from [`Model::urdf`].
+pub use urdf_rs;
 
 /// Which URDF links play which role. Build it with [`LoadOptions::default`] and change fields.
 #[derive(Clone, Debug, PartialEq)]
@@ -49,7 +52,8 @@ pub struct LoadOptions {
     pub base_link: String,
     /// The tool frame: origin on the shaft, z along the shaft into the patient. Default `tool`.
     pub tool_frame: String,
-    /// The load cell's measuring frame. Default `ft_sensor`.
+    /// The load cell's measuring frame. Default `ft_sensor`. Every link below it is the
+    /// payload the sensor carries; the sensor link's own inertial counts on the robot side.
     pub sensor_frame: String,
     /// The robot flange. Empty (the default) means: a link named `flange`, else one named
     /// `tool0`, attached to the last link; else the last moving link's origin.
@@ -113,6 +117,11 @@ impl<const N: usize> Model<N> {
     /// The frame of the URDF link `name`, if the model has one.
     pub fn frame(&self, name: &str) -> Option<&NamedFrame> {
         self.frames.iter().find(|f| f.name == name)
+    }
+
+    /// Whether any joint has a non-zero reflected rotor inertia (armature).
+    pub fn has_armature(&self) -> bool {
+        self.chain.joints.iter().any(|j| j.armature != 0.0)
     }
 }
 

@@ -519,3 +519,17 @@ fn nameless_link() {
     let line = line_of(&text, "<link/>");
     assert_names(&err, &["<link>", "name", &format!("line {line}")]);
 }
+
+#[test]
+fn mimic_joint_on_the_path_refused() {
+    let text = broken(
+        "<limit lower=\"-2\" upper=\"2\" velocity=\"1\" effort=\"10\"/>",
+        "<limit lower=\"-2\" upper=\"2\" velocity=\"1\" effort=\"10\"/>\n    <mimic joint=\"joint_1\"/>",
+    );
+    let err = err2(&text);
+    assert!(
+        matches!(err, ModelError::UnsupportedJointType { .. }),
+        "{err:?}"
+    );
+    assert_names(&err, &["joint_2", "mimic"]);
+}
