@@ -395,7 +395,8 @@ fn max_abs<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> f64 {
 // ---------------------------------------------------------------------------------------------
 
 /// Along random trajectories, the central difference of the energy (h = 1e-5 s, truncation error
-/// about h^2 times the third derivative) must match the joint power to 1e-6 of the power scale.
+/// about h^2 times the third derivative) must match the joint power to 1e-7 of the power scale
+/// `1 + sum_i |qd_i tau_i|` (observed: below 1e-9).
 fn energy_balance<const N: usize>(chain: &Chain<N>, seed: u64, with_armature: bool) {
     let mut rng = Rng(seed);
     let a = armature(chain);
@@ -427,12 +428,12 @@ fn energy_balance<const N: usize>(chain: &Chain<N>, seed: u64, with_armature: bo
             let err = (rate - power).abs() / scale;
             worst = worst.max(err);
             assert!(
-                err < 1e-6,
+                err < 1e-7,
                 "energy balance: dE/dt = {rate}, qd.tau = {power} at t = {t}"
             );
         }
     }
-    assert!(worst.is_finite());
+    println!("energy balance, worst relative error: {worst:.1e}");
 }
 
 #[test]
