@@ -1,12 +1,18 @@
-//! The arm's servo controller, as an industrial drive behaves: joint position mode (its own PD
-//! loop with gravity feed-forward from the controller-side model and velocity feed-forward) and
-//! joint torque mode (the commanded torques), torque saturation at each drive's peak (the URDF
-//! effort), and a command timeout after which the arm brakes and holds.
+//! The arm's servo controller, as an industrial drive behaves, implementing the robot interface
+//! contract of `docs/robot-interface.md`: modes Position (its own PD loop with gravity
+//! feed-forward from the controller-side model and velocity feed-forward), Torque (the commanded
+//! torques, no gravity added), Hold (a stiff position hold at the position latched on the first
+//! cycle in Hold) and Brake (brought to rest at the latched position, brakes flag set); torque
+//! saturation at each drive's peak (the URDF effort).
 //!
-//! "Brake and hold" here is a stiff position hold at the position where the timeout struck, with
-//! the brakes flag raised in the joint state; it releases when a new command arrives. Before the
-//! first command the servo holds its start position (a powered robot holding still), brakes off.
-//! Velocity saturation at the URDF limits is applied by the world after each physics step.
+//! Mode rules: any mode may go to Hold or Brake; Hold may go to Position or Torque; Position and
+//! Torque switch only through Hold; Brake and a command timeout are left only by a Hold command.
+//! A refused command changes nothing and is reported once. The robot starts in Hold.
+//!
+//! Timeouts: a cycle without a new command reuses the last one (position: the same target with
+//! zero velocity feed-forward; torque: the same torques for one cycle only, then Hold). After
+//! `timeout` s without a command the servo holds (`COMMAND_TIMEOUT`); after `brake_timeout` s it
+//! brakes. Velocity saturation at the URDF limits is applied by the world after each step.
 
 use nalgebra::SVector;
 use rcm_core::Chain;
@@ -27,6 +33,23 @@ pub enum Command<const N: usize> {
         /// Torque command, N m.
         tau: [f64; N],
     },
+    /// Hold the position latched on the first cycle in Hold.
+    Hold,
+    /// Bring the joints to rest and engage the brakes.
+    Brake,
+}
+
+/// The mode the servo executes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// Tracking joint positions.
+    Position,
+    /// Applying joint torques.
+    Torque,
+    /// Holding a latched position.
+    Hold,
+    /// Braked at a latched position.
+    Brake,
 }
 
 /// The gravity torque the servo believes in (its feed-forward), from the controller's model.
@@ -48,7 +71,7 @@ impl<const N: usize> GravityModel<N> for ModelGravity<N> {
     }
 }
 
-/// Servo gains and the command timeout.
+/// Servo gains and the command timeouts.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct ServoConfig {
@@ -56,12 +79,14 @@ pub struct ServoConfig {
     pub kp: [f64; 6],
     /// Position-mode damping per joint, N m s/rad.
     pub kd: [f64; 6],
-    /// Brake-and-hold stiffness per joint, N m/rad.
+    /// Hold and brake stiffness per joint, N m/rad.
     pub hold_kp: [f64; 6],
-    /// Brake-and-hold damping per joint, N m s/rad.
+    /// Hold and brake damping per joint, N m s/rad.
     pub hold_kd: [f64; 6],
-    /// Time without a command after which the arm brakes, s.
+    /// Time without a command after which the servo holds, s (10 cycles at 1 kHz).
     pub timeout: f64,
+    /// Time without a command after which the servo brakes, s.
+    pub brake_timeout: f64,
 }
 
 impl Default for ServoConfig {
@@ -73,7 +98,8 @@ impl Default for ServoConfig {
             kd: [300.0, 300.0, 100.0, 20.0, 6.0, 1.5],
             hold_kp: [40000.0, 40000.0, 16000.0, 3000.0, 900.0, 200.0],
             hold_kd: [400.0, 400.0, 140.0, 25.0, 8.0, 2.0],
-            timeout: 0.1,
+            timeout: 0.010,
+            brake_timeout: 0.5,
         }
     }
 }
@@ -85,8 +111,12 @@ pub struct ServoOutput<const N: usize> {
     pub tau: [f64; N],
     /// Which drives saturated.
     pub saturated: [bool; N],
-    /// The brakes are on (command timeout).
+    /// The mode executed this step.
+    pub mode: Mode,
+    /// The brakes are on.
     pub braked: bool,
+    /// The command timeout is active.
+    pub timed_out: bool,
 }
 
 /// The drive controller's state.
@@ -94,75 +124,141 @@ pub struct ServoOutput<const N: usize> {
 pub struct Servo<const N: usize> {
     config: ServoConfig,
     effort: [f64; N],
-    command: Option<Command<N>>,
+    mode: Mode,
+    reference: Option<Command<N>>,
     last_command_time: f64,
-    hold: [f64; N],
-    braked: bool,
+    /// Cycles the current command has been reused.
+    reused: u32,
+    fresh: bool,
+    latched: Option<[f64; N]>,
+    timed_out: bool,
+    refused: bool,
 }
 
 impl<const N: usize> Servo<N> {
-    /// A servo holding `q0` (rad), with drive peaks `effort` (N m).
-    pub fn new(config: ServoConfig, effort: [f64; N], q0: [f64; N]) -> Self {
+    /// A servo in Hold (latching its first measured position), with drive peaks `effort` (N m).
+    pub fn new(config: ServoConfig, effort: [f64; N]) -> Self {
         Self {
             config,
             effort,
-            command: None,
+            mode: Mode::Hold,
+            reference: None,
             last_command_time: 0.0,
-            hold: q0,
-            braked: false,
+            reused: 0,
+            fresh: false,
+            latched: None,
+            timed_out: false,
+            refused: false,
         }
     }
 
-    /// Receives a command at time `t` (s); a command releases the brakes.
-    pub fn command(&mut self, t: f64, command: Command<N>) {
-        self.command = Some(command);
-        self.last_command_time = t;
-        self.braked = false;
+    /// The mode being executed.
+    pub fn mode(&self) -> Mode {
+        self.mode
     }
 
     /// Whether the brakes are on.
     pub fn braked(&self) -> bool {
-        self.braked
+        self.mode == Mode::Brake
+    }
+
+    /// Whether the command timeout is active.
+    pub fn timed_out(&self) -> bool {
+        self.timed_out
+    }
+
+    /// Whether a command was refused since the last call (and clears the report).
+    pub fn take_refused(&mut self) -> bool {
+        core::mem::take(&mut self.refused)
+    }
+
+    /// Receives a command at time `t` (s). Returns false (and changes nothing) when the mode
+    /// rules refuse it or it carries a non-finite value.
+    pub fn command(&mut self, t: f64, command: Command<N>) -> bool {
+        let finite = match &command {
+            Command::Position { q, qd } => q.iter().chain(qd).all(|v| v.is_finite()),
+            Command::Torque { tau } => tau.iter().all(|v| v.is_finite()),
+            Command::Hold | Command::Brake => true,
+        };
+        let target = match command {
+            Command::Position { .. } => Mode::Position,
+            Command::Torque { .. } => Mode::Torque,
+            Command::Hold => Mode::Hold,
+            Command::Brake => Mode::Brake,
+        };
+        let allowed = match target {
+            Mode::Hold | Mode::Brake => true,
+            working => !self.timed_out && (self.mode == Mode::Hold || self.mode == working),
+        };
+        if !(finite && allowed) {
+            self.refused = true;
+            return false;
+        }
+        if target != self.mode && matches!(target, Mode::Hold | Mode::Brake) {
+            self.latched = None;
+        }
+        if target == Mode::Hold {
+            self.timed_out = false;
+        }
+        self.mode = target;
+        self.reference = Some(command);
+        self.last_command_time = t;
+        self.reused = 0;
+        self.fresh = true;
+        true
     }
 
     /// The drive torque at time `t` (s) from the measured positions `q` (rad) and speeds `qd`
     /// (rad/s), with the model's gravity torque `g` (N m).
     pub fn update(&mut self, t: f64, q: &[f64; N], qd: &[f64; N], g: &[f64; N]) -> ServoOutput<N> {
-        let timed_out = self.command.is_some() && t - self.last_command_time > self.config.timeout;
-        if timed_out && !self.braked {
-            self.braked = true;
-            self.hold = *q;
+        if !core::mem::take(&mut self.fresh) {
+            self.reused += 1;
+        }
+        let silent = t - self.last_command_time;
+        fn enter<const M: usize>(servo: &mut Servo<M>, mode: Mode) {
+            if servo.mode != mode {
+                servo.mode = mode;
+                servo.latched = None;
+            }
+        }
+        if self.reference.is_some() || self.mode != Mode::Hold {
+            if silent > self.config.brake_timeout + 1e-12 {
+                self.timed_out = true;
+                enter(self, Mode::Brake);
+            } else if silent > self.config.timeout + 1e-12
+                || (self.mode == Mode::Torque && self.reused > 1)
+            {
+                self.timed_out = true;
+                if self.mode != Mode::Brake {
+                    enter(self, Mode::Hold);
+                }
+            }
         }
         let gain = |v: &[f64; 6], i: usize| v.get(i).copied().unwrap_or(0.0);
         let mut tau = [0.0; N];
-        match (self.braked, self.command) {
-            (false, Some(Command::Torque { tau: cmd })) => tau = cmd,
-            (false, Some(Command::Position { q: qr, qd: vr })) => {
+        match (self.mode, self.reference) {
+            (Mode::Torque, Some(Command::Torque { tau: cmd })) => tau = cmd,
+            (Mode::Position, Some(Command::Position { q: qr, qd: vr })) => {
+                let reuse = self.reused > 0;
                 for i in 0..N {
+                    let v_ff = if reuse { 0.0 } else { vr[i] };
                     tau[i] = g[i]
                         + gain(&self.config.kp, i) * (qr[i] - q[i])
-                        + gain(&self.config.kd, i) * (vr[i] - qd[i]);
+                        + gain(&self.config.kd, i) * (v_ff - qd[i]);
                 }
             }
-            (braked, _) => {
-                let (kp, kd) = if braked {
-                    (&self.config.hold_kp, &self.config.hold_kd)
-                } else {
-                    (&self.config.kp, &self.config.kd)
-                };
+            _ => {
+                let hold = *self.latched.get_or_insert(*q);
                 for i in 0..N {
-                    tau[i] = g[i] + gain(kp, i) * (self.hold[i] - q[i]) - gain(kd, i) * qd[i];
+                    tau[i] = g[i] + gain(&self.config.hold_kp, i) * (hold[i] - q[i])
+                        - gain(&self.config.hold_kd, i) * qd[i];
                 }
             }
         }
         let mut saturated = [false; N];
         for i in 0..N {
             let limit = self.effort[i].abs();
-            if !tau[i].is_finite() {
-                // A non-finite command is refused: the drive delivers nothing on that axis.
-                tau[i] = 0.0;
-                saturated[i] = true;
-            } else if tau[i].abs() > limit {
+            if tau[i].abs() > limit {
                 tau[i] = tau[i].clamp(-limit, limit);
                 saturated[i] = true;
             }
@@ -170,7 +266,9 @@ impl<const N: usize> Servo<N> {
         ServoOutput {
             tau,
             saturated,
-            braked: self.braked,
+            mode: self.mode,
+            braked: self.braked(),
+            timed_out: self.timed_out,
         }
     }
 }

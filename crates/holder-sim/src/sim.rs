@@ -33,7 +33,7 @@ use crate::loadcell::{LoadCell, LoadCellConfig, PayloadState, Reading, Wrench, i
 use crate::patient::{TrocarConfig, WallForce};
 use crate::plant::{PlantConfig, TorqueDelay};
 use crate::scenario::Scenario;
-use crate::servo::{Command, GravityModel, ModelGravity, Servo, ServoConfig};
+use crate::servo::{Command, GravityModel, Mode, ModelGravity, Servo, ServoConfig};
 
 /// Number of joints of the simulated arm.
 pub const DOF: usize = 6;
@@ -80,6 +80,12 @@ pub struct JointState {
     pub tau: [f64; DOF],
     /// The brakes are on.
     pub braked: bool,
+    /// The mode the servo executes.
+    pub mode: Mode,
+    /// No command arrived within the servo's timeout.
+    pub command_timeout: bool,
+    /// A command since the last state was refused (mode rules, non-finite values).
+    pub command_refused: bool,
 }
 
 /// Ground truth the controller never sees.
@@ -207,6 +213,7 @@ pub struct Sim {
     tau_last: [f64; DOF],
     twist: BodyTwist,
     start_pose: [f64; DOF],
+    refused: bool,
 }
 
 impl Sim {
@@ -247,7 +254,7 @@ impl Sim {
         };
         let effort = chain.joints.map(|j| j.effort);
         let velocity_limit = chain.joints.map(|j| j.velocity);
-        let servo = Servo::new(config.servo.clone(), effort, q0);
+        let servo = Servo::new(config.servo.clone(), effort);
         let mut delay = TorqueDelay::new(config.plant.torque_delay_steps);
         delay.fill(gravity_model.gravity(&q0));
         let q_meas = core::array::from_fn(|i| config.plant.quantise(i, q0[i]));
@@ -271,6 +278,7 @@ impl Sim {
             tau_last: [0.0; DOF],
             twist,
             start_pose: q0,
+            refused: false,
         })
     }
 
@@ -323,12 +331,18 @@ impl Sim {
             qd: self.qd_meas,
             tau: self.tau_last,
             braked: self.servo.braked(),
+            mode: self.servo.mode(),
+            command_timeout: self.servo.timed_out(),
+            command_refused: self.refused,
         }
     }
 
-    /// Hands a command to the servo (it takes effect in the next step).
-    pub fn command(&mut self, command: Command<DOF>) {
-        self.servo.command(self.time(), command);
+    /// Hands a command to the servo (it takes effect in the next step). Returns false when the
+    /// servo refuses it (the next joint state reports it).
+    pub fn command(&mut self, command: Command<DOF>) -> bool {
+        let ok = self.servo.command(self.time(), command);
+        self.refused |= !ok;
+        ok
     }
 
     /// The true tool pose, world.
@@ -419,6 +433,8 @@ impl Sim {
         self.q_meas = q_meas;
         self.qd_meas = qd_meas;
         self.tau_last = servo.tau;
+        let state = self.joint_state();
+        self.refused = false;
 
         let o = sensor0.translation.vector;
         let hand_force = hands.iter().map(|h| h.force).sum();
@@ -427,7 +443,7 @@ impl Sim {
             .map(|h| (h.point - o).cross(&h.force) + h.moment)
             .sum();
         StepOutput {
-            state: self.joint_state(),
+            state,
             reading,
             truth: Truth {
                 hand_force,

@@ -3,7 +3,7 @@
 
 use holder_sim::reference::{endoscope_tool, ra605_chain};
 use holder_sim::scenario::Scenario;
-use holder_sim::servo::{Command, Servo, ServoConfig};
+use holder_sim::servo::{Command, Mode, Servo, ServoConfig};
 use holder_sim::sim::{Sim, SimConfig};
 
 fn sim_out_of_port() -> Sim {
@@ -74,60 +74,100 @@ fn position_mode_tracks_a_step_within_its_bandwidth() {
 }
 
 #[test]
-fn command_timeout_brakes_and_holds() {
+fn command_timeout_holds_then_brakes() {
     let mut sim = sim_out_of_port();
     let q0 = sim.start_pose();
     // Torque mode with zero torque: the arm starts to fall, then the commands stop.
+    assert!(sim.command(Command::Hold));
+    sim.step();
+    let mut held_at = None;
     let mut braked_at = None;
     let mut q_settled = [0.0; 6];
     for k in 0..1000 {
-        if k == 600 {
+        if k < 50 {
+            assert!(sim.command(Command::Torque { tau: [0.0; 6] }));
+        }
+        if k == 900 {
             q_settled = sim.arm().q();
         }
-        if k < 50 {
-            sim.command(Command::Torque { tau: [0.0; 6] });
-        }
         let out = sim.step();
+        if out.state.command_timeout && held_at.is_none() {
+            assert_eq!(out.state.mode, Mode::Hold);
+            held_at = Some((out.state.time, out.truth.q));
+        }
         if out.state.braked && braked_at.is_none() {
-            braked_at = Some((out.state.time, out.truth.q));
+            braked_at = Some(out.state.time);
         }
     }
-    let (t_brake, q_brake) = braked_at.expect("the servo must brake after the timeout");
-    // Last command at t = 0.049 s, timeout 0.1 s.
-    assert!((t_brake - 0.15).abs() < 0.003, "braked at {t_brake}");
+    let (t_hold, q_hold) = held_at.expect("the servo must hold after the timeout");
+    let t_brake = braked_at.expect("the servo must brake after the brake timeout");
+    // Last command at t = 0.050 s; torques are reused for one cycle only, then Hold; the brake
+    // timeout is 0.5 s.
+    assert!(t_hold <= 0.053, "held at {t_hold}");
+    assert!((t_brake - 0.551).abs() < 0.003, "braked at {t_brake}");
     let q_end = sim.arm().q();
     let fell: f64 = (0..6)
-        .map(|i| (q_brake[i] - q0[i]).abs())
+        .map(|i| (q_hold[i] - q0[i]).abs())
         .fold(0.0, f64::max);
     let stopping: f64 = (0..6)
-        .map(|i| (q_end[i] - q_brake[i]).abs())
+        .map(|i| (q_end[i] - q_hold[i]).abs())
         .fold(0.0, f64::max);
     let creep: f64 = (0..6)
         .map(|i| (q_end[i] - q_settled[i]).abs())
         .fold(0.0, f64::max);
     println!(
-        "fell {fell:.4} rad before the brake, stopped within {stopping:.2e} rad, then crept {creep:.2e} rad in 0.4 s"
+        "fell {fell:.4} rad unpowered, stopped within {stopping:.2e} rad, then crept {creep:.2e} rad"
     );
-    assert!(fell > 0.01, "the unpowered arm must have sagged ({fell})");
-    // The falling arm is caught within a few milliradians and then holds still.
-    assert!(stopping < 0.05 * fell, "stopping distance {stopping}");
-    assert!(creep < 1e-5, "after braking the arm holds ({creep})");
-    assert!(sim.joint_state().braked);
+    assert!(fell > 0.005, "the unpowered arm must have sagged ({fell})");
+    // The falling arm is caught within a fraction of its fall and then holds still.
+    assert!(stopping < 0.2 * fell, "stopping distance {stopping}");
+    assert!(creep < 1e-6, "after braking the arm holds ({creep})");
+    // Leaving the timeout needs Hold first: a torque command is refused.
+    assert!(!sim.command(Command::Torque { tau: [0.0; 6] }));
+    assert!(sim.step().state.command_refused);
+    assert!(sim.command(Command::Hold));
+    assert!(sim.command(Command::Torque { tau: [0.0; 6] }));
+}
+
+#[test]
+fn mode_switches_follow_the_contract() {
+    let mut servo = Servo::<6>::new(ServoConfig::default(), [100.0; 6]);
+    assert_eq!(servo.mode(), Mode::Hold);
+    assert!(servo.command(
+        0.0,
+        Command::Position {
+            q: [0.0; 6],
+            qd: [0.0; 6]
+        }
+    ));
+    // Position to torque only through Hold.
+    assert!(!servo.command(0.001, Command::Torque { tau: [0.0; 6] }));
+    assert!(servo.take_refused());
+    assert!(servo.command(0.001, Command::Hold));
+    assert!(servo.command(0.002, Command::Torque { tau: [0.0; 6] }));
+    // Non-finite values are refused; Brake is left only to Hold.
+    assert!(!servo.command(0.003, Command::Torque { tau: [f64::NAN; 6] }));
+    assert!(servo.command(0.003, Command::Brake));
+    assert!(!servo.command(
+        0.004,
+        Command::Position {
+            q: [0.0; 6],
+            qd: [0.0; 6]
+        }
+    ));
+    assert!(servo.command(0.004, Command::Hold));
+    assert_eq!(servo.mode(), Mode::Hold);
 }
 
 #[test]
 fn torques_saturate_at_the_drive_peak() {
     let chain = ra605_chain();
     let effort = chain.joints.map(|j| j.effort);
-    let mut servo = Servo::<6>::new(ServoConfig::default(), effort, [0.0; 6]);
-    servo.command(
-        0.0,
-        Command::Torque {
-            tau: [1000.0, -1000.0, 10.0, f64::NAN, 50.0, -30.0],
-        },
-    );
+    let mut servo = Servo::<6>::new(ServoConfig::default(), effort);
+    let tau = [1000.0, -1000.0, 10.0, -150.0, 50.0, -30.0];
+    assert!(servo.command(0.0, Command::Torque { tau }));
     let out = servo.update(0.0, &[0.0; 6], &[0.0; 6], &[0.0; 6]);
-    assert_eq!(out.tau, [300.0, -380.0, 10.0, 0.0, 38.0, -24.0]);
+    assert_eq!(out.tau, [300.0, -380.0, 10.0, -100.0, 38.0, -24.0]);
     assert_eq!(out.saturated, [true, true, false, true, true, true]);
 
     // In the world the delivered torque reported in the joint state is the saturated one.
