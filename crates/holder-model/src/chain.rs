@@ -1,5 +1,5 @@
-//! From a parsed URDF to rcm-core's chain: the base-to-tool path, the rigid attachment of every
-//! link to a chain link, folded inertias, and the tool frames.
+//! The structure of a URDF as a serial chain: the base-to-tool path and the rigid attachment of
+//! every link to a chain link.
 //!
 //! Every URDF link is rigidly attached to exactly one chain link k (0 = base, 1..=N = the link
 //! moved by the k-th moving joint on the path): the links on the path between two moving joints
@@ -8,48 +8,33 @@
 
 use std::collections::HashMap;
 
-use nalgebra::{Isometry3, Matrix3, Translation3, Unit, UnitQuaternion, Vector3};
-use rcm_core::{Inertia, Joint, JointKind, ToolFrames};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use rcm_core::Inertia;
 use urdf_rs::JointType;
 
+use crate::LoadOptions;
+use crate::checks::{check_joint, check_link, tensor};
 use crate::error::ModelError;
 use crate::raw::{self, RawDoc};
-use crate::{LoadOptions, NamedFrame};
-
-/// Shortest axis length accepted as non-zero, before normalisation.
-const MIN_AXIS_NORM: f64 = 1e-9;
-
-/// How far the tip may sit off the tool's z axis, m.
-const TIP_AXIS_TOLERANCE: f64 = 1e-9;
 
 /// The checked structure of the file: the path and every link's attachment.
 pub(crate) struct Structure {
-    robot: urdf_rs::Robot,
-    raw: RawDoc,
+    pub robot: urdf_rs::Robot,
+    pub raw: RawDoc,
     /// Index into `robot.links` by name.
-    link_index: HashMap<String, usize>,
+    pub link_index: HashMap<String, usize>,
     /// Index into `robot.joints` of each link's parent joint.
-    parent: Vec<Option<usize>>,
+    pub parent: Vec<Option<usize>>,
     /// Indices into `robot.joints` of the moving joints on the path, base first.
-    moving: Vec<usize>,
+    pub moving: Vec<usize>,
     /// For each link: (chain link, pose in that chain link's frame).
-    attach: Vec<(usize, Isometry3<f64>)>,
+    pub attach: Vec<(usize, Isometry3<f64>)>,
 }
 
 impl Structure {
     pub fn moving_joints(&self) -> usize {
         self.moving.len()
     }
-}
-
-/// Everything `load_str` needs, with a run-time joint count.
-pub(crate) struct Analysis {
-    pub joints: Vec<Joint>,
-    pub joint_names: Vec<String>,
-    pub link_names: Vec<String>,
-    pub frames: Vec<NamedFrame>,
-    pub tool: ToolFrames,
-    pub base_inertia: Inertia,
 }
 
 /// The pose a URDF `<origin>` describes: translation xyz (m), then fixed-axis roll, pitch, yaw
@@ -64,39 +49,8 @@ pub fn urdf_pose(origin: &urdf_rs::Pose) -> Isometry3<f64> {
     )
 }
 
-fn pose_is_finite(origin: &urdf_rs::Pose) -> bool {
-    origin
-        .xyz
-        .iter()
-        .chain(origin.rpy.iter())
-        .all(|v| v.is_finite())
-}
-
-/// The inertia tensor of a URDF `<inertia>`, in the inertial frame.
-fn tensor(i: &urdf_rs::Inertia) -> Matrix3<f64> {
-    Matrix3::new(
-        i.ixx, i.ixy, i.ixz, //
-        i.ixy, i.iyy, i.iyz, //
-        i.ixz, i.iyz, i.izz,
-    )
-}
-
-/// Sylvester's criterion on a symmetric 3 x 3 matrix: strictly positive leading minors, or, if
-/// `semi`, positive semidefinite by its eigenvalues.
-fn is_positive_definite(m: &Matrix3<f64>, semi: bool) -> bool {
-    if semi {
-        let eig = m.symmetric_eigenvalues();
-        let scale = m.abs().max().max(f64::MIN_POSITIVE);
-        return eig.iter().all(|&e| e >= -1e-12 * scale);
-    }
-    let m1 = m[(0, 0)];
-    let m2 = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)];
-    let m3 = m.determinant();
-    m1 > 0.0 && m2 > 0.0 && m3 > 0.0
-}
-
 /// A link's own inertial, expressed in the link's frame.
-fn link_inertia(link: &urdf_rs::Link) -> Inertia {
+pub(crate) fn link_inertia(link: &urdf_rs::Link) -> Inertia {
     let body = Inertia {
         mass: link.inertial.mass.value,
         com: Vector3::zeros(),
@@ -105,14 +59,14 @@ fn link_inertia(link: &urdf_rs::Link) -> Inertia {
     body.transformed(&urdf_pose(&link.inertial.origin))
 }
 
-fn is_moving(kind: &JointType) -> bool {
+pub(crate) fn is_moving(kind: &JointType) -> bool {
     matches!(
         kind,
         JointType::Revolute | JointType::Continuous | JointType::Prismatic
     )
 }
 
-fn joint_type_name(kind: &JointType) -> &'static str {
+pub(crate) fn joint_type_name(kind: &JointType) -> &'static str {
     match kind {
         JointType::Revolute => "revolute",
         JointType::Continuous => "continuous",
@@ -319,297 +273,4 @@ fn unattached(
             }
         }
     }
-}
-
-fn check_joint(joint: &urdf_rs::Joint, raw: &RawDoc) -> Result<(), ModelError> {
-    let line = raw.joint_line(&joint.name);
-    let name = || joint.name.clone();
-    match joint.joint_type {
-        JointType::Floating | JointType::Planar | JointType::Spherical => {
-            return Err(ModelError::UnsupportedJointType {
-                joint: name(),
-                kind: joint_type_name(&joint.joint_type).to_owned(),
-                line,
-            });
-        }
-        _ => {}
-    }
-    let non_finite = |field| ModelError::NonFinite {
-        element: format!("joint `{}`", joint.name),
-        field,
-        line,
-    };
-    if !pose_is_finite(&joint.origin) {
-        return Err(non_finite("origin"));
-    }
-    if !is_moving(&joint.joint_type) {
-        return Ok(());
-    }
-    if !joint.axis.xyz.iter().all(|v| v.is_finite()) {
-        return Err(non_finite("axis"));
-    }
-    if Vector3::from(joint.axis.xyz.0).norm() < MIN_AXIS_NORM {
-        return Err(ModelError::ZeroAxis {
-            joint: name(),
-            line,
-        });
-    }
-    let has_limit = raw.joints.get(&joint.name).is_some_and(|j| j.has_limit);
-    let bad = |problem: &str| ModelError::BadLimit {
-        joint: name(),
-        problem: problem.to_owned(),
-        line,
-    };
-    if !has_limit {
-        return Err(bad(
-            "a moving joint needs a <limit> with velocity and effort",
-        ));
-    }
-    let limit = &joint.limit;
-    if joint.joint_type != JointType::Continuous {
-        if !limit.lower.is_finite() || !limit.upper.is_finite() {
-            return Err(non_finite("limit lower/upper"));
-        }
-        if limit.lower > limit.upper {
-            return Err(ModelError::InvertedLimits {
-                joint: name(),
-                lower: limit.lower,
-                upper: limit.upper,
-                line,
-            });
-        }
-    }
-    if !limit.velocity.is_finite() || !limit.effort.is_finite() {
-        return Err(non_finite("limit velocity/effort"));
-    }
-    if limit.velocity <= 0.0 {
-        return Err(bad("the velocity limit must be positive"));
-    }
-    if limit.effort <= 0.0 {
-        return Err(bad("the effort limit must be positive"));
-    }
-    Ok(())
-}
-
-fn check_link(link: &urdf_rs::Link, moved: bool, raw: &RawDoc) -> Result<(), ModelError> {
-    let line = raw.inertial_line(&link.name);
-    let has_inertial = raw
-        .links
-        .get(&link.name)
-        .is_some_and(|l| l.inertial_line.is_some());
-    if !has_inertial {
-        return if moved {
-            Err(ModelError::MissingInertial {
-                link: link.name.clone(),
-                line,
-            })
-        } else {
-            Ok(())
-        };
-    }
-    let inertial = &link.inertial;
-    let non_finite = |field| ModelError::NonFinite {
-        element: format!("inertial of link `{}`", link.name),
-        field,
-        line,
-    };
-    if !pose_is_finite(&inertial.origin) {
-        return Err(non_finite("origin"));
-    }
-    if !inertial.mass.value.is_finite() {
-        return Err(non_finite("mass"));
-    }
-    let t = tensor(&inertial.inertia);
-    if !t.iter().all(|v| v.is_finite()) {
-        return Err(non_finite("inertia"));
-    }
-    let mass = inertial.mass.value;
-    if mass < 0.0 || (moved && mass <= 0.0) {
-        return Err(ModelError::NonPositiveMass {
-            link: link.name.clone(),
-            mass,
-            line,
-        });
-    }
-    if !is_positive_definite(&t, !moved) {
-        return Err(ModelError::NotPositiveDefinite {
-            link: link.name.clone(),
-            line,
-        });
-    }
-    Ok(())
-}
-
-/// The whole load: structure, folded inertias, joints and tool frames.
-pub(crate) fn analyse(text: &str, opts: &LoadOptions) -> Result<Analysis, ModelError> {
-    let s = structure(text, opts)?;
-    let robot = &s.robot;
-    let n = s.moving.len();
-
-    // Fold every link's inertial into the chain link it is attached to.
-    let mut folded = vec![Inertia::zero(); n + 1];
-    for (i, link) in robot.links.iter().enumerate() {
-        let (k, at) = s.attach[i];
-        folded[k] = folded[k].combined(&link_inertia(link).transformed(&at));
-    }
-
-    let mut joints = Vec::with_capacity(n);
-    let mut joint_names = Vec::with_capacity(n);
-    let mut link_names = vec![opts.base_link.clone()];
-    for (k, &j) in s.moving.iter().enumerate() {
-        let joint = &robot.joints[j];
-        let (_, parent_pose) = s.attach[s.link_index[&joint.parent.link]];
-        let continuous = joint.joint_type == JointType::Continuous;
-        joints.push(Joint {
-            kind: if joint.joint_type == JointType::Prismatic {
-                JointKind::Prismatic
-            } else {
-                JointKind::Revolute
-            },
-            origin: parent_pose * urdf_pose(&joint.origin),
-            axis: Unit::new_normalize(Vector3::from(joint.axis.xyz.0)),
-            lower: if continuous {
-                f64::NEG_INFINITY
-            } else {
-                joint.limit.lower
-            },
-            upper: if continuous {
-                f64::INFINITY
-            } else {
-                joint.limit.upper
-            },
-            velocity: joint.limit.velocity,
-            effort: joint.limit.effort,
-            armature: s
-                .raw
-                .joints
-                .get(&joint.name)
-                .and_then(|j| j.armature)
-                .unwrap_or(0.0),
-            inertia: folded[k + 1],
-        });
-        joint_names.push(joint.name.clone());
-        link_names.push(joint.child.link.clone());
-    }
-
-    let frames = robot
-        .links
-        .iter()
-        .zip(&s.attach)
-        .map(|(link, &(k, at))| NamedFrame {
-            name: link.name.clone(),
-            link: k,
-            pose: at,
-        })
-        .collect();
-    let tool = tool_frames(&s, opts, &link_names)?;
-    Ok(Analysis {
-        joints,
-        joint_names,
-        link_names,
-        frames,
-        tool,
-        base_inertia: folded[0],
-    })
-}
-
-/// The tool frames on the last link, the tip offset and the sensor's payload.
-fn tool_frames(
-    s: &Structure,
-    opts: &LoadOptions,
-    link_names: &[String],
-) -> Result<ToolFrames, ModelError> {
-    let n = s.moving.len();
-    let last = &link_names[n];
-    let on_last = |role: &'static str, name: &str| -> Result<(usize, Isometry3<f64>), ModelError> {
-        let i = s
-            .link_index
-            .get(name)
-            .copied()
-            .ok_or_else(|| ModelError::MissingFrame {
-                role,
-                name: name.to_owned(),
-            })?;
-        let (k, at) = s.attach[i];
-        if k != n {
-            return Err(ModelError::FrameNotOnLastLink {
-                role,
-                name: name.to_owned(),
-                link: link_names[k].clone(),
-                last: last.clone(),
-            });
-        }
-        Ok((i, at))
-    };
-
-    let (tool_i, tool) = on_last("tool frame", &opts.tool_frame)?;
-    let (sensor_i, sensor) = on_last("sensor frame", &opts.sensor_frame)?;
-    let (_, tip) = on_last("tip frame", &opts.tip_frame)?;
-    let (_, mut view) = on_last("view frame", &opts.view_frame)?;
-    let flange = if opts.flange_frame.is_empty() {
-        ["flange", "tool0"]
-            .iter()
-            .find_map(|name| {
-                let i = *s.link_index.get(*name)?;
-                let (k, at) = s.attach[i];
-                (k == n).then_some(at)
-            })
-            .unwrap_or_else(Isometry3::identity)
-    } else {
-        on_last("flange frame", &opts.flange_frame)?.1
-    };
-
-    // The payload: every link strictly below the sensor frame, in the sensor frame.
-    let below_sensor = |mut i: usize| {
-        while let Some(j) = s.parent[i] {
-            i = s.link_index[&s.robot.joints[j].parent.link];
-            if i == sensor_i {
-                return true;
-            }
-        }
-        false
-    };
-    if tool_i != sensor_i && !below_sensor(tool_i) {
-        return Err(ModelError::ToolNotBelowSensor {
-            tool: opts.tool_frame.clone(),
-            sensor: opts.sensor_frame.clone(),
-        });
-    }
-    let sensor_inv = sensor.inverse();
-    let mut payload = Inertia::zero();
-    for (i, link) in s.robot.links.iter().enumerate() {
-        if below_sensor(i) {
-            let at = sensor_inv * s.attach[i].1;
-            payload = payload.combined(&link_inertia(link).transformed(&at));
-        }
-    }
-
-    let rel = (tool.inverse() * tip).translation.vector;
-    if rel.x.abs() > TIP_AXIS_TOLERANCE || rel.y.abs() > TIP_AXIS_TOLERANCE || rel.z < 0.0 {
-        return Err(ModelError::TipOffAxis {
-            tip: opts.tip_frame.clone(),
-            x: rel.x,
-            y: rel.y,
-            z: rel.z,
-        });
-    }
-
-    if let Some(angle) = opts.view_angle {
-        if !angle.is_finite() {
-            return Err(ModelError::BadOption {
-                option: "view_angle",
-                problem: format!("{angle} is not a finite angle"),
-            });
-        }
-        view.rotation = tool.rotation * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), angle);
-    }
-
-    Ok(ToolFrames {
-        flange,
-        sensor,
-        tool,
-        view,
-        tip_offset: rel.z,
-        payload,
-    })
 }

@@ -30,7 +30,9 @@
 //! Architecture invariant: this crate knows URDF and rcm-core's model types, nothing of IPC,
 //! logging or control.
 
+mod assemble;
 mod chain;
+mod checks;
 mod error;
 mod raw;
 
@@ -127,7 +129,7 @@ impl<const N: usize> Model<N> {
 
 /// Loads a URDF text into a chain of exactly N moving joints.
 pub fn load_str<const N: usize>(urdf: &str, opts: &LoadOptions) -> Result<Model<N>, ModelError> {
-    let loaded = chain::analyse(urdf, opts)?;
+    let loaded = assemble::analyse(urdf, opts)?;
     let joints: [rcm_core::Joint; N] =
         loaded
             .joints
