@@ -359,3 +359,34 @@ fn ra605_gravity_torques_at_zero_pose_match_a_hand_sum() {
     // About 11 N m on joint 2: well within the drive (380 N m peak, 127 N m rated).
     assert!((10.0..12.0).contains(&g2));
 }
+
+#[test]
+fn rcm_core_forward_kinematics_agrees_with_the_hand_composition() {
+    // The RA605 start pose and the arm7 start pose, through rcm-core's FK and by hand.
+    let m = ra605();
+    let q = [0.0, -0.2, -0.3, 0.0, -FRAC_PI_2 + 0.5, 0.0];
+    let fk = rcm_core::kinematics::forward(&m.chain, &nalgebra::SVector::from(q));
+    let by_hand = last_link(&m, &q) * m.tool.tool;
+    let by_core = fk.frame(&m.tool.tool);
+    assert!((by_hand.translation.vector - by_core.translation.vector).norm() < 1e-12);
+    assert!(by_hand.rotation.angle_to(&by_core.rotation) < 1e-12);
+}
+
+#[test]
+fn arm7_start_pose_points_the_scope_down() {
+    // The arm7 start pose documented in models/README.md: the y-axis joints 2, 4 (about -y)
+    // and 6 turn the flange by q2 - q4 + q6 = pi about y, so the shaft points along world -z.
+    let m = load_file::<7>(&model_path("arm7.urdf"), &LoadOptions::default()).unwrap();
+    let q = [0.0, 0.3, 0.0, -1.7, 0.0, std::f64::consts::PI - 2.0, 0.0];
+    let tool = last_link(&m, &q) * m.tool.tool;
+    assert!((tool * Vector3::z() - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-12);
+    let tip = tool * nalgebra::Point3::new(0.0, 0.0, m.tool.tip_offset);
+    // Composed separately with plain rotation matrices about y: tip at (0.4178, 0, 0.1131) m.
+    assert!(
+        (tip.coords - Vector3::new(0.41784, 0.0, 0.11308)).norm() < 1e-4,
+        "{tip}"
+    );
+    for (joint, qi) in m.chain.joints.iter().zip(q) {
+        assert!(joint.lower < qi && qi < joint.upper);
+    }
+}
