@@ -368,6 +368,23 @@ pub fn external_wrench_world<const N: usize>(
     wrench::to_world_about(&ext, &sensor, point)
 }
 
+/// The raw reading that would mean "no external wrench" at `q`: the bias plus the payload's
+/// weight. Feeding it to a law holds the reference still (the holding state: stiff, RCM locked)
+/// through the very code path that co-working uses, so switching between them is bumpless.
+pub fn quiet_reading<const N: usize>(
+    params: &Params<N>,
+    q: &SVector<f64, N>,
+    bias: &Wrench,
+) -> Wrench {
+    let fk = kinematics::forward(&params.chain, q);
+    let sensor = fk.frame(&params.tool.sensor);
+    wrench::payload_wrench(
+        &params.tool.payload,
+        &sensor.rotation,
+        &params.chain.gravity,
+    ) + *bias
+}
+
 /// The daemon-side tare at a still configuration `q`: the bias to subtract from later readings.
 pub fn tare<const N: usize>(params: &Params<N>, q: &SVector<f64, N>, measured: &Wrench) -> Wrench {
     let fk = kinematics::forward(&params.chain, q);

@@ -25,6 +25,7 @@
 //! - [`wrench`]: the load cell's wrench in the world, gravity compensation, tare, moments about
 //!   the trocar; [`identify`]: least-squares tool load identification.
 //! - [`mass_damper`]: the small-mass model (eq. 16-20) in its velocity form.
+//! - [`registration`]: registering the trocar at the insertion point or by pivot calibration.
 //! - [`laws`]: the three control laws as step functions.
 #![no_std]
 #![forbid(unsafe_code)]
@@ -38,6 +39,7 @@ pub mod laws;
 pub mod linalg;
 pub mod mass_damper;
 pub mod rcm;
+pub mod registration;
 pub mod wrench;
 
 pub use chain::{Chain, Inertia, Joint, JointKind, ToolFrames};

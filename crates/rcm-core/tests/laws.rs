@@ -482,3 +482,73 @@ fn the_seven_joint_arm_runs_both_rcm_laws() {
     );
     let _ = UnitQuaternion::<f64>::identity();
 }
+
+#[test]
+fn pivot_calibration_finds_the_trocar_from_pivoting_axes() {
+    use rcm_core::registration::PivotCalibration;
+    let q0 = common::ra605_pose();
+    let (params, trocar) = setup(common::ra605(), q0);
+    // Pivot the scope about the trocar with the command law (ideal servo), collecting axes.
+    let mut state = CommandState::start(&params, &q0, trocar, Wrench::zero());
+    let mut q = q0;
+    let mut cal = PivotCalibration::new();
+    let shaft0 = Shaft::new(&forward(&params.chain, &q0), &params.tool);
+    for k in 0..3000 {
+        let dir = if (k / 750) % 2 == 0 {
+            shaft0.x
+        } else {
+            shaft0.y
+        };
+        let sign = if (k / 375) % 2 == 0 { 1.0 } else { -1.0 };
+        let s = Shaft::new(&forward(&params.chain, &q), &params.tool);
+        let at = trocar.point - s.z * 0.24;
+        let input = Input {
+            q,
+            qd: SVector::zeros(),
+            wrench: reading(&params, &q, dir * 1.5 * sign, at, Wrench::zero()),
+            dt: DT,
+        };
+        q = command_step(&params, &mut state, &input).unwrap().q;
+        if k % 50 == 0 {
+            cal.add(&Shaft::new(&forward(&params.chain, &q), &params.tool));
+        }
+    }
+    let found = cal.solve(0.01).unwrap();
+    assert!(
+        (found.point - trocar.point).norm() < 1e-4,
+        "found {:?} vs {:?}",
+        found.point,
+        trocar.point
+    );
+    // Axes that never pivot cannot fix the point along the shaft.
+    let mut still = PivotCalibration::new();
+    for _ in 0..10 {
+        still.add(&shaft0);
+    }
+    assert_eq!(still.solve(0.01).unwrap_err(), CoreError::Singular);
+}
+
+#[test]
+fn holding_on_the_quiet_reading_keeps_the_pose_against_a_push() {
+    let q0 = common::ra605_pose();
+    let (params, trocar) = setup(common::ra605(), q0);
+    let mut state = CommandState::start(&params, &q0, trocar, Wrench::zero());
+    let mut q = q0;
+    for _ in 0..500 {
+        // The surgeon pushes, but the holding state feeds the law the quiet reading.
+        let quiet = laws::quiet_reading(&params, &q, &Wrench::zero());
+        q = command_step(
+            &params,
+            &mut state,
+            &Input {
+                q,
+                qd: SVector::zeros(),
+                wrench: quiet,
+                dt: DT,
+            },
+        )
+        .unwrap()
+        .q;
+    }
+    assert!((q - q0).norm() < 1e-12);
+}
