@@ -32,6 +32,16 @@ pub enum LogError {
     /// A message is on a topic this crate does not know.
     #[error("unknown topic {0}")]
     UnknownTopic(String),
+    /// A topic's schema is not the one this crate writes.
+    #[error("topic {topic}: expected schema {expected}, found {found} (or a different definition)")]
+    SchemaMismatch {
+        /// The topic.
+        topic: String,
+        /// The schema this crate writes.
+        expected: String,
+        /// What the file has.
+        found: String,
+    },
     /// The configuration is not usable.
     #[error("bad logger configuration: {0}")]
     Config(String),

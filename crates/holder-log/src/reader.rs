@@ -68,6 +68,8 @@ pub struct ChannelInfo {
     pub schema_name: String,
     /// The schema's encoding (`ros2msg`).
     pub schema_encoding: String,
+    /// The schema's definition text.
+    pub schema_text: String,
 }
 
 /// One message, borrowed from the reader.
@@ -120,7 +122,7 @@ fn read_u64(bytes: &[u8], at: usize) -> Option<u64> {
 
 #[derive(Default)]
 struct Scan {
-    schemas: HashMap<u16, (String, String)>,
+    schemas: HashMap<u16, (String, String, String)>,
     channels: HashMap<u16, records::Channel>,
     metadata: Vec<(String, BTreeMap<String, String>)>,
     buffers: Vec<Vec<u8>>,
@@ -133,10 +135,9 @@ impl Scan {
     fn take(&mut self, record: McapRecord<'_>, buffer: &mut Vec<u8>, buffer_index: usize) {
         match record {
             McapRecord::Schema { header, data } => {
-                // The data is the definition text; it is kept only to report the schema's name.
-                let _ = data;
+                let text = String::from_utf8_lossy(&data).into_owned();
                 self.schemas
-                    .insert(header.id, (header.name, header.encoding));
+                    .insert(header.id, (header.name, header.encoding, text));
             }
             McapRecord::Channel(channel) => {
                 self.channels.insert(channel.id, channel);
@@ -291,7 +292,7 @@ impl LogReader {
 
         let mut channels = HashMap::new();
         for (id, channel) in &scan.channels {
-            let (schema_name, schema_encoding) = scan
+            let (schema_name, schema_encoding, schema_text) = scan
                 .schemas
                 .get(&channel.schema_id)
                 .cloned()
@@ -303,6 +304,7 @@ impl LogReader {
                     message_encoding: channel.message_encoding.clone(),
                     schema_name,
                     schema_encoding,
+                    schema_text,
                 },
             );
         }
@@ -386,6 +388,32 @@ impl LogReader {
     /// The channels, by id.
     pub fn channels(&self) -> &HashMap<u16, ChannelInfo> {
         &self.channels
+    }
+
+    /// Checks that every known topic in the file carries the schema this crate writes (name,
+    /// encoding and definition text), so its messages decode as they were meant.
+    pub fn verify_schemas(&self) -> Result<(), LogError> {
+        let expected = crate::msg::schemas();
+        for channel in self.channels.values() {
+            let Some((_, want)) = expected.iter().find(|(t, _)| *t == channel.topic) else {
+                continue;
+            };
+            if channel.schema_name != want.name
+                || channel.schema_encoding != "ros2msg"
+                || channel.message_encoding != "cdr"
+                || channel.schema_text != want.text
+            {
+                return Err(LogError::SchemaMismatch {
+                    topic: channel.topic.clone(),
+                    expected: want.name.to_string(),
+                    found: format!(
+                        "{} ({}, {})",
+                        channel.schema_name, channel.schema_encoding, channel.message_encoding
+                    ),
+                });
+            }
+        }
+        Ok(())
     }
 
     /// The number of messages per topic.

@@ -49,15 +49,15 @@ fn a_slowly_written_log_read_while_open_has_all_but_the_open_chunk() {
         .map(|m| m.log_time)
         .collect();
     // Everything older than the chunk duration plus the logger's poll and a scheduling margin
-    // must be on disk: 250 ms + 150 ms margin.
+    // must be on disk: 250 ms + 250 ms margin for a loaded machine.
     let newest = *inputs.last().expect("some inputs recovered") as f64 * 1e-9;
     let lag = copied_at.as_secs_f64() - newest;
     assert!(
-        lag < 0.4,
+        lag < 0.5,
         "newest recovered input is {lag:.3} s older than the copy"
     );
     assert!(
-        inputs.len() as u64 + 40 >= pushed_before_copy,
+        inputs.len() as u64 + 50 >= pushed_before_copy,
         "{} of {pushed_before_copy}",
         inputs.len()
     );

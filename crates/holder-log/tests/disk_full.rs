@@ -33,19 +33,29 @@ fn disk_full_is_reported_push_stays_fast_and_the_log_stays_readable() {
     assert!(failure.contains("file size limit"), "{failure}");
 
     // After the failure, critical records are refused at once and droppable ones counted.
-    let mut worst = Duration::ZERO;
+    let mut times = Vec::with_capacity(10_000);
     let dropped_before = handle.health().dropped;
     for i in 0..10_000u64 {
         let recs = records_at(&mut g, tick + i, (tick + i) * 1_000_000);
         let t0 = Instant::now();
         let input = handle.push(recs[0]);
         let state = handle.push(recs[1]);
-        worst = worst.max(t0.elapsed());
+        times.push(t0.elapsed());
         assert_eq!(input, Err(PushError::Failed));
         assert_eq!(state, Ok(()));
     }
+    // A push pair is two atomic loads and two counter increments; the slowest one only
+    // measures how long the scheduler preempted this thread, so it gets a wide bound that
+    // still catches any wait on the disk.
+    times.sort_unstable();
+    let median = times[times.len() / 2];
+    let worst = times[times.len() - 1];
     assert!(
-        worst < Duration::from_millis(2),
+        median < Duration::from_micros(10),
+        "median push pair took {median:?}"
+    );
+    assert!(
+        worst < Duration::from_millis(100),
         "slowest push pair took {worst:?}"
     );
     assert!(handle.health().dropped >= dropped_before + 10_000);

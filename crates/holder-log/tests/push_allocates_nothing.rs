@@ -88,7 +88,15 @@ fn one_hundred_thousand_pushes_allocate_zero_bytes() {
                     break 'outer;
                 }
             }
-            failed |= handle.health().failed;
+            let health = handle.health();
+            failed |= health.failed;
+            // For the first 90,000 pushes, keep pace with the logging thread, so it is encoding
+            // and compressing all along; the last 10,000 run flat out into a full queue.
+            if pushes < 90_000 {
+                while pushes > handle.health().written + health.dropped + refused + 1024 {
+                    std::thread::yield_now();
+                }
+            }
         }
     }
     COUNTING.with(|c| c.set(false));
@@ -102,6 +110,6 @@ fn one_hundred_thousand_pushes_allocate_zero_bytes() {
     assert!(!failed);
     let summary = logger.finish().expect("finishes");
     // The logging thread really was busy writing while we pushed.
-    assert!(summary.written > 10_000, "{summary:?}");
+    assert!(summary.written > 80_000, "{summary:?}");
     assert_eq!(summary.written + summary.dropped + refused, 100_000 + 2);
 }

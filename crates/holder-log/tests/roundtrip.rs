@@ -85,6 +85,7 @@ fn round_trip(compression: Compression) {
     assert_eq!(joint_states.schema_name, "sensor_msgs/msg/JointState");
     assert_eq!(joint_states.schema_encoding, "ros2msg");
     assert_eq!(joint_states.message_encoding, "cdr");
+    reader.verify_schemas().expect("schemas match");
 
     // Joint names are resolved on the logging thread.
     let first = reader.messages_on("/joint_states").next().expect("one");
@@ -138,4 +139,40 @@ fn bad_configuration_is_refused_before_starting() {
         Logger::start(missing, header(b"")),
         Err(LogError::Io { .. })
     ));
+}
+
+#[test]
+fn a_foreign_schema_on_a_known_topic_is_reported() {
+    // A file written with mcap directly, with another type on /joint_states.
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("foreign.mcap");
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(&path).expect("create"),
+    ))
+    .expect("writer");
+    let schema = w
+        .add_schema("std_msgs/msg/String", "ros2msg", b"string data\n")
+        .expect("schema");
+    let channel = w
+        .add_channel(schema, "/joint_states", "cdr", &Default::default())
+        .expect("channel");
+    w.write_to_known_channel(
+        &mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: 1,
+            log_time: 1,
+            publish_time: 1,
+        },
+        &[0, 1, 0, 0, 1, 0, 0, 0, 0],
+    )
+    .expect("message");
+    w.finish().expect("finish");
+    drop(w);
+    let reader = LogReader::open(&path).expect("opens");
+    assert!(reader.recovery().complete);
+    let err = reader.verify_schemas().expect_err("mismatch");
+    assert!(
+        matches!(err, LogError::SchemaMismatch { ref topic, .. } if topic == "/joint_states"),
+        "{err}"
+    );
 }
