@@ -11,7 +11,7 @@ use std::time::Duration;
 use clap::Parser;
 use holder_ft::driver::{MINI45_FORCE_RANGE_N, MINI45_TORQUE_RANGE_NM, saturation_from_ranges};
 use holder_ft::{Calibration, DriverConfig, FtDriver};
-use holder_msgs::IpcConfig;
+use holder_msgs::{IpcConfig, ServiceNames};
 
 /// ATI Net F/T RDT client publishing wrench samples (sensor frame, N and N m) over iceoryx2.
 #[derive(Debug, Parser)]
@@ -87,6 +87,7 @@ fn config_from(cli: &Cli) -> Result<DriverConfig, String> {
     if !ranges_ok(&cli.force_range) || !ranges_ok(&cli.torque_range) {
         return Err("--force-range and --torque-range must be finite numbers > 0".into());
     }
+    ServiceNames::new(&cli.prefix).map_err(|e| format!("--prefix: {e}"))?;
     let mut ipc = IpcConfig::new(&cli.prefix, "holder-ft");
     ipc.root.clone_from(&cli.iceoryx_root);
     let mut config = DriverConfig::new(cli.sensor, calibration, ipc);

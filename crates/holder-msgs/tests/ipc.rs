@@ -333,6 +333,7 @@ fn child_process_entry() {
     let Ok(root) = std::env::var(CHILD_ENV) else {
         return;
     };
+    quiet_ipc_logging();
     let ipc = Ipc::open(IpcConfig::isolated(root, "test", "doomed")).unwrap();
     let _publisher = ipc
         .publisher::<WrenchSample>(&ipc.names().wrench())
@@ -355,14 +356,19 @@ fn a_killed_peer_is_seen_dead_and_cleaned_up() {
             "--test-threads=1",
         ])
         .env(CHILD_ENV, root.path())
-        .stdout(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(10);
-    while ipc.peer_state("doomed").unwrap() != PeerState::Alive {
-        assert!(Instant::now() < deadline, "child never appeared");
-        std::thread::sleep(Duration::from_millis(10));
+    // Kill the child only once its ports exist: a process killed in the middle of creating a
+    // service can leave resources that iceoryx2 reports as inconsistent instead of stale.
+    let mut stdout = std::io::BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    while !line.contains("CHILD READY") {
+        line.clear();
+        let n = std::io::BufRead::read_line(&mut stdout, &mut line).unwrap();
+        assert!(n > 0, "child exited before it was ready");
     }
+    assert_eq!(ipc.peer_state("doomed").unwrap(), PeerState::Alive);
     child.kill().unwrap();
     child.wait().unwrap();
     assert_eq!(ipc.peer_state("doomed").unwrap(), PeerState::Dead);
