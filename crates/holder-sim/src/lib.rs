@@ -15,13 +15,17 @@
 //!   saturation.
 //! - [`sim`]: the fixed-step world that ties them together, and the start pose found from the
 //!   model.
+//! - [`process`]: the simulator as a process: joint states and commands over iceoryx2
+//!   (holder-msgs), the load cell over RDT/UDP (holder-ft's server), real-time or lockstep.
 //!
 //! ## Architecture invariants
 //! - The simulator never re-implements the core's mathematics: the servo's gravity feed-forward
 //!   comes from the controller-side model through [`servo::GravityModel`], and the tests compare
 //!   the physics against `rcm_core::dynamics`.
+//! - Only [`process`] knows the wire formats (iceoryx2 samples, RDT records); the physics
+//!   modules know nothing of them.
 //! - A simulation step is a function of (state, command, scenario, seed): the same inputs give
-//!   bit-identical joint states and wrenches. Nothing reads the wall clock below the binary.
+//!   bit-identical joint states and wrenches. Nothing below [`process`] reads the wall clock.
 //! - Units are SI throughout: m, rad, s, kg, N, N m.
 
 pub mod arm;
@@ -30,6 +34,7 @@ pub mod hand;
 pub mod loadcell;
 pub mod patient;
 pub mod plant;
+pub mod process;
 pub mod reference;
 pub mod scenario;
 pub mod servo;

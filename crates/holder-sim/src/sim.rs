@@ -172,6 +172,19 @@ pub fn find_start_pose(
             e.norm()
         )));
     }
+    // A revolute joint's angle is only known modulo a turn: bring it into its range if a whole
+    // number of turns does.
+    for (i, joint) in chain.joints.iter().enumerate() {
+        if joint.kind == rcm_core::JointKind::Revolute {
+            let turn = core::f64::consts::TAU;
+            while q[i] > joint.upper && q[i] - turn >= joint.lower {
+                q[i] -= turn;
+            }
+            while q[i] < joint.lower && q[i] + turn <= joint.upper {
+                q[i] += turn;
+            }
+        }
+    }
     for (i, joint) in chain.joints.iter().enumerate() {
         if q[i] < joint.lower || q[i] > joint.upper {
             return Err(SimError::StartPose(format!(
@@ -315,6 +328,50 @@ impl Sim {
     /// Moves the trocar or changes the body wall (a patient who shifts, a test fixture).
     pub fn set_trocar(&mut self, trocar: TrocarConfig) {
         self.trocar = trocar;
+    }
+
+    /// The load cell's configuration.
+    pub fn loadcell_config(&self) -> &LoadCellConfig {
+        self.loadcell.config()
+    }
+
+    /// Records that a command was refused before reaching the servo (wrong joint count, unknown
+    /// mode); the next joint state reports it.
+    pub fn note_refused(&mut self) {
+        self.refused = true;
+    }
+
+    /// The output of tick 0 without stepping: the start state and a load-cell reading at rest.
+    pub fn step_zero(&mut self) -> StepOutput {
+        let (mass, com, inertia) = self.arm.payload_inertia();
+        let payload = PayloadState {
+            sensor: self.arm.sensor_pose(),
+            mass,
+            com,
+            inertia,
+            acceleration: Vector3::zeros(),
+            angular_velocity: Vector3::zeros(),
+            angular_acceleration: Vector3::zeros(),
+        };
+        let wrench = ideal_reading(&payload, &self.arm.gravity(), []);
+        let reading = self.loadcell.measure(&wrench);
+        let tool_pose = self.tool_pose();
+        let wall = self
+            .trocar
+            .wall_force(&tool_pose, self.tool.tip_offset, |_| Vector3::zeros());
+        StepOutput {
+            state: self.joint_state(),
+            reading,
+            truth: Truth {
+                hand_force: Vector3::zeros(),
+                hand_moment: Vector3::zeros(),
+                wall,
+                tool_pose,
+                q: self.arm.q(),
+                wrench,
+            },
+            torque_saturated: false,
+        }
     }
 
     /// Direct access to the physics (tests and diagnostics).

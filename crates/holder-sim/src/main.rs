@@ -1,0 +1,198 @@
+//! `holder-sim`: the simulated robot, patient and load cell as one process.
+//!
+//! Starts with no arguments: the `hands-off` scenario, nominal plant, real time at 1 kHz, the
+//! `holder` iceoryx2 prefix and RDT on 127.0.0.1:49152. Exit codes: 0 after the run or on
+//! SIGINT/SIGTERM, 2 on bad arguments or configuration, 1 on a runtime failure.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, ValueEnum};
+use holder_sim::plant::PlantConfig;
+use holder_sim::process::{ProcessConfig, RdtFaults, TimeMode, run};
+use holder_sim::reference::{endoscope_tool, ra605_chain};
+use holder_sim::scenario::Scenario;
+use holder_sim::sim::{Sim, SimConfig};
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum ModeArg {
+    Realtime,
+    Lockstep,
+}
+
+/// The simulated HIWIN RA605 endoscope holder: arm, servo, patient, hand and load cell.
+#[derive(Debug, Parser)]
+#[command(version)]
+struct Cli {
+    /// Scenario name (in config/scenarios) or TOML file.
+    #[arg(long, default_value = "hands-off")]
+    scenario: String,
+    /// Time mode.
+    #[arg(long, value_enum, default_value = "realtime")]
+    mode: ModeArg,
+    /// Plant: nominal, realistic (config/plants) or a TOML file.
+    #[arg(long, default_value = "nominal")]
+    plant: String,
+    /// Physics rate, Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    rate: f64,
+    /// iceoryx2 service prefix.
+    #[arg(long, default_value = "holder")]
+    prefix: String,
+    /// iceoryx2 root directory (an isolated instance).
+    #[arg(long)]
+    iceoryx_root: Option<PathBuf>,
+    /// RDT UDP port on 127.0.0.1 (0 picks a free one).
+    #[arg(long, default_value_t = holder_ft::rdt::RDT_PORT)]
+    rdt_port: u16,
+    /// Noise and fault seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Simulated seconds to run (default: the scenario's duration).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Robot model URDF (default: models/ra605_710.urdf if present, else the built-in model).
+    #[arg(long)]
+    urdf: Option<PathBuf>,
+    /// Folder holding scenarios/ and plants/.
+    #[arg(long, default_value = "config")]
+    config_dir: PathBuf,
+    /// RDT fault: percent of records dropped.
+    #[arg(long, default_value_t = 0.0)]
+    rdt_drop: f64,
+    /// RDT fault: percent of records sent twice.
+    #[arg(long, default_value_t = 0.0)]
+    rdt_duplicate: f64,
+    /// RDT fault: percent of records swapped with the next.
+    #[arg(long, default_value_t = 0.0)]
+    rdt_reorder: f64,
+    /// RDT fault: freeze the sensor from this simulated time on, s.
+    #[arg(long)]
+    rdt_frozen_after: Option<f64>,
+    /// RDT fault: saturate the sensor from this simulated time on, s.
+    #[arg(long)]
+    rdt_saturated_after: Option<f64>,
+}
+
+fn plant(cli: &Cli) -> Result<PlantConfig> {
+    let path = Path::new(&cli.plant);
+    let path = if path.is_file() {
+        path.to_path_buf()
+    } else {
+        cli.config_dir
+            .join("plants")
+            .join(format!("{}.toml", cli.plant))
+    };
+    Ok(PlantConfig::from_file(&path)?)
+}
+
+fn model(cli: &Cli) -> Result<(rcm_core::Chain<6>, rcm_core::ToolFrames, String)> {
+    let default = PathBuf::from("models/ra605_710.urdf");
+    let path = match &cli.urdf {
+        Some(p) => Some(p.clone()),
+        None => default.is_file().then_some(default),
+    };
+    match path {
+        Some(p) => {
+            let m = holder_model::load_file::<6>(&p, &holder_model::LoadOptions::default())
+                .with_context(|| format!("loading {}", p.display()))?;
+            Ok((m.chain, m.tool, p.display().to_string()))
+        }
+        None => Ok((ra605_chain(), endoscope_tool(), "built-in RA605-710".into())),
+    }
+}
+
+fn setup(cli: &Cli) -> Result<(Sim, ProcessConfig, String)> {
+    if !(cli.rate.is_finite() && cli.rate > 0.0 && cli.rate <= 20_000.0) {
+        bail!("--rate must be in (0, 20000] Hz");
+    }
+    let scenario = Scenario::resolve(&cli.scenario, &cli.config_dir.join("scenarios"))?;
+    let (chain, tool, model_name) = model(cli)?;
+    let mut config = SimConfig {
+        rate_hz: cli.rate,
+        plant: plant(cli)?,
+        ..SimConfig::default()
+    };
+    config.loadcell.seed = cli.seed;
+    let duration = cli.duration.unwrap_or(scenario.duration);
+    if !(duration.is_finite() && duration > 0.0) {
+        bail!("--duration must be positive");
+    }
+    let summary = format!(
+        "scenario {} ({} s), plant {}, model {model_name}, {} Hz",
+        scenario.name, duration, config.plant.name, cli.rate
+    );
+    let sim = Sim::new(&chain, &tool, &config, scenario)?;
+    let process = ProcessConfig {
+        mode: match cli.mode {
+            ModeArg::Realtime => TimeMode::Realtime,
+            ModeArg::Lockstep => TimeMode::Lockstep,
+        },
+        prefix: cli.prefix.clone(),
+        iceoryx_root: cli.iceoryx_root.clone(),
+        rdt_bind: format!("127.0.0.1:{}", cli.rdt_port),
+        duration,
+        lockstep_wait: 1.0,
+        faults: RdtFaults {
+            drop_percent: cli.rdt_drop,
+            duplicate_percent: cli.rdt_duplicate,
+            reorder_percent: cli.rdt_reorder,
+            frozen_after: cli.rdt_frozen_after,
+            saturated_after: cli.rdt_saturated_after,
+            seed: cli.seed,
+        },
+    };
+    Ok((sim, process, summary))
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let (sim, process, summary) = match setup(&cli) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("holder-sim: error: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(signal, Arc::clone(&stop)) {
+            eprintln!("holder-sim: error: cannot install the signal handler: {e}");
+            return ExitCode::FAILURE;
+        }
+    }
+    let mode = process.mode;
+    let names = match holder_msgs::ServiceNames::new(&process.prefix) {
+        Ok(n) => n,
+        Err(e) => {
+            eprintln!("holder-sim: error: --prefix: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let result = run(sim, &process, stop, |addr| {
+        println!("holder-sim: {summary}, {mode:?}");
+        println!("holder-sim: RDT (ATI Net F/T) listening on udp://{addr}");
+        println!(
+            "holder-sim: iceoryx2 services {} (out), {} (in), {} (out)",
+            names.joint_state(),
+            names.joint_command(),
+            names.sim_truth()
+        );
+    });
+    match result {
+        Ok(s) => {
+            println!(
+                "holder-sim: {} steps in {:.2} s wall, {} missed and {} refused commands, {} RDT records",
+                s.steps, s.wall_seconds, s.missed_commands, s.refused_commands, s.records_sent
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("holder-sim: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

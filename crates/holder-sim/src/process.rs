@@ -1,0 +1,339 @@
+//! The simulator as a process, implementing the robot side of `docs/robot-interface.md`.
+//!
+//! Per tick k: (1) the load cell's record for tick k goes out over RDT (`rdt_sequence = k`),
+//! (2) the joint state with `tick = k` and the ground truth are published over iceoryx2,
+//! (3) the command answering tick k is taken, (4) the world steps to tick k + 1.
+//!
+//! Pairing rule: the controller's step for joint state k uses the newest wrench with
+//! `rdt_sequence <= k`. The record for tick k is sent before the joint state for tick k, so in
+//! lockstep the pair is always complete; the controller waits a bounded time for it in lockstep
+//! and not at all in real time.
+//!
+//! Time modes: in real time each tick starts on a wall-clock period and the command must arrive
+//! within half a period; in lockstep the simulator waits up to `lockstep_wait` for the command
+//! answering tick k, then treats the cycle as missed. Lockstep runs are deterministic: the
+//! physics and the noise depend only on the scenario, the seeds and the commands.
+//!
+//! RDT fault injection (seeded): dropped, duplicated and reordered records, a frozen sensor
+//! (the same record, sequence included, from a time on) and a saturated sensor (every axis at
+//! its range from a time on).
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use holder_ft::rdt::RdtRecord;
+use holder_ft::server::{RdtServer, ServerEvent};
+use holder_msgs::{
+    Ipc, IpcConfig, JointCommand, JointCommandMode, JointState as JointStateMsg, SimTruth,
+    joint_state_flags,
+};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::servo::{Command, Mode};
+use crate::sim::{DOF, Sim, StepOutput};
+
+/// How simulated time relates to the wall clock.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TimeMode {
+    /// Paced by the wall clock.
+    Realtime,
+    /// Each step waits for the command answering the previous joint state.
+    Lockstep,
+}
+
+/// RDT fault injection.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RdtFaults {
+    /// Probability of dropping a record, percent.
+    pub drop_percent: f64,
+    /// Probability of sending a record twice, percent.
+    pub duplicate_percent: f64,
+    /// Probability of holding a record back and sending it after the next one, percent.
+    pub reorder_percent: f64,
+    /// From this simulation time on (s), repeat the last record unchanged.
+    pub frozen_after: Option<f64>,
+    /// From this simulation time on (s), report every axis at its range.
+    pub saturated_after: Option<f64>,
+    /// Seed of the fault draws.
+    pub seed: u64,
+}
+
+/// Where and how the process talks.
+#[derive(Clone, Debug)]
+pub struct ProcessConfig {
+    /// Time mode.
+    pub mode: TimeMode,
+    /// iceoryx2 service prefix.
+    pub prefix: String,
+    /// iceoryx2 root directory (an isolated instance), or the system-wide one.
+    pub iceoryx_root: Option<PathBuf>,
+    /// RDT UDP address to bind (port 0 picks a free port).
+    pub rdt_bind: String,
+    /// Simulated time to run, s.
+    pub duration: f64,
+    /// Longest lockstep wait for a command, s (the contract's bound is 1 s).
+    pub lockstep_wait: f64,
+    /// RDT fault injection.
+    pub faults: RdtFaults,
+}
+
+/// What a run did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RunSummary {
+    /// Steps taken.
+    pub steps: u64,
+    /// Cycles without a command for their tick.
+    pub missed_commands: u64,
+    /// Commands refused by the servo.
+    pub refused_commands: u64,
+    /// RDT records sent.
+    pub records_sent: u64,
+    /// Wall-clock time, s.
+    pub wall_seconds: f64,
+}
+
+fn command_of(msg: &JointCommand) -> Option<Command<DOF>> {
+    if msg.n as usize != DOF {
+        return None;
+    }
+    let mut values = [0.0; DOF];
+    values.copy_from_slice(&msg.values[..DOF]);
+    let mut ff = [0.0; DOF];
+    ff.copy_from_slice(&msg.velocity_ff[..DOF]);
+    match msg.mode().ok()? {
+        JointCommandMode::Position => Some(Command::Position { q: values, qd: ff }),
+        JointCommandMode::Torque => Some(Command::Torque { tau: values }),
+        JointCommandMode::Hold => Some(Command::Hold),
+        JointCommandMode::Brake => Some(Command::Brake),
+    }
+}
+
+fn mode_code(mode: Mode) -> JointCommandMode {
+    match mode {
+        Mode::Position => JointCommandMode::Position,
+        Mode::Torque => JointCommandMode::Torque,
+        Mode::Hold => JointCommandMode::Hold,
+        Mode::Brake => JointCommandMode::Brake,
+    }
+}
+
+fn state_message(out: &StepOutput) -> JointStateMsg {
+    let s = &out.state;
+    let mut msg = JointStateMsg::new(DOF as u32, mode_code(s.mode));
+    msg.tick = s.tick;
+    msg.sim_time_ns = (s.time * 1e9).round() as u64;
+    msg.position[..DOF].copy_from_slice(&s.q);
+    msg.velocity[..DOF].copy_from_slice(&s.qd);
+    msg.torque[..DOF].copy_from_slice(&s.tau);
+    msg.flags = joint_state_flags::SIMULATED;
+    if s.braked {
+        msg.flags |= joint_state_flags::BRAKED;
+    }
+    if s.command_timeout {
+        msg.flags |= joint_state_flags::COMMAND_TIMEOUT;
+    }
+    if s.command_refused {
+        msg.flags |= joint_state_flags::COMMAND_REFUSED;
+    }
+    msg
+}
+
+fn truth_message(out: &StepOutput) -> SimTruth {
+    let t = &out.truth;
+    let mut msg = SimTruth::new(out.state.tick);
+    msg.hand_force = t.hand_force.into();
+    msg.hand_torque = t.hand_moment.into();
+    msg.hand_point = t.tool_pose.translation.vector.into();
+    msg.body_wall_force = t.wall.lateral.into();
+    let z = t.tool_pose.rotation * nalgebra::Vector3::z();
+    msg.axial_friction = t.wall.axial.dot(&z);
+    let p = t.tool_pose.translation.vector;
+    let q = t.tool_pose.rotation.quaternion();
+    msg.tool_pose = [p.x, p.y, p.z, q.i, q.j, q.k, q.w];
+    msg.rcm_error_true_m = if t.wall.engaged {
+        t.wall.offset.norm()
+    } else {
+        f64::NAN
+    };
+    msg.sim_time_ns = (out.state.time * 1e9).round() as u64;
+    msg
+}
+
+/// The RDT side: streaming, software bias and fault injection.
+struct RdtDevice {
+    server: RdtServer,
+    faults: RdtFaults,
+    rng: ChaCha8Rng,
+    held_back: Option<RdtRecord>,
+    frozen: Option<RdtRecord>,
+    bias: [i32; 6],
+    range_counts: [i32; 6],
+}
+
+impl RdtDevice {
+    fn publish(&mut self, time: f64, tick: u64, counts: [i32; 6]) -> Result<()> {
+        for event in self.server.poll().context("RDT socket")? {
+            if let ServerEvent::Bias { .. } = event {
+                // Software bias: the device subtracts the reading at the moment of the request.
+                self.bias = counts;
+            }
+        }
+        let mut record = RdtRecord {
+            rdt_sequence: tick as u32,
+            ft_sequence: tick as u32,
+            status: 0,
+            counts: core::array::from_fn(|i| counts[i].saturating_sub(self.bias[i])),
+        };
+        if self.faults.saturated_after.is_some_and(|t0| time >= t0) {
+            record.counts = self.range_counts;
+        }
+        if self.faults.frozen_after.is_some_and(|t0| time >= t0) {
+            record = *self.frozen.get_or_insert(record);
+        }
+        let roll = |rng: &mut ChaCha8Rng, percent: f64| {
+            percent > 0.0 && rng.random::<f64>() * 100.0 < percent
+        };
+        if roll(&mut self.rng, self.faults.drop_percent) {
+            return Ok(());
+        }
+        if self.held_back.is_none() && roll(&mut self.rng, self.faults.reorder_percent) {
+            self.held_back = Some(record);
+            return Ok(());
+        }
+        self.server.send_record(&record).context("RDT send")?;
+        if let Some(late) = self.held_back.take() {
+            self.server.send_record(&late).context("RDT send")?;
+        }
+        if roll(&mut self.rng, self.faults.duplicate_percent) {
+            self.server.send_record(&record).context("RDT send")?;
+        }
+        Ok(())
+    }
+}
+
+/// Runs the world as the robot process until `duration` or until `stop` is raised. `ready` is
+/// called once with the bound RDT address, when the services exist.
+pub fn run(
+    mut sim: Sim,
+    config: &ProcessConfig,
+    stop: Arc<AtomicBool>,
+    ready: impl FnOnce(std::net::SocketAddr),
+) -> Result<RunSummary> {
+    let mut ipc_config = IpcConfig::new(&config.prefix, "holder-sim");
+    ipc_config.root.clone_from(&config.iceoryx_root);
+    let ipc = Ipc::open(ipc_config).context("opening iceoryx2")?;
+    let names = ipc.names().clone();
+    let mut states = ipc.publisher::<JointStateMsg>(&names.joint_state())?;
+    let mut truths = ipc.publisher::<SimTruth>(&names.sim_truth())?;
+    let mut commands = ipc.subscriber::<JointCommand>(&names.joint_command())?;
+    let server = RdtServer::bind(config.rdt_bind.as_str())
+        .with_context(|| format!("binding RDT on {}", config.rdt_bind))?;
+    let range = sim.loadcell_config().clone();
+    let range_counts = core::array::from_fn(|i| {
+        let per = if i < 3 {
+            range.counts_per_force
+        } else {
+            range.counts_per_torque
+        };
+        (range.range[i] * per)
+            .round()
+            .clamp(i32::MIN as f64, i32::MAX as f64) as i32
+    });
+    let mut device = RdtDevice {
+        server,
+        rng: ChaCha8Rng::seed_from_u64(config.faults.seed),
+        faults: config.faults.clone(),
+        held_back: None,
+        frozen: None,
+        bias: [0; 6],
+        range_counts,
+    };
+    ready(device.server.local_addr()?);
+
+    let period = Duration::from_secs_f64(sim.dt());
+    let steps = (config.duration / sim.dt()).round() as u64;
+    let started = Instant::now();
+    let mut next = started;
+    let mut summary = RunSummary::default();
+    let mut out = sim.step_zero();
+    for _ in 0..steps {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        let tick = out.state.tick;
+        device.publish(out.state.time, tick, out.reading.counts)?;
+        states.send(&state_message(&out))?;
+        truths.send(&truth_message(&out))?;
+
+        let answer = match config.mode {
+            TimeMode::Lockstep => {
+                let deadline = Instant::now() + Duration::from_secs_f64(config.lockstep_wait);
+                let mut found = None;
+                while found.is_none() && !stop.load(Ordering::Relaxed) {
+                    let left = deadline.saturating_duration_since(Instant::now());
+                    if left.is_zero() {
+                        break;
+                    }
+                    match commands.wait(left.min(Duration::from_millis(50))) {
+                        Ok(Some(c)) if c.tick == tick => found = Some(c),
+                        // Answers to other ticks are stale; invalid samples are counted by
+                        // the subscriber.
+                        Ok(_) | Err(_) => {}
+                    }
+                }
+                found
+            }
+            TimeMode::Realtime => {
+                let deadline = next + period / 2;
+                let mut found = None;
+                while found.is_none() {
+                    match commands.recv() {
+                        Ok(Some(c)) if c.tick == tick => found = Some(c),
+                        Ok(Some(_)) | Err(_) => {}
+                        Ok(None) => {
+                            if Instant::now() >= deadline {
+                                break;
+                            }
+                            std::thread::sleep(Duration::from_micros(50));
+                        }
+                    }
+                }
+                found
+            }
+        };
+        match answer.as_ref().and_then(command_of) {
+            Some(cmd) => {
+                if !sim.command(cmd) {
+                    summary.refused_commands += 1;
+                }
+            }
+            None => {
+                if answer.is_some() {
+                    summary.refused_commands += 1;
+                    sim.note_refused();
+                } else {
+                    summary.missed_commands += 1;
+                }
+            }
+        }
+        out = sim.step();
+        summary.steps += 1;
+        if config.mode == TimeMode::Realtime {
+            next += period;
+            let now = Instant::now();
+            if next > now {
+                std::thread::sleep(next - now);
+            } else if now - next > period * 100 {
+                // Far behind (a debugger, a suspended process): restart the pacing.
+                next = now;
+            }
+        }
+    }
+    summary.records_sent = device.server.records_sent();
+    summary.wall_seconds = started.elapsed().as_secs_f64();
+    Ok(summary)
+}

@@ -1,0 +1,131 @@
+//! The simulator process layer end to end, in lockstep, with a controller written here from the
+//! robot interface contract (iceoryx2 joint states and commands) and an RDT client written from
+//! the protocol (raw UDP): the pairing rule holds (record k is there when joint state k
+//! arrives), and two runs give bit-identical joint states and wrench records.
+
+use std::net::UdpSocket;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::sync::mpsc;
+use std::time::Duration;
+
+use holder_msgs::{Ipc, IpcConfig, JointCommand, JointState};
+use holder_sim::process::{ProcessConfig, RdtFaults, TimeMode, run};
+use holder_sim::reference::{endoscope_tool, ra605_chain};
+use holder_sim::scenario::Scenario;
+use holder_sim::sim::{Sim, SimConfig};
+use sha2::{Digest, Sha256};
+
+const STEPS: u64 = 300;
+
+fn parse_record(b: &[u8]) -> Option<(u32, [i32; 6])> {
+    if b.len() != 36 {
+        return None;
+    }
+    let word = |i: usize| u32::from_be_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
+    let counts = core::array::from_fn(|k| word(12 + 4 * k) as i32);
+    Some((word(0), counts))
+}
+
+fn lockstep_run(tag: &str) -> [u8; 32] {
+    let root = tempfile::tempdir().unwrap();
+    let prefix = format!("simtest-{tag}");
+    let ipc = Ipc::open(IpcConfig::isolated(root.path(), &prefix, "holderd")).unwrap();
+    let mut states = ipc
+        .subscriber::<JointState>(&ipc.names().joint_state())
+        .unwrap();
+    let mut commands = ipc
+        .publisher::<JointCommand>(&ipc.names().joint_command())
+        .unwrap();
+
+    let scenario = Scenario::resolve(
+        "bump",
+        std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../config/scenarios"
+        )),
+    )
+    .unwrap();
+    let sim = Sim::new(
+        &ra605_chain(),
+        &endoscope_tool(),
+        &SimConfig::default(),
+        scenario,
+    )
+    .unwrap();
+    let config = ProcessConfig {
+        mode: TimeMode::Lockstep,
+        prefix: prefix.clone(),
+        iceoryx_root: Some(root.path().to_path_buf()),
+        rdt_bind: "127.0.0.1:0".into(),
+        duration: STEPS as f64 * 1e-3,
+        lockstep_wait: 1.0,
+        faults: RdtFaults::default(),
+    };
+    let (tx, rx) = mpsc::channel();
+    let stop = Arc::new(AtomicBool::new(false));
+    let handle = std::thread::spawn(move || run(sim, &config, stop, |addr| tx.send(addr).unwrap()));
+    let addr = rx.recv_timeout(Duration::from_secs(10)).unwrap();
+
+    // RDT client: start streaming (0x1234, command 0x0002, count 0).
+    let client = UdpSocket::bind("127.0.0.1:0").unwrap();
+    client
+        .send_to(&[0x12, 0x34, 0x00, 0x02, 0, 0, 0, 0], addr)
+        .unwrap();
+    client
+        .set_read_timeout(Some(Duration::from_millis(200)))
+        .unwrap();
+
+    let mut hash = Sha256::new();
+    let mut newest_record: Option<u32> = None;
+    let mut q_hold = None;
+    let mut buf = [0u8; 64];
+    for k in 0..STEPS {
+        let state = states
+            .wait(Duration::from_secs(5))
+            .unwrap()
+            .expect("a joint state");
+        assert_eq!(state.tick, k, "ticks advance by one");
+        if k >= 2 {
+            // Pairing: the record for this tick was sent before the state; read up to it.
+            while newest_record.is_none_or(|s| s < k as u32) {
+                let (len, _) = client.recv_from(&mut buf).expect("the record of this tick");
+                let (seq, counts) = parse_record(&buf[..len]).expect("a 36-byte record");
+                newest_record = Some(seq);
+                hash.update(seq.to_le_bytes());
+                for c in counts {
+                    hash.update(c.to_le_bytes());
+                }
+            }
+            assert_eq!(newest_record, Some(k as u32));
+        }
+        for v in state.position[..6]
+            .iter()
+            .chain(&state.velocity[..6])
+            .chain(&state.torque[..6])
+        {
+            hash.update(v.to_bits().to_le_bytes());
+        }
+        // The contract: the controller's first command is Hold; then hold the first pose in
+        // position mode.
+        let cmd = if k == 0 {
+            JointCommand::hold(k, 6)
+        } else {
+            let q = *q_hold.get_or_insert(state.position);
+            JointCommand::position(k, &q[..6], &[0.0; 6]).unwrap()
+        };
+        commands.send(&cmd).unwrap();
+    }
+    let summary = handle.join().unwrap().unwrap();
+    assert_eq!(summary.steps, STEPS);
+    assert_eq!(summary.missed_commands, 0);
+    assert_eq!(summary.refused_commands, 0);
+    hash.finalize().into()
+}
+
+#[test]
+fn lockstep_runs_pair_samples_and_repeat_bit_for_bit() {
+    let a = lockstep_run("a");
+    let b = lockstep_run("b");
+    assert_eq!(a, b);
+}
