@@ -32,8 +32,8 @@ pub use record::{
     SimTruthRecord, SnapshotRecord, TEXT_BYTES, TransformRecord, WrenchFrame, WrenchRecord,
 };
 pub use writer::{
-    Compression, LogHeader, LogSummary, Logger, LoggerConfig, LoggerHandle, LoggerHealth,
-    LoggerStatus, PushError,
+    Compression, LogHeader, LogSink, LogSummary, Logger, LoggerConfig, LoggerHandle, LoggerHealth,
+    LoggerStatus, PushError, SinkFactory,
 };
 
 /// The name of the metadata record holding the effective configuration (key `config.toml`).

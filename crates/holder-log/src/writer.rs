@@ -63,15 +63,37 @@ pub struct LoggerConfig {
     pub chunk_max_duration: Duration,
     /// The uncompressed size at which a chunk is closed (bytes); 1 MiB by default.
     pub chunk_max_bytes: u64,
-    /// Rotate once a file holds this many bytes.
+    /// Rotate once a file holds this many bytes (counted up to the last closed chunk). The
+    /// rotation itself waits for the next [`Record::Snapshot`], so a controller that never
+    /// pushes snapshots is never rotated.
     pub rotate_bytes: Option<u64>,
-    /// Rotate once a file spans this much log time (s).
+    /// Rotate once a file spans this much log time (s), at the next snapshot as above.
     pub rotate_duration: Option<Duration>,
     /// The number of records the hand-off queue holds; 16384 by default (16 s of a 1 kHz loop
     /// with one record per cycle, about 2 s with eight).
     pub queue_capacity: usize,
     /// Refuse to write past this many bytes per file, as a full disk would (for tests).
     pub file_size_limit: Option<u64>,
+    /// Opens each file's byte sink; `None` creates ordinary files. Tests inject failing sinks.
+    pub sink: Option<SinkFactory>,
+}
+
+/// Where a log file's bytes go.
+pub trait LogSink: Write + Seek + Send {}
+
+impl<T: Write + Seek + Send> LogSink for T {}
+
+/// A function that opens the sink for a file path.
+pub type OpenSink = dyn Fn(&Path) -> io::Result<Box<dyn LogSink>> + Send + Sync;
+
+/// Opens the sink for a file path (a hook for tests that make writes fail).
+#[derive(Clone)]
+pub struct SinkFactory(pub Arc<OpenSink>);
+
+impl std::fmt::Debug for SinkFactory {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("SinkFactory(..)")
+    }
 }
 
 impl LoggerConfig {
@@ -87,6 +109,7 @@ impl LoggerConfig {
             rotate_duration: None,
             queue_capacity: 16384,
             file_size_limit: None,
+            sink: None,
         }
     }
 
@@ -151,6 +174,9 @@ pub enum PushError {
     /// The logger failed and writes nothing more.
     #[error("logger failed")]
     Failed,
+    /// The logger was finished or dropped.
+    #[error("logger closed")]
+    Closed,
 }
 
 /// The logger's counters, read without allocating.
@@ -235,6 +261,9 @@ impl LoggerHandle {
         let critical = record.is_critical();
         if shared.failed.load(Ordering::Acquire) {
             return self.refuse(critical, PushError::Failed);
+        }
+        if shared.stop.load(Ordering::Acquire) {
+            return self.refuse(critical, PushError::Closed);
         }
         match shared.queue.push(record) {
             Ok(()) => Ok(()),
@@ -375,7 +404,7 @@ impl Drop for Logger {
 
 /// A file that refuses to grow past a limit, as a full disk does, and counts its position.
 struct LimitedFile {
-    file: File,
+    file: Box<dyn LogSink>,
     position: u64,
     limit: Option<u64>,
     /// The position, shared with the logging thread's bookkeeping.
@@ -606,7 +635,10 @@ impl WriterState {
             path: path.to_path_buf(),
             source,
         };
-        let file = File::create(path).map_err(io_err)?;
+        let file: Box<dyn LogSink> = match &self.config.sink {
+            Some(factory) => (factory.0)(path).map_err(io_err)?,
+            None => Box::new(File::create(path).map_err(io_err)?),
+        };
         if let Ok(mut detail) = self.shared.detail.lock() {
             detail.files.push(path.to_path_buf());
         }

@@ -127,3 +127,78 @@ fn a_removed_log_folder_fails_the_next_rotation_without_crashing() {
     assert!(handle.status().failed.expect("text").contains("gone_0001"));
     assert!(logger.finish().is_err());
 }
+
+/// A sink that accepts `budget` bytes, then fails every write as a vanished device would.
+struct FailingSink {
+    inner: std::io::Cursor<Vec<u8>>,
+    budget: usize,
+    seen: std::sync::Arc<std::sync::Mutex<Vec<u8>>>,
+}
+
+impl std::io::Write for FailingSink {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if self.budget == 0 {
+            return Err(std::io::Error::other("device removed"));
+        }
+        let n = buf.len().min(self.budget);
+        self.budget -= n;
+        self.seen.lock().unwrap().extend_from_slice(&buf[..n]);
+        self.inner.write(&buf[..n])
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl std::io::Seek for FailingSink {
+    fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+        self.inner.seek(pos)
+    }
+}
+
+#[test]
+fn an_injected_failing_writer_is_reported_and_what_it_took_reads() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let seen_by_sink = seen.clone();
+    let mut c = config(dir.path(), "injected");
+    c.chunk_max_bytes = 4096;
+    c.sink = Some(SinkFactory(std::sync::Arc::new(
+        move |_path: &std::path::Path| {
+            Ok(Box::new(FailingSink {
+                inner: std::io::Cursor::new(Vec::new()),
+                budget: 40_000,
+                seen: seen_by_sink.clone(),
+            }) as Box<dyn LogSink>)
+        },
+    )));
+    let (logger, handle) = Logger::start(c, header(b"i")).expect("starts");
+    let mut g = Gen::new(3);
+    let mut tick = 0;
+    let t0 = Instant::now();
+    while !handle.health().failed {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "the failure went unnoticed"
+        );
+        tick += 1;
+        for r in records_at(&mut g, tick, tick * 1_000_000) {
+            let _ = handle.push(r);
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    assert!(
+        handle
+            .status()
+            .failed
+            .expect("text")
+            .contains("device removed")
+    );
+    assert!(logger.finish().is_err());
+    let bytes = seen.lock().unwrap().clone();
+    assert_eq!(bytes.len(), 40_000);
+    let reader = LogReader::from_bytes(&bytes, "injected.mcap").expect("readable");
+    assert!(reader.recovery().messages_recovered > 0);
+    assert!(reader.urdf().expect("decodes").is_some());
+}

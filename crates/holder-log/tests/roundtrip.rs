@@ -176,3 +176,19 @@ fn a_foreign_schema_on_a_known_topic_is_reported() {
         "{err}"
     );
 }
+
+#[test]
+fn pushes_after_finish_are_refused_not_queued() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (logger, handle) =
+        Logger::start(config(dir.path(), "closed"), header(b"")).expect("starts");
+    let mut g = Gen::new(1);
+    let recs = records_at(&mut g, 1, 1_000_000);
+    handle.push(recs[0]).expect("accepted while running");
+    let summary = logger.finish().expect("finishes");
+    assert_eq!(summary.written, 3);
+    assert_eq!(handle.push(recs[0]), Err(PushError::Closed));
+    assert_eq!(handle.push(recs[1]), Ok(()));
+    assert_eq!(handle.health().refused, 1);
+    assert_eq!(handle.health().dropped, 1);
+}
