@@ -489,6 +489,7 @@ impl WriterState {
                 idle = false;
                 if self.file.is_some() {
                     if let Err(e) = self.write_record(&record) {
+                        self.discard(&record);
                         self.fail(e);
                     }
                 } else {
@@ -511,7 +512,7 @@ impl WriterState {
         self.close_file();
     }
 
-    /// Counts a record the failed logger could not write.
+    /// Counts a record the logger could not write: critical ones as refused, others as dropped.
     fn discard(&self, record: &Record) {
         let counter = if record.is_critical() {
             &self.shared.refused
