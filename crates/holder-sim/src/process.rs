@@ -147,7 +147,7 @@ fn truth_message(out: &StepOutput) -> SimTruth {
     let mut msg = SimTruth::new(out.state.tick);
     msg.hand_force = t.hand_force.into();
     msg.hand_torque = t.hand_moment.into();
-    msg.hand_point = t.tool_pose.translation.vector.into();
+    msg.hand_point = t.hand_point.into();
     msg.body_wall_force = t.wall.lateral.into();
     let z = t.tool_pose.rotation * nalgebra::Vector3::z();
     msg.axial_friction = t.wall.axial.dot(&z);

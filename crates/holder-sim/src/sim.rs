@@ -93,8 +93,10 @@ pub struct JointState {
 pub struct Truth {
     /// Sum of the hand's forces, N, world.
     pub hand_force: Vector3<f64>,
-    /// Sum of the hand's moments about the sensor origin, N m, world.
+    /// Sum of the hand's moments about `hand_point`, N m, world.
     pub hand_moment: Vector3<f64>,
+    /// The point the hand moment is taken about: the sensor origin at the step's start, m, world.
+    pub hand_point: Vector3<f64>,
     /// The body wall on the shaft.
     pub wall: WallForce,
     /// True tool pose, world.
@@ -365,6 +367,7 @@ impl Sim {
             truth: Truth {
                 hand_force: Vector3::zeros(),
                 hand_moment: Vector3::zeros(),
+                hand_point: payload.sensor.translation.vector,
                 wall,
                 tool_pose,
                 q: self.arm.q(),
@@ -505,6 +508,7 @@ impl Sim {
             truth: Truth {
                 hand_force,
                 hand_moment,
+                hand_point: o,
                 wall,
                 tool_pose: self.tool_pose(),
                 q,

@@ -114,3 +114,27 @@ fn free_swinging_arm_keeps_its_energy() {
     );
     assert!(rel < 0.01, "energy drift {:.3} %", rel * 100.0);
 }
+
+/// The same agreement on the project's URDF models (loaded by holder-model), straight and
+/// 30-degree scopes: the simulator builds its multibody from whatever chain the loader gives.
+#[test]
+fn rnea_agreement_holds_on_the_urdf_models() {
+    let models = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models");
+    for file in ["ra605_710.urdf", "ra605_710_30deg.urdf"] {
+        let path = std::path::Path::new(models).join(file);
+        let model = holder_model::load_file::<6>(&path, &holder_model::LoadOptions::default())
+            .unwrap_or_else(|e| panic!("{file}: {e}"));
+        let folded = with_payload(&model.chain, &model.tool);
+        let mut arm = Arm::<6>::new(&model.chain, &model.tool, &ArmOptions::default()).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        for _ in 0..10 {
+            let q = random_config(&mut rng, &model.chain);
+            let qdd = V6::from_fn(|_, _| rng.random_range(-3.0..3.0));
+            let tau = dynamics::inverse_dynamics(&folded, &q, &V6::zeros(), &qdd);
+            arm.set_state(&q.into(), &[0.0; 6]);
+            arm.step(&tau.into(), &[]);
+            let rel = (V6::from(arm.qdd()) - qdd).norm() / qdd.norm();
+            assert!(rel < 1e-6, "{file}: relative error {rel:.3e}");
+        }
+    }
+}

@@ -27,7 +27,7 @@ fn parse_record(b: &[u8]) -> Option<(u32, [i32; 6])> {
     Some((word(0), counts))
 }
 
-fn lockstep_run(tag: &str) -> [u8; 32] {
+fn lockstep_run(tag: &str, faults: RdtFaults) -> ([u8; 32], Vec<u32>) {
     let root = tempfile::tempdir().unwrap();
     let prefix = format!("simtest-{tag}");
     let ipc = Ipc::open(IpcConfig::isolated(root.path(), &prefix, "holderd")).unwrap();
@@ -60,7 +60,7 @@ fn lockstep_run(tag: &str) -> [u8; 32] {
         rdt_bind: "127.0.0.1:0".into(),
         duration: STEPS as f64 * 1e-3,
         lockstep_wait: 1.0,
-        faults: RdtFaults::default(),
+        faults: faults.clone(),
     };
     let (tx, rx) = mpsc::channel();
     let stop = Arc::new(AtomicBool::new(false));
@@ -80,21 +80,34 @@ fn lockstep_run(tag: &str) -> [u8; 32] {
     let mut newest_record: Option<u32> = None;
     let mut q_hold = None;
     let mut buf = [0u8; 64];
+    let mut sequences = Vec::new();
     for k in 0..STEPS {
         let state = states
             .wait(Duration::from_secs(5))
             .unwrap()
             .expect("a joint state");
         assert_eq!(state.tick, k, "ticks advance by one");
-        if k >= 2 {
+        if faults != RdtFaults::default() {
+            // With faults injected, take whatever arrived.
+            client.set_nonblocking(true).unwrap();
+            while let Ok((len, _)) = client.recv_from(&mut buf) {
+                let (seq, _) = parse_record(&buf[..len]).expect("a 36-byte record");
+                sequences.push(seq);
+            }
+        } else if k >= 2 {
             // Pairing: the record for this tick was sent before the state; read up to it.
             while newest_record.is_none_or(|s| s < k as u32) {
                 let (len, _) = client.recv_from(&mut buf).expect("the record of this tick");
                 let (seq, counts) = parse_record(&buf[..len]).expect("a 36-byte record");
                 newest_record = Some(seq);
-                hash.update(seq.to_le_bytes());
-                for c in counts {
-                    hash.update(c.to_le_bytes());
+                // Streaming starts at tick 0 or 1 depending on when the request lands; the
+                // digest covers the records from tick 2 on, which every run receives.
+                if seq >= 2 {
+                    sequences.push(seq);
+                    hash.update(seq.to_le_bytes());
+                    for c in counts {
+                        hash.update(c.to_le_bytes());
+                    }
                 }
             }
             assert_eq!(newest_record, Some(k as u32));
@@ -120,12 +133,46 @@ fn lockstep_run(tag: &str) -> [u8; 32] {
     assert_eq!(summary.steps, STEPS);
     assert_eq!(summary.missed_commands, 0);
     assert_eq!(summary.refused_commands, 0);
-    hash.finalize().into()
+    (hash.finalize().into(), sequences)
 }
 
 #[test]
 fn lockstep_runs_pair_samples_and_repeat_bit_for_bit() {
-    let a = lockstep_run("a");
-    let b = lockstep_run("b");
+    let (a, seq_a) = lockstep_run("a", RdtFaults::default());
+    let (b, _) = lockstep_run("b", RdtFaults::default());
     assert_eq!(a, b);
+    // Without faults the records are numbered by tick without gaps.
+    assert!(
+        seq_a.windows(2).all(|w| w[1] == w[0] + 1),
+        "sequence gaps without faults"
+    );
+}
+
+#[test]
+fn rdt_faults_drop_duplicate_reorder_and_freeze() {
+    let faults = RdtFaults {
+        drop_percent: 10.0,
+        duplicate_percent: 10.0,
+        reorder_percent: 10.0,
+        frozen_after: Some(0.25),
+        seed: 3,
+        ..RdtFaults::default()
+    };
+    let (_, seq) = lockstep_run("faults", faults);
+    let before: Vec<u32> = seq.iter().copied().filter(|s| *s < 250).collect();
+    let gaps = before.windows(2).filter(|w| w[1] > w[0] + 1).count();
+    let duplicates = before.windows(2).filter(|w| w[1] == w[0]).count();
+    let reordered = before.windows(2).filter(|w| w[1] < w[0]).count();
+    println!(
+        "{} records before the freeze: {gaps} gaps, {duplicates} duplicates, {reordered} reorders",
+        before.len()
+    );
+    assert!(gaps > 5 && duplicates > 5 && reordered > 5);
+    // Frozen: every record from 0.25 s on repeats the same sequence number.
+    let frozen: Vec<u32> = seq.iter().copied().skip_while(|s| *s < 250).collect();
+    assert!(frozen.len() > 20, "records keep coming while frozen");
+    assert!(
+        frozen.iter().all(|s| *s == frozen[0]),
+        "frozen records repeat one sequence"
+    );
 }
