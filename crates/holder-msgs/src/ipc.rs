@@ -14,6 +14,9 @@
 //!   received are lost when their publisher is dropped (a publishing process lives as long as
 //!   its stream, so this matters only at shutdown).
 //!
+//! Receiving and notifying allocate nothing once the ports exist; [`Publisher::send`] makes one
+//! 48-byte allocation per sample inside iceoryx2 0.10's loan.
+//!
 //! iceoryx2's own signal handling is disabled: the binaries handle SIGINT and SIGTERM.
 
 use core::marker::PhantomData;
@@ -406,6 +409,8 @@ pub struct Publisher<T: Message> {
 impl<T: Message> Publisher<T> {
     /// Sends `msg` with `header.seq` set to this publisher's next sequence number (starting at
     /// 1) and `header.stamp_ns` set to the current monotonic time. Returns the sequence number.
+    /// Copies the message into a loaned shared-memory sample (one 48-byte heap allocation
+    /// inside iceoryx2) and wakes the listeners.
     ///
     /// Refuses (and does not count) a message that fails [`Message::validate`].
     pub fn send(&mut self, msg: &T) -> Result<u64, IpcError> {

@@ -19,7 +19,9 @@
 //! - [`Message::validate`] refuses a wrong layout version, a wrong message kind, a joint count
 //!   above [`MAX_JOINTS`], unknown enum codes and malformed text; it never panics.
 //! - Enumerations travel as `u32` codes; code 0 is never valid, so a zeroed sample is refused.
-//! - Sending and receiving copy a fixed-size value and do not allocate once the ports exist.
+//! - Receiving copies a fixed-size value and allocates nothing once the ports exist. Sending
+//!   costs one small heap allocation inside iceoryx2 0.10 (the loan's 48-byte shared state,
+//!   freed when the sample is sent); `tests/alloc.rs` pins both figures.
 //! - Finiteness of the numbers is *not* checked here: a non-finite value is a sensor or robot
 //!   fault that the consumer must see and react to, not a transport error.
 
