@@ -407,8 +407,9 @@ pub struct Publisher<T: Message> {
 }
 
 impl<T: Message> Publisher<T> {
-    /// Sends `msg` with `header.seq` set to this publisher's next sequence number (starting at
-    /// 1) and `header.stamp_ns` set to the current monotonic time. Returns the sequence number.
+    /// Sends `msg` with `header.seq` set to this publisher's next sequence number (the first
+    /// sample gets 1) and `header.stamp_ns` set to the current monotonic time. Returns the
+    /// sequence number.
     /// Copies the message into a loaned shared-memory sample (one 48-byte heap allocation
     /// inside iceoryx2) and wakes the listeners.
     ///
