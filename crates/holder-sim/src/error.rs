@@ -13,7 +13,7 @@ pub enum SimError {
     #[error("configuration: {0}")]
     Config(String),
     /// A configuration or scenario file could not be read.
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}")]
     Io {
         /// The file.
         path: String,
@@ -21,7 +21,7 @@ pub enum SimError {
         source: std::io::Error,
     },
     /// A configuration or scenario file is not valid TOML for its schema.
-    #[error("{path}: {source}")]
+    #[error("invalid file {path}")]
     Toml {
         /// The file.
         path: String,

@@ -185,8 +185,13 @@ fn main() -> ExitCode {
     match result {
         Ok(s) => {
             println!(
-                "holder-sim: {} steps in {:.2} s wall, {} missed and {} refused commands, {} RDT records",
-                s.steps, s.wall_seconds, s.missed_commands, s.refused_commands, s.records_sent
+                "holder-sim: {} steps in {:.2} s wall, {} missed, {} late and {} refused commands, {} RDT records",
+                s.steps,
+                s.wall_seconds,
+                s.missed_commands,
+                s.late_commands,
+                s.refused_commands,
+                s.records_sent
             );
             ExitCode::SUCCESS
         }

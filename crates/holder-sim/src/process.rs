@@ -90,6 +90,8 @@ pub struct RunSummary {
     pub missed_commands: u64,
     /// Commands refused by the servo.
     pub refused_commands: u64,
+    /// Commands that arrived after their deadline (real time only).
+    pub late_commands: u64,
     /// RDT records sent.
     pub records_sent: u64,
     /// Wall-clock time, s.
@@ -138,6 +140,9 @@ fn state_message(out: &StepOutput) -> JointStateMsg {
     }
     if s.command_refused {
         msg.flags |= joint_state_flags::COMMAND_REFUSED;
+    }
+    if s.late_command {
+        msg.flags |= joint_state_flags::LATE_COMMAND;
     }
     msg
 }
@@ -293,6 +298,11 @@ pub fn run(
                 while found.is_none() {
                     match commands.recv() {
                         Ok(Some(c)) if c.tick == tick => found = Some(c),
+                        Ok(Some(c)) if c.tick < tick => {
+                            // The answer to an earlier tick came after its deadline.
+                            summary.late_commands += 1;
+                            sim.note_late();
+                        }
                         Ok(Some(_)) | Err(_) => {}
                         Ok(None) => {
                             if Instant::now() >= deadline {

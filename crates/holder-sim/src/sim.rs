@@ -86,6 +86,8 @@ pub struct JointState {
     pub command_timeout: bool,
     /// A command since the last state was refused (mode rules, non-finite values).
     pub command_refused: bool,
+    /// A command since the last state arrived after its deadline and was ignored.
+    pub late_command: bool,
 }
 
 /// Ground truth the controller never sees.
@@ -229,6 +231,7 @@ pub struct Sim {
     twist: BodyTwist,
     start_pose: [f64; DOF],
     refused: bool,
+    late: bool,
 }
 
 impl Sim {
@@ -294,6 +297,7 @@ impl Sim {
             twist,
             start_pose: q0,
             refused: false,
+            late: false,
         })
     }
 
@@ -341,6 +345,12 @@ impl Sim {
     /// mode); the next joint state reports it.
     pub fn note_refused(&mut self) {
         self.refused = true;
+    }
+
+    /// Records that a command arrived after its deadline and was ignored; the next joint state
+    /// reports it.
+    pub fn note_late(&mut self) {
+        self.late = true;
     }
 
     /// The output of tick 0 without stepping: the start state and a load-cell reading at rest.
@@ -394,6 +404,7 @@ impl Sim {
             mode: self.servo.mode(),
             command_timeout: self.servo.timed_out(),
             command_refused: self.refused,
+            late_command: self.late,
         }
     }
 
@@ -495,6 +506,7 @@ impl Sim {
         self.tau_last = servo.tau;
         let state = self.joint_state();
         self.refused = false;
+        self.late = false;
 
         let o = sensor0.translation.vector;
         let hand_force = hands.iter().map(|h| h.force).sum();
