@@ -184,6 +184,7 @@ pub fn encode_record(
                 operator_requests: r.operator_requests,
                 operator_sequence: r.operator_sequence,
                 operator_argument: r.operator_argument,
+                joint_flags: r.joint_flags,
             },
             out,
         ),
@@ -321,6 +322,7 @@ pub fn to_record(decoded: &Decoded, frame_names: &[String]) -> Option<Record> {
             operator_requests: m.operator_requests,
             operator_sequence: m.operator_sequence,
             operator_argument: m.operator_argument,
+            joint_flags: m.joint_flags,
         }),
         Decoded::SimTruth(m) => Record::SimTruth(SimTruthRecord {
             time_ns: ns(&m.header),

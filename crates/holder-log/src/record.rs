@@ -245,6 +245,8 @@ pub struct ControllerInputRecord {
     pub operator_sequence: u64,
     /// The argument of the operator request (meaning depends on the request).
     pub operator_argument: [f64; 4],
+    /// The robot's flags on the joint state (braked, command timeout, ...).
+    pub joint_flags: u32,
 }
 
 /// The simulator's ground truth.

@@ -1,1 +1,21 @@
-//! Placeholder.
+//! # holderd
+//!
+//! The service that runs on the robot's control PC: it holds the endoscope through the trocar
+//! and lets the surgeon move it by touch, logging everything to MCAP.
+//!
+//! - [`config`]: the TOML configuration, validated at start with errors that name the field and
+//!   line.
+//! - [`daemon`]: the loop: IPC, pairing, timing, logging, signals.
+//! - [`records`]: the controller's inputs and outputs as log records, both ways.
+//! - [`rt`]: real-time settings.
+//! - [`controller`]: the procedure's state machine around rcm-core's laws, with every guard: a
+//!   pure, deterministic step (replay feeds it the logged inputs).
+//!
+//! Architecture invariant: the controller knows nothing of IPC, files or clocks; the loop
+//! (`daemon`) is the only place that touches them.
+
+pub mod config;
+pub mod controller;
+pub mod daemon;
+pub mod records;
+pub mod rt;

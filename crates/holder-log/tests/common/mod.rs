@@ -89,6 +89,7 @@ pub fn records_at(g: &mut Gen, tick: u64, t_ns: u64) -> Vec<Record> {
             operator_requests: (tick % 4) as u32,
             operator_sequence: tick / 7,
             operator_argument: g.arr(),
+            joint_flags: g.next_u64() as u32,
         }),
         Record::JointState(JointStateRecord {
             time_ns: t_ns,
@@ -244,6 +245,7 @@ pub fn bits(record: &Record) -> Vec<u64> {
             push_all(&mut o, &r.force);
             push_all(&mut o, &r.torque);
             push_all(&mut o, &r.operator_argument);
+            o.push(r.joint_flags.into());
         }
         Record::SimTruth(r) => {
             o.extend([8, r.time_ns]);

@@ -1,0 +1,796 @@
+//! The daemon's TOML configuration.
+//!
+//! Every field has a default, so an empty file (or none) runs the shipped RA605-710 model with
+//! the command-level design. Unknown fields are refused (a typo must not silently fall back to a
+//! default), and every value is range-checked at start: a bad configuration stops the daemon
+//! with an error that names the field and its line, never a half-configured start.
+//!
+//! Units are SI except where a field's name says otherwise (`_deg`, `_ms`, `_hz`).
+
+use std::path::{Path, PathBuf};
+
+use rcm_core::laws::{IkParams, Limits, Params, ServoGains};
+use rcm_core::mass_damper::{Admittance, Deadband, MassDamper};
+use serde::{Deserialize, Serialize};
+
+use crate::controller::{Level, Settings};
+
+/// A configuration error: what is wrong, where.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// TOML syntax, an unknown field or a wrong type.
+    #[error("{path}:{line}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// The parser's message.
+        message: String,
+    },
+    /// A value out of its range.
+    #[error("{path}:{line}: `{field}` {message}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line of the field (0 when it took its default).
+        line: usize,
+        /// Dotted field name, e.g. `limits.depth_min`.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// The robot model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobotConfig {
+    /// URDF file (relative paths are relative to the configuration file).
+    pub urdf: PathBuf,
+    /// Base link of the chain.
+    pub base_link: String,
+    /// Tool frame: origin on the shaft, z into the patient.
+    pub tool_frame: String,
+    /// View angle of the scope, degrees (0 or 30 typically); absent = the URDF's.
+    pub view_angle_deg: Option<f64>,
+    /// Nominal robot cycle rate, Hz.
+    pub rate_hz: f64,
+}
+
+impl Default for RobotConfig {
+    fn default() -> Self {
+        Self {
+            urdf: PathBuf::from("models/ra605_710.urdf"),
+            base_link: "base_link".into(),
+            tool_frame: "tool".into(),
+            view_angle_deg: None,
+            rate_hz: 1000.0,
+        }
+    }
+}
+
+/// The design that holds the RCM and its gains.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerConfig {
+    /// "command" (eq. 21, position commands) or "servo" (eq. 22, torque commands).
+    pub level: String,
+    /// Closed-loop IK: fraction of the residual corrected per step.
+    pub ik_gain: f64,
+    /// Closed-loop IK: pseudoinverse damping.
+    pub ik_damping: f64,
+    /// Servo level: RCM error stiffness, 1/s^2.
+    pub kp_rcm: f64,
+    /// Servo level: RCM error damping, 1/s.
+    pub kd_rcm: f64,
+    /// Servo level: orientation stiffness, 1/s^2.
+    pub kp_rot: f64,
+    /// Servo level: orientation damping, 1/s.
+    pub kd_rot: f64,
+    /// Servo level: insertion stiffness, 1/s^2.
+    pub kp_depth: f64,
+    /// Servo level: insertion damping, 1/s.
+    pub kd_depth: f64,
+    /// Servo level: use the drift term Jdot q_dot.
+    pub drift_correction: bool,
+    /// Servo level: task-priority form.
+    pub task_priority: bool,
+    /// Servo level: fraction of the measured external wrench cancelled, [0, 1].
+    pub external_feedforward: f64,
+    /// Servo level: null-space joint damping (redundant arms), 1/s.
+    pub null_damping: f64,
+    /// Servo level: largest joint acceleration, rad/s^2.
+    pub max_joint_accel: f64,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        let g = ServoGains::default();
+        let ik = IkParams::default();
+        Self {
+            level: "command".into(),
+            ik_gain: ik.gain,
+            ik_damping: ik.damping,
+            kp_rcm: g.kp_rcm,
+            kd_rcm: g.kd_rcm,
+            kp_rot: g.kp_rot,
+            kd_rot: g.kd_rot,
+            kp_depth: g.kp_depth,
+            kd_depth: g.kd_depth,
+            drift_correction: g.drift_correction,
+            task_priority: g.task_priority,
+            external_feedforward: g.external_feedforward,
+            null_damping: g.null_damping,
+            max_joint_accel: g.max_joint_accel,
+        }
+    }
+}
+
+/// The small-mass model (eq. 16-20) and its deadbands.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AdmittanceConfig {
+    /// Virtual mass M, kg (0 = pure damper).
+    pub mass: f64,
+    /// Virtual damping B, N s/m.
+    pub damping: f64,
+    /// Speed clamp of the translational mass-damper, m/s.
+    pub max_speed: f64,
+    /// Rotational virtual inertia, kg m^2.
+    pub rot_mass: f64,
+    /// Rotational damping, N m s/rad.
+    pub rot_damping: f64,
+    /// Rotational rate clamp, rad/s.
+    pub max_rate: f64,
+    /// Force deadband, N.
+    pub force_deadband: f64,
+    /// Force ramp beyond the deadband, N.
+    pub force_ramp: f64,
+    /// Moment deadband, N m.
+    pub moment_deadband: f64,
+    /// Moment ramp beyond the deadband, N m.
+    pub moment_ramp: f64,
+    /// Weak spring to the hold pose, N/m.
+    pub hold_stiffness: f64,
+    /// Weak rotational spring to the hold pose, N m/rad.
+    pub hold_stiffness_rot: f64,
+}
+
+impl Default for AdmittanceConfig {
+    fn default() -> Self {
+        let a = Admittance::default_holder();
+        Self {
+            mass: a.translation.mass(),
+            damping: a.translation.damping(),
+            max_speed: a.translation.max_speed(),
+            rot_mass: a.rotation.mass(),
+            rot_damping: a.rotation.damping(),
+            max_rate: a.rotation.max_speed(),
+            force_deadband: a.force_deadband.threshold(),
+            force_ramp: a.force_deadband.ramp(),
+            moment_deadband: a.moment_deadband.threshold(),
+            moment_ramp: a.moment_deadband.ramp(),
+            hold_stiffness: a.hold_stiffness,
+            hold_stiffness_rot: a.hold_stiffness_rot,
+        }
+    }
+}
+
+/// Cartesian, joint, patient-side limits and the guards.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LimitsConfig {
+    /// Speed limit at the tool origin, m/s.
+    pub tool_speed: f64,
+    /// Speed limit at the scope tip, m/s.
+    pub tip_speed: f64,
+    /// Speed limit at the grasp point, m/s.
+    pub grasp_speed: f64,
+    /// The grasp point in the tool frame, m.
+    pub grasp_point: [f64; 3],
+    /// Minimum insertion depth, m.
+    pub depth_min: f64,
+    /// Maximum insertion depth, m.
+    pub depth_max: f64,
+    /// Pivot cone half-angle about the registered axis, degrees.
+    pub pivot_cone_deg: f64,
+    /// Fraction of each joint's URDF speed limit a command may use.
+    pub joint_speed_scale: f64,
+    /// Largest |q_cmd - q_meas|, rad.
+    pub max_deviation: f64,
+    /// Margin kept from joint position limits, rad.
+    pub joint_margin: f64,
+    /// Condition-number guard.
+    pub cond_max: f64,
+    /// RCM error guard, m.
+    pub rcm_error_max: f64,
+    /// Trocar force guard, N.
+    pub trocar_force_max: f64,
+    /// Enabling refused above this external force, N.
+    pub enable_force_max: f64,
+    /// Enabling refused above this external moment, N m.
+    pub enable_moment_max: f64,
+    /// A joint step beyond this multiple of q_dot_max dt is a jump.
+    pub jump_factor: f64,
+}
+
+impl Default for LimitsConfig {
+    fn default() -> Self {
+        let l = Limits::default();
+        let s = Settings::default();
+        Self {
+            tool_speed: l.tool_speed,
+            tip_speed: l.tip_speed,
+            grasp_speed: l.grasp_speed,
+            grasp_point: l.grasp_point.into(),
+            depth_min: l.depth_min,
+            depth_max: l.depth_max,
+            pivot_cone_deg: l.pivot_cone.to_degrees(),
+            joint_speed_scale: l.joint_speed_scale,
+            max_deviation: l.max_deviation,
+            joint_margin: l.joint_margin,
+            cond_max: l.cond_max,
+            rcm_error_max: s.rcm_error_max,
+            trocar_force_max: s.trocar_force_max,
+            enable_force_max: s.enable_force_max,
+            enable_moment_max: s.enable_moment_max,
+            jump_factor: s.jump_factor,
+        }
+    }
+}
+
+/// Watchdogs and the procedure.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ProcedureConfig {
+    /// Sensor watchdog: cycles without a new wrench sample.
+    pub wrench_timeout_cycles: u32,
+    /// Enabling signal watchdog, ms.
+    pub deadman_timeout_ms: f64,
+    /// Co-working without a deadman heartbeat (simulation only).
+    pub deadman_latched: bool,
+    /// Robot watchdog: no joint state for this long is a fault, ms.
+    pub joint_state_timeout_ms: f64,
+    /// Default registration depth (tip past the trocar), m.
+    pub registration_depth: f64,
+    /// Pivot calibration: smallest pivot spread accepted, degrees.
+    pub pivot_min_spread_deg: f64,
+    /// Joint speed below which the arm counts as still, rad/s.
+    pub still_speed: f64,
+    /// How a joint state finds its wrench sample: "latest" (realtime) or "lockstep" (wait, up to
+    /// `pairing_wait_ms`, for the sample whose sequence reaches the joint state's tick).
+    pub pairing: String,
+    /// Bound on the lockstep wait, ms.
+    pub pairing_wait_ms: f64,
+}
+
+impl Default for ProcedureConfig {
+    fn default() -> Self {
+        let s = Settings::default();
+        Self {
+            wrench_timeout_cycles: s.wrench_timeout_cycles,
+            deadman_timeout_ms: 200.0,
+            deadman_latched: false,
+            joint_state_timeout_ms: 50.0,
+            registration_depth: s.registration_depth,
+            pivot_min_spread_deg: s.pivot_min_spread.to_degrees(),
+            still_speed: s.still_speed,
+            pairing: "latest".into(),
+            pairing_wait_ms: 200.0,
+        }
+    }
+}
+
+/// Shared memory.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IpcConfig {
+    /// Service name prefix: two systems (or two tests) with different prefixes never collide.
+    pub prefix: String,
+    /// iceoryx2 root directory for isolation (absent = iceoryx2's default).
+    pub root: Option<PathBuf>,
+    /// Node names of the peers watched for death.
+    pub robot_node: String,
+    /// The sensor driver's node name.
+    pub sensor_node: String,
+}
+
+impl Default for IpcConfig {
+    fn default() -> Self {
+        Self {
+            prefix: "holder".into(),
+            root: None,
+            robot_node: "holder-sim".into(),
+            sensor_node: "holder-ft".into(),
+        }
+    }
+}
+
+/// The MCAP log.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LogConfig {
+    /// Whether to log at all.
+    pub enabled: bool,
+    /// Folder of the log files.
+    pub dir: PathBuf,
+    /// File name stem.
+    pub name: String,
+    /// "zstd", "lz4" or "none".
+    pub compression: String,
+    /// Longest time a chunk stays open, ms (at most 1000).
+    pub chunk_ms: f64,
+    /// Rotate after this many MB (0 = never).
+    pub rotate_mb: f64,
+    /// Rotate after this many s (0 = never).
+    pub rotate_s: f64,
+    /// Records the control thread can hand over before the logger falls behind.
+    pub queue: usize,
+    /// Stop writing past this many bytes per file (0 = no limit); a full disk in tests.
+    pub file_size_limit: u64,
+}
+
+impl Default for LogConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            dir: PathBuf::from("logs"),
+            name: "holder".into(),
+            compression: "zstd".into(),
+            chunk_ms: 500.0,
+            rotate_mb: 0.0,
+            rotate_s: 0.0,
+            queue: 65536,
+            file_size_limit: 0,
+        }
+    }
+}
+
+/// Real-time settings, applied when permitted (a warning otherwise).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RealtimeConfig {
+    /// "wait" (block on iceoryx2 events) or "spin" (busy-poll).
+    pub wake: String,
+    /// SCHED_FIFO priority 1-99 (0 = normal scheduling).
+    pub priority: i32,
+    /// CPU to pin the control thread to (absent = no pinning).
+    pub cpu: Option<usize>,
+    /// Lock all memory (mlockall).
+    pub mlockall: bool,
+    /// Allow spin with SCHED_FIFO on a core that is not isolated.
+    pub allow_spin_fifo: bool,
+}
+
+impl Default for RealtimeConfig {
+    fn default() -> Self {
+        Self {
+            wake: "wait".into(),
+            priority: 0,
+            cpu: None,
+            mlockall: false,
+            allow_spin_fifo: false,
+        }
+    }
+}
+
+/// The whole configuration.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// The robot model.
+    pub robot: RobotConfig,
+    /// The RCM design and its gains.
+    pub controller: ControllerConfig,
+    /// The small-mass model.
+    pub admittance: AdmittanceConfig,
+    /// Limits and guards.
+    pub limits: LimitsConfig,
+    /// Watchdogs and the procedure.
+    pub procedure: ProcedureConfig,
+    /// Shared memory.
+    pub ipc: IpcConfig,
+    /// The log.
+    pub log: LogConfig,
+    /// Real-time settings.
+    pub realtime: RealtimeConfig,
+}
+
+/// A configuration with where it came from (for error lines and relative paths).
+#[derive(Clone, Debug)]
+pub struct Loaded {
+    /// The values.
+    pub config: Config,
+    /// The file ("<defaults>" when none was given).
+    pub path: PathBuf,
+    /// Its text.
+    pub text: String,
+}
+
+/// The 1-based line where `table.key` is set in `text`, 0 if it is not set there.
+fn line_of(text: &str, field: &str) -> usize {
+    let (table, key) = field.rsplit_once('.').unwrap_or(("", field));
+    let mut current = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let t = line.trim();
+        if let Some(name) = t.strip_prefix('[').and_then(|r| r.strip_suffix(']')) {
+            current = name.trim().to_string();
+            continue;
+        }
+        if current == table
+            && let Some((k, _)) = t.split_once('=')
+            && k.trim() == key
+        {
+            return i + 1;
+        }
+    }
+    0
+}
+
+impl Loaded {
+    /// Read and check a configuration file.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_str(&text, path)
+    }
+
+    /// The defaults, as if from an empty file.
+    pub fn defaults() -> Self {
+        Self {
+            config: Config::default(),
+            path: PathBuf::from("<defaults>"),
+            text: String::new(),
+        }
+    }
+
+    /// Parse and check `text` (named `path` in errors).
+    pub fn from_str(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let config: Config = toml::from_str(text).map_err(|e| {
+            let line = e
+                .span()
+                .map(|s| text[..s.start.min(text.len())].lines().count().max(1))
+                .unwrap_or(0);
+            ConfigError::Parse {
+                path: path.to_path_buf(),
+                line,
+                message: e.message().to_string(),
+            }
+        })?;
+        let loaded = Self {
+            config,
+            path: path.to_path_buf(),
+            text: text.to_string(),
+        };
+        loaded.check()?;
+        Ok(loaded)
+    }
+
+    fn invalid(&self, field: &str, message: impl Into<String>) -> ConfigError {
+        ConfigError::Invalid {
+            path: self.path.clone(),
+            line: line_of(&self.text, field),
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    fn check(&self) -> Result<(), ConfigError> {
+        let c = &self.config;
+        let positive = |field: &str, x: f64| {
+            if x.is_finite() && x > 0.0 {
+                Ok(())
+            } else {
+                Err(self.invalid(field, format!("must be a positive number, is {x}")))
+            }
+        };
+        let non_negative = |field: &str, x: f64| {
+            if x.is_finite() && x >= 0.0 {
+                Ok(())
+            } else {
+                Err(self.invalid(field, format!("must be zero or positive, is {x}")))
+            }
+        };
+        positive("robot.rate_hz", c.robot.rate_hz)?;
+        if let Some(a) = c.robot.view_angle_deg
+            && !(a.is_finite() && a.abs() <= 90.0)
+        {
+            return Err(self.invalid("robot.view_angle_deg", "must be between -90 and 90"));
+        }
+        if !matches!(c.controller.level.as_str(), "command" | "servo") {
+            return Err(self.invalid(
+                "controller.level",
+                format!(
+                    "must be \"command\" or \"servo\", is \"{}\"",
+                    c.controller.level
+                ),
+            ));
+        }
+        if !(c.controller.ik_gain > 0.0 && c.controller.ik_gain <= 1.0) {
+            return Err(self.invalid("controller.ik_gain", "must be in (0, 1]"));
+        }
+        non_negative("controller.ik_damping", c.controller.ik_damping)?;
+        for (f, v) in [
+            ("controller.kp_rcm", c.controller.kp_rcm),
+            ("controller.kd_rcm", c.controller.kd_rcm),
+            ("controller.kp_rot", c.controller.kp_rot),
+            ("controller.kd_rot", c.controller.kd_rot),
+            ("controller.kp_depth", c.controller.kp_depth),
+            ("controller.kd_depth", c.controller.kd_depth),
+            ("controller.null_damping", c.controller.null_damping),
+        ] {
+            non_negative(f, v)?;
+        }
+        if !(0.0..=1.0).contains(&c.controller.external_feedforward) {
+            return Err(self.invalid("controller.external_feedforward", "must be in [0, 1]"));
+        }
+        positive("controller.max_joint_accel", c.controller.max_joint_accel)?;
+        let a = &c.admittance;
+        non_negative("admittance.mass", a.mass)?;
+        positive("admittance.damping", a.damping)?;
+        positive("admittance.max_speed", a.max_speed)?;
+        non_negative("admittance.rot_mass", a.rot_mass)?;
+        positive("admittance.rot_damping", a.rot_damping)?;
+        positive("admittance.max_rate", a.max_rate)?;
+        for (f, v) in [
+            ("admittance.force_deadband", a.force_deadband),
+            ("admittance.force_ramp", a.force_ramp),
+            ("admittance.moment_deadband", a.moment_deadband),
+            ("admittance.moment_ramp", a.moment_ramp),
+            ("admittance.hold_stiffness", a.hold_stiffness),
+            ("admittance.hold_stiffness_rot", a.hold_stiffness_rot),
+        ] {
+            non_negative(f, v)?;
+        }
+        let l = &c.limits;
+        positive("limits.tool_speed", l.tool_speed)?;
+        positive("limits.tip_speed", l.tip_speed)?;
+        positive("limits.grasp_speed", l.grasp_speed)?;
+        if l.grasp_point.iter().any(|x| !x.is_finite()) {
+            return Err(self.invalid("limits.grasp_point", "must be three finite numbers (m)"));
+        }
+        positive("limits.depth_min", l.depth_min)?;
+        if !(l.depth_max.is_finite() && l.depth_max > l.depth_min) {
+            return Err(self.invalid(
+                "limits.depth_max",
+                format!("must be larger than depth_min ({})", l.depth_min),
+            ));
+        }
+        if !(l.pivot_cone_deg > 0.0 && l.pivot_cone_deg < 90.0) {
+            return Err(self.invalid("limits.pivot_cone_deg", "must be in (0, 90)"));
+        }
+        if !(l.joint_speed_scale > 0.0 && l.joint_speed_scale <= 1.0) {
+            return Err(self.invalid("limits.joint_speed_scale", "must be in (0, 1]"));
+        }
+        positive("limits.max_deviation", l.max_deviation)?;
+        non_negative("limits.joint_margin", l.joint_margin)?;
+        positive("limits.cond_max", l.cond_max)?;
+        positive("limits.rcm_error_max", l.rcm_error_max)?;
+        positive("limits.trocar_force_max", l.trocar_force_max)?;
+        positive("limits.enable_force_max", l.enable_force_max)?;
+        positive("limits.enable_moment_max", l.enable_moment_max)?;
+        if !(l.jump_factor.is_finite() && l.jump_factor >= 1.0) {
+            return Err(self.invalid("limits.jump_factor", "must be at least 1"));
+        }
+        let p = &c.procedure;
+        if p.wrench_timeout_cycles == 0 {
+            return Err(self.invalid("procedure.wrench_timeout_cycles", "must be at least 1"));
+        }
+        positive("procedure.deadman_timeout_ms", p.deadman_timeout_ms)?;
+        positive("procedure.joint_state_timeout_ms", p.joint_state_timeout_ms)?;
+        positive("procedure.registration_depth", p.registration_depth)?;
+        positive("procedure.pivot_min_spread_deg", p.pivot_min_spread_deg)?;
+        positive("procedure.still_speed", p.still_speed)?;
+        if !matches!(p.pairing.as_str(), "latest" | "lockstep") {
+            return Err(self.invalid("procedure.pairing", "must be \"latest\" or \"lockstep\""));
+        }
+        positive("procedure.pairing_wait_ms", p.pairing_wait_ms)?;
+        if holder_msgs::ServiceNames::new(&c.ipc.prefix).is_err() {
+            return Err(self.invalid(
+                "ipc.prefix",
+                format!("\"{}\" is not a valid service prefix", c.ipc.prefix),
+            ));
+        }
+        let g = &c.log;
+        if !matches!(g.compression.as_str(), "zstd" | "lz4" | "none") {
+            return Err(self.invalid("log.compression", "must be \"zstd\", \"lz4\" or \"none\""));
+        }
+        if !(g.chunk_ms > 0.0 && g.chunk_ms <= 1000.0) {
+            return Err(self.invalid(
+                "log.chunk_ms",
+                "must be in (0, 1000]: a crash may lose at most about a second",
+            ));
+        }
+        non_negative("log.rotate_mb", g.rotate_mb)?;
+        non_negative("log.rotate_s", g.rotate_s)?;
+        if g.queue < 1024 {
+            return Err(self.invalid("log.queue", "must be at least 1024 records"));
+        }
+        let r = &c.realtime;
+        if !matches!(r.wake.as_str(), "wait" | "spin") {
+            return Err(self.invalid("realtime.wake", "must be \"wait\" or \"spin\""));
+        }
+        if !(0..=99).contains(&r.priority) {
+            return Err(self.invalid(
+                "realtime.priority",
+                "must be 0 (normal) or a SCHED_FIFO priority 1-99",
+            ));
+        }
+        if r.wake == "spin" && r.priority > 0 && !r.allow_spin_fifo {
+            return Err(self.invalid(
+                "realtime.wake",
+                "spin under SCHED_FIFO starves the kernel's network softirq thread on a shared core (the sensor's UDP) and trips real-time throttling; use \"wait\", or pin to an isolated core and set allow_spin_fifo = true",
+            ));
+        }
+        Ok(())
+    }
+
+    /// The URDF path, resolved against the configuration file's folder.
+    pub fn urdf_path(&self) -> PathBuf {
+        self.resolve(&self.config.robot.urdf)
+    }
+
+    /// A path from the file, resolved against its folder (relative to the working directory for
+    /// the defaults).
+    pub fn resolve(&self, p: &Path) -> PathBuf {
+        if p.is_absolute() || self.text.is_empty() {
+            return p.to_path_buf();
+        }
+        self.path
+            .parent()
+            .map_or_else(|| p.to_path_buf(), |d| d.join(p))
+    }
+
+    /// The effective configuration as TOML (logged as metadata).
+    pub fn effective_toml(&self) -> String {
+        toml::to_string(&self.config).unwrap_or_default()
+    }
+
+    /// rcm-core's law parameters and the controller settings for a loaded model.
+    pub fn params<const N: usize>(
+        &self,
+        chain: rcm_core::Chain<N>,
+        tool: rcm_core::ToolFrames,
+    ) -> Result<(Params<N>, Settings), ConfigError> {
+        let c = &self.config;
+        let a = &c.admittance;
+        let md = |f: &str, r: Result<MassDamper, rcm_core::CoreError>| {
+            r.map_err(|e| self.invalid(f, e.to_string()))
+        };
+        let db = |f: &str, r: Result<Deadband, rcm_core::CoreError>| {
+            r.map_err(|e| self.invalid(f, e.to_string()))
+        };
+        let admittance = Admittance::new(
+            md(
+                "admittance.mass",
+                MassDamper::new(a.mass, a.damping, a.max_speed),
+            )?,
+            md(
+                "admittance.rot_mass",
+                MassDamper::new(a.rot_mass, a.rot_damping, a.max_rate),
+            )?,
+            db(
+                "admittance.force_deadband",
+                Deadband::new(a.force_deadband, a.force_ramp),
+            )?,
+            db(
+                "admittance.moment_deadband",
+                Deadband::new(a.moment_deadband, a.moment_ramp),
+            )?,
+            a.hold_stiffness,
+            a.hold_stiffness_rot,
+        )
+        .map_err(|e| self.invalid("admittance.hold_stiffness", e.to_string()))?;
+        let l = &c.limits;
+        let mut params = Params::new(chain, tool, admittance);
+        params.limits = Limits {
+            tool_speed: l.tool_speed,
+            tip_speed: l.tip_speed,
+            grasp_speed: l.grasp_speed,
+            grasp_point: l.grasp_point.into(),
+            depth_min: l.depth_min,
+            depth_max: l.depth_max,
+            pivot_cone: l.pivot_cone_deg.to_radians(),
+            joint_speed_scale: l.joint_speed_scale,
+            max_deviation: l.max_deviation,
+            joint_margin: l.joint_margin,
+            cond_max: l.cond_max,
+        };
+        let k = &c.controller;
+        params.ik = IkParams {
+            gain: k.ik_gain,
+            damping: k.ik_damping,
+        };
+        params.servo = ServoGains {
+            kp_rcm: k.kp_rcm,
+            kd_rcm: k.kd_rcm,
+            kp_rot: k.kp_rot,
+            kd_rot: k.kd_rot,
+            kp_depth: k.kp_depth,
+            kd_depth: k.kd_depth,
+            drift_correction: k.drift_correction,
+            task_priority: k.task_priority,
+            external_feedforward: k.external_feedforward,
+            null_damping: k.null_damping,
+            max_joint_accel: k.max_joint_accel,
+        };
+        params
+            .validate()
+            .map_err(|e| self.invalid("limits", e.to_string()))?;
+        let p = &c.procedure;
+        let period = 1.0 / c.robot.rate_hz;
+        let settings = Settings {
+            level: if k.level == "servo" {
+                Level::Servo
+            } else {
+                Level::Command
+            },
+            period,
+            rcm_error_max: l.rcm_error_max,
+            trocar_force_max: l.trocar_force_max,
+            enable_force_max: l.enable_force_max,
+            enable_moment_max: l.enable_moment_max,
+            wrench_timeout_cycles: p.wrench_timeout_cycles,
+            deadman_timeout_cycles: ((p.deadman_timeout_ms * 1e-3) / period).ceil().max(1.0) as u32,
+            jump_factor: l.jump_factor,
+            registration_depth: p.registration_depth,
+            pivot_min_spread: p.pivot_min_spread_deg.to_radians(),
+            still_speed: p.still_speed,
+            deadman_latched: p.deadman_latched,
+        };
+        Ok((params, settings))
+    }
+
+    /// Apply `key=value` overrides (the file's dotted keys), as `holder replay --set` does.
+    pub fn with_overrides(&self, sets: &[String]) -> Result<Self, ConfigError> {
+        let mut doc: toml::Table =
+            toml::from_str(&toml::to_string(&self.config).unwrap_or_default()).map_err(|e| {
+                ConfigError::Parse {
+                    path: self.path.clone(),
+                    line: 0,
+                    message: e.to_string(),
+                }
+            })?;
+        for s in sets {
+            let (key, value) = s
+                .split_once('=')
+                .ok_or_else(|| self.invalid(s, "expected key=value"))?;
+            let (table, field) = key
+                .trim()
+                .split_once('.')
+                .ok_or_else(|| self.invalid(key, "expected table.field"))?;
+            let parsed: toml::Value =
+                toml::from_str::<toml::Table>(&format!("v = {}", value.trim()))
+                    .map(|mut t| t.remove("v").unwrap_or(toml::Value::Boolean(false)))
+                    .unwrap_or_else(|_| toml::Value::String(value.trim().to_string()));
+            let entry = doc
+                .entry(table.to_string())
+                .or_insert_with(|| toml::Value::Table(Default::default()));
+            match entry.as_table_mut() {
+                Some(t) => {
+                    t.insert(field.to_string(), parsed);
+                }
+                None => return Err(self.invalid(key, "is not a table")),
+            }
+        }
+        let text = toml::to_string(&doc).unwrap_or_default();
+        let mut out = Self::from_str(&text, Path::new("<overrides>"))?;
+        // Keep paths relative to the original file.
+        out.path = self.path.clone();
+        let urdf = self.resolve(&out.config.robot.urdf);
+        out.config.robot.urdf = std::path::absolute(&urdf).unwrap_or(urdf);
+        Ok(out)
+    }
+}

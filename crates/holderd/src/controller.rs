@@ -1,0 +1,1028 @@
+//! The controller: the procedure's state machine around rcm-core's laws, and every guard.
+//!
+//! `Controller::step` is a pure function of the controller's state and one [`CycleInput`]: no
+//! clock, no I/O, no allocation. Everything that depends on time is counted in robot cycles or
+//! taken from the robot's own time stamps, which are part of the input. That is what makes a
+//! logged session replay bit for bit (`holder replay`) and a lockstep run repeat exactly.
+//!
+//! States and transitions (each logged with its reason):
+//!
+//! ```text
+//!  idle --translate--> translate --register--> holding <--enable/disable--> co-working
+//!   ^                      |                      |                             |
+//!   +------hold------------+                      +---------- fault <-----------+
+//!   +-------------------------------reset----------------------+ (any guard, e-stop)
+//! ```
+//!
+//! - idle: the arm holds the joint position latched on entry (position mode).
+//! - translate: the paper's fixed-attitude mode; forces move the tool, the attitude is held.
+//! - holding: stiff at the current pose with the RCM locked: the level's law runs on the quiet
+//!   reading, so the reference stays put.
+//! - co-working: the same law on the real reading: compliant to touch, RCM locked. Runs only while
+//!   the enabling (deadman) signal is alive; losing it falls back to holding.
+//! - fault: the robot is told to hold (or brake, on an emergency stop). Only `reset` leaves it,
+//!   and co-working needs a fresh tare after a reset.
+
+use nalgebra::{Isometry3, SVector, Vector3};
+use rcm_core::identify::{ToolLoad, identify_tool_load};
+use rcm_core::kinematics::forward;
+use rcm_core::laws::{
+    self, CommandState, FLAG_JOINT_LIMITED, Input, Output, Params, ServoState, Status,
+    TranslateState,
+};
+use rcm_core::rcm::{Shaft, Trocar};
+use rcm_core::registration::{self, PivotCalibration};
+use rcm_core::wrench::{Wrench, external_wrench};
+use rcm_core::{CoreError, Inertia};
+
+/// Which of the paper's two designs holds the RCM.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Level {
+    /// Eq. 21: projected admittance, joint position commands.
+    Command,
+    /// Eq. 22: null-space acceleration law, joint torque commands.
+    Servo,
+}
+
+/// The procedure's state.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum State {
+    /// Holding the joint position latched on entry.
+    Idle,
+    /// Fixed-attitude translation, to bring the scope to the port.
+    Translate,
+    /// Stiff at the current pose, RCM locked.
+    Holding,
+    /// Compliant to the surgeon's touch, RCM locked.
+    CoWorking,
+    /// A guard tripped: the robot holds (or brakes).
+    Fault,
+}
+
+impl State {
+    /// Lower-case name as logged.
+    pub fn name(self) -> &'static str {
+        match self {
+            State::Idle => "idle",
+            State::Translate => "translate",
+            State::Holding => "holding",
+            State::CoWorking => "co-working",
+            State::Fault => "fault",
+        }
+    }
+
+    /// Numeric code shared with the IPC status and the log (1-based).
+    pub fn code(self) -> u32 {
+        match self {
+            State::Idle => 1,
+            State::Translate => 2,
+            State::Holding => 3,
+            State::CoWorking => 4,
+            State::Fault => 5,
+        }
+    }
+}
+
+/// Why the controller is in its fault state. Codes are stable: they appear in logs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fault {
+    /// No fault.
+    None,
+    /// No new wrench sample within the watchdog.
+    SensorStale,
+    /// A wrench sample held a NaN or an infinity.
+    SensorNonFinite,
+    /// The load cell saturated.
+    SensorSaturated,
+    /// The sensor reported a bad status word.
+    SensorStatus,
+    /// A joint state arrived out of order or repeated.
+    JointStateOrder,
+    /// A joint position jumped further than its speed limit allows.
+    JointJump,
+    /// The robot reported its own fault (braked, command timeout).
+    RobotFault,
+    /// The RCM error exceeded its limit.
+    RcmError,
+    /// The estimated trocar force exceeded its limit.
+    TrocarForce,
+    /// A joint came within its margin of a position limit.
+    JointLimit,
+    /// The configuration is too close to a singularity.
+    Singular,
+    /// A law refused its input for another reason.
+    LawRefused,
+    /// An emergency stop was requested.
+    EStop,
+    /// The robot stopped sending joint states (detected by the daemon's loop).
+    RobotSilent,
+    /// A peer process died (detected by the daemon's loop).
+    PeerDead,
+    /// The logger could not take a controller input or output (detected by the daemon's loop).
+    LogFailure,
+}
+
+impl Fault {
+    /// Stable numeric code (0 = none).
+    pub fn code(self) -> u32 {
+        self as u32
+    }
+
+    /// One-line description.
+    pub fn text(self) -> &'static str {
+        match self {
+            Fault::None => "no fault",
+            Fault::SensorStale => "no new wrench sample within the sensor watchdog",
+            Fault::SensorNonFinite => "wrench sample holds a non-finite value",
+            Fault::SensorSaturated => "load cell saturated",
+            Fault::SensorStatus => "load cell reported a bad status word",
+            Fault::JointStateOrder => "joint state out of order or repeated",
+            Fault::JointJump => "joint position jumped beyond its speed limit",
+            Fault::RobotFault => "robot reported a fault (braked or command timeout)",
+            Fault::RcmError => "RCM error above its limit",
+            Fault::TrocarForce => "estimated trocar force above its limit",
+            Fault::JointLimit => "joint within its margin of a position limit",
+            Fault::Singular => "configuration too close to a singularity",
+            Fault::LawRefused => "control law refused its input",
+            Fault::EStop => "emergency stop",
+            Fault::RobotSilent => "robot stopped sending joint states",
+            Fault::PeerDead => "a peer process died",
+            Fault::LogFailure => "logger could not take a controller record",
+        }
+    }
+
+    /// The fault for a numeric code, if it names one.
+    pub fn from_code(code: u32) -> Option<Fault> {
+        use Fault::*;
+        [
+            None,
+            SensorStale,
+            SensorNonFinite,
+            SensorSaturated,
+            SensorStatus,
+            JointStateOrder,
+            JointJump,
+            RobotFault,
+            RcmError,
+            TrocarForce,
+            JointLimit,
+            Singular,
+            LawRefused,
+            EStop,
+            RobotSilent,
+            PeerDead,
+            LogFailure,
+        ]
+        .into_iter()
+        .find(|f| f.code() == code)
+    }
+}
+
+/// Operator actions, with the same codes as the IPC `OperatorAction`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Action {
+    /// Report status (no transition).
+    Status = 1,
+    /// Idle -> translate.
+    Translate = 2,
+    /// Register the RCM at the current insertion point (`arg[0]`: depth in m, 0 = configured).
+    Register = 3,
+    /// Pivot calibration: `arg[0]` = 0 start collecting axes, 1 finish and register.
+    RegisterPivot = 4,
+    /// Holding -> co-working.
+    Enable = 5,
+    /// Co-working -> holding.
+    Disable = 6,
+    /// Anything but fault -> holding (or idle without an RCM).
+    Hold = 7,
+    /// Take the daemon-side bias at a still pose.
+    Tare = 8,
+    /// Tool load identification: `arg[0]` = 0 add a sample here, 1 solve, 2 clear.
+    IdentifyTool = 9,
+    /// Fault -> idle.
+    Reset = 10,
+    /// Brake at once.
+    EStop = 11,
+    /// Enabling-signal heartbeat.
+    Deadman = 12,
+    /// Handled by the daemon's loop (clean shutdown).
+    Shutdown = 13,
+}
+
+impl Action {
+    /// The action for an IPC code.
+    pub fn from_code(code: u32) -> Option<Action> {
+        use Action::*;
+        [
+            Status,
+            Translate,
+            Register,
+            RegisterPivot,
+            Enable,
+            Disable,
+            Hold,
+            Tare,
+            IdentifyTool,
+            Reset,
+            EStop,
+            Deadman,
+            Shutdown,
+        ]
+        .into_iter()
+        .find(|a| *a as u32 == code)
+    }
+
+    /// Its bit in [`CycleInput::requests`].
+    pub fn bit(self) -> u32 {
+        1 << (self as u32)
+    }
+}
+
+/// The wrench sample paired with a joint state.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WrenchIn {
+    /// The driver's sample sequence (RDT sequence), 0 if none was ever received.
+    pub seq: u64,
+    /// The driver's time stamp, ns.
+    pub stamp_ns: u64,
+    /// Force in the sensor frame, N.
+    pub force: [f64; 3],
+    /// Moment in the sensor frame, N m.
+    pub torque: [f64; 3],
+    /// The driver's flags (`holder_msgs::wrench_flags`).
+    pub flags: u32,
+}
+
+/// Everything one control cycle consumes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CycleInput<const N: usize> {
+    /// The robot's cycle counter.
+    pub tick: u64,
+    /// The robot's own time of this joint state, ns.
+    pub robot_time_ns: u64,
+    /// Measured joint positions, rad.
+    pub q: SVector<f64, N>,
+    /// Measured joint velocities, rad/s.
+    pub qd: SVector<f64, N>,
+    /// Measured joint torques, N m.
+    pub tau: SVector<f64, N>,
+    /// The robot's flags (`holder_msgs::joint_state_flags`).
+    pub joint_flags: u32,
+    /// The newest wrench sample (repeated when none arrived this cycle).
+    pub wrench: WrenchIn,
+    /// Operator requests consumed this cycle, one bit per [`Action`] (at most one besides the
+    /// deadman heartbeat).
+    pub requests: u32,
+    /// Sequence number of the non-heartbeat request consumed (0 if none).
+    pub request_seq: u64,
+    /// Its arguments.
+    pub request_arg: [f64; 4],
+}
+
+/// The joint command the cycle produced.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CommandMode {
+    /// Track positions (with velocity feed-forward).
+    Position,
+    /// Apply torques.
+    Torque,
+    /// The robot holds where it is, with its own servo.
+    Hold,
+    /// The robot brakes.
+    Brake,
+}
+
+/// The answer to an operator request.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Reply {
+    /// The request's sequence number.
+    pub seq: u64,
+    /// The action.
+    pub action: Action,
+    /// Whether it was carried out.
+    pub ok: bool,
+    /// Why not, or what happened.
+    pub text: &'static str,
+}
+
+/// A state change, for the log.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Transition {
+    /// State before.
+    pub from: State,
+    /// State after.
+    pub to: State,
+    /// Why.
+    pub reason: &'static str,
+}
+
+/// Everything one control cycle produces.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CycleOutput<const N: usize> {
+    /// The cycle answered (the joint state's tick).
+    pub tick: u64,
+    /// Command mode.
+    pub mode: CommandMode,
+    /// Positions (rad) or torques (N m), by mode; zero for hold and brake.
+    pub values: SVector<f64, N>,
+    /// Velocity feed-forward (rad/s) in position mode.
+    pub velocity: SVector<f64, N>,
+    /// State after this cycle.
+    pub state: State,
+    /// Active fault.
+    pub fault: Fault,
+    /// What the law measured this cycle (zero when no law ran).
+    pub status: Status,
+    /// Admittance velocity: tool-origin linear (m/s) and angular (rad/s), world.
+    pub admittance_velocity: [f64; 6],
+    /// The measured tool pose.
+    pub tool_pose: Isometry3<f64>,
+    /// The answer to this cycle's request.
+    pub reply: Option<Reply>,
+    /// The state change this cycle, if any.
+    pub transition: Option<Transition>,
+    /// Whether an RCM is registered.
+    pub registered: bool,
+    /// Whether the deadman signal is alive.
+    pub deadman_alive: bool,
+    /// Whether a tare was taken since the last reset.
+    pub tared: bool,
+}
+
+/// Guard limits and procedure settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Settings {
+    /// Which design holds the RCM.
+    pub level: Level,
+    /// Nominal robot cycle, s (used when time stamps are unusable).
+    pub period: f64,
+    /// RCM error guard, m.
+    pub rcm_error_max: f64,
+    /// Trocar force guard, N.
+    pub trocar_force_max: f64,
+    /// Enabling is refused while the external force exceeds this, N.
+    pub enable_force_max: f64,
+    /// Enabling is refused while the external moment exceeds this, N m.
+    pub enable_moment_max: f64,
+    /// Cycles without a new wrench sample before the sensor watchdog trips.
+    pub wrench_timeout_cycles: u32,
+    /// Cycles without a deadman heartbeat before co-working stops.
+    pub deadman_timeout_cycles: u32,
+    /// A joint step larger than `factor * q_dot_max * dt` is a jump.
+    pub jump_factor: f64,
+    /// Default registration depth (tip past the trocar), m.
+    pub registration_depth: f64,
+    /// Smallest pivot spread a calibration accepts, rad.
+    pub pivot_min_spread: f64,
+    /// Joint speed below which the arm counts as still (tare, identification), rad/s.
+    pub still_speed: f64,
+    /// Run co-working without a deadman heartbeat (simulation only; logged as a warning).
+    pub deadman_latched: bool,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Self {
+            level: Level::Command,
+            period: 1e-3,
+            rcm_error_max: 0.005,
+            trocar_force_max: 8.0,
+            enable_force_max: 2.0,
+            enable_moment_max: 0.2,
+            wrench_timeout_cycles: 10,
+            deadman_timeout_cycles: 200,
+            jump_factor: 3.0,
+            registration_depth: 0.08,
+            pivot_min_spread: 0.03,
+            still_speed: 0.01,
+            deadman_latched: false,
+        }
+    }
+}
+
+/// Capacity of the tool identification buffer.
+pub const IDENTIFY_SAMPLES: usize = 24;
+
+/// The state of whichever law is running.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum LawState<const N: usize> {
+    None,
+    Translate(TranslateState<N>),
+    Command(CommandState<N>),
+    Servo(ServoState),
+}
+
+/// The controller. See the module doc.
+#[derive(Clone, Debug)]
+pub struct Controller<const N: usize> {
+    params: Params<N>,
+    settings: Settings,
+    state: State,
+    fault: Fault,
+    law: LawState<N>,
+    bias: Wrench,
+    tared: bool,
+    trocar: Option<Trocar>,
+    hold_q: SVector<f64, N>,
+    last: Option<(u64, u64, SVector<f64, N>)>,
+    last_wrench_seq: u64,
+    wrench_age: u32,
+    deadman_age: u32,
+    deadman_seen: bool,
+    pivot: Option<PivotCalibration>,
+    samples: [(nalgebra::UnitQuaternion<f64>, Wrench); IDENTIFY_SAMPLES],
+    sample_count: usize,
+    last_command: Option<SVector<f64, N>>,
+}
+
+impl<const N: usize> Controller<N> {
+    /// A controller in the idle state. `params` must have passed `Params::validate`.
+    pub fn new(params: Params<N>, settings: Settings) -> Self {
+        Self {
+            params,
+            settings,
+            state: State::Idle,
+            fault: Fault::None,
+            law: LawState::None,
+            bias: Wrench::zero(),
+            tared: false,
+            trocar: None,
+            hold_q: SVector::zeros(),
+            last: None,
+            last_wrench_seq: 0,
+            wrench_age: 0,
+            deadman_age: u32::MAX,
+            deadman_seen: false,
+            pivot: None,
+            samples: [(nalgebra::UnitQuaternion::identity(), Wrench::zero()); IDENTIFY_SAMPLES],
+            sample_count: 0,
+            last_command: None,
+        }
+    }
+
+    /// The current state.
+    pub fn state(&self) -> State {
+        self.state
+    }
+
+    /// The active fault.
+    pub fn fault(&self) -> Fault {
+        self.fault
+    }
+
+    /// The law parameters in force (the payload changes after a tool identification).
+    pub fn params(&self) -> &Params<N> {
+        &self.params
+    }
+
+    /// The settings in force.
+    pub fn settings(&self) -> &Settings {
+        &self.settings
+    }
+
+    /// The registered trocar, if any.
+    pub fn trocar(&self) -> Option<Trocar> {
+        self.trocar
+    }
+
+    /// The daemon-side sensor bias.
+    pub fn bias(&self) -> Wrench {
+        self.bias
+    }
+
+    /// Raise a fault detected outside the step (silent robot, dead peer, logger failure). The
+    /// next cycle commands a hold.
+    pub fn raise(&mut self, fault: Fault) -> Option<Transition> {
+        self.enter_fault(fault)
+    }
+
+    fn enter_fault(&mut self, fault: Fault) -> Option<Transition> {
+        if self.state == State::Fault {
+            // Keep the first cause; an e-stop always wins so the robot brakes.
+            if fault == Fault::EStop {
+                self.fault = Fault::EStop;
+            }
+            return None;
+        }
+        let from = self.state;
+        self.state = State::Fault;
+        self.fault = fault;
+        self.law = LawState::None;
+        self.pivot = None;
+        Some(Transition {
+            from,
+            to: State::Fault,
+            reason: fault.text(),
+        })
+    }
+
+    fn go(&mut self, to: State, reason: &'static str) -> Option<Transition> {
+        let from = self.state;
+        self.state = to;
+        (from != to).then_some(Transition { from, to, reason })
+    }
+
+    fn sensor_in_use(&self) -> bool {
+        matches!(
+            self.state,
+            State::Translate | State::Holding | State::CoWorking
+        )
+    }
+
+    /// Start the level's RCM law at the measured configuration, bumpless from the last command.
+    fn start_rcm_law(&mut self, q: &SVector<f64, N>, trocar: Trocar) {
+        let start_q = self.last_command.unwrap_or(*q);
+        self.law = match self.settings.level {
+            Level::Command => {
+                let mut s = CommandState::start(&self.params, q, trocar, self.bias);
+                s.q_cmd = start_q;
+                LawState::Command(s)
+            }
+            Level::Servo => LawState::Servo(ServoState::start(&self.params, q, trocar, self.bias)),
+        };
+    }
+
+    fn set_bias(&mut self, bias: Wrench) {
+        self.bias = bias;
+        match &mut self.law {
+            LawState::None => {}
+            LawState::Translate(s) => s.bias = bias,
+            LawState::Command(s) => s.bias = bias,
+            LawState::Servo(s) => s.bias = bias,
+        }
+    }
+
+    /// Handle one operator request. Returns the reply and any transition.
+    fn request(
+        &mut self,
+        action: Action,
+        seq: u64,
+        arg: [f64; 4],
+        input: &CycleInput<N>,
+        raw: &Wrench,
+    ) -> (Reply, Option<Transition>) {
+        let reply = |ok: bool, text: &'static str| Reply {
+            seq,
+            action,
+            ok,
+            text,
+        };
+        let still = input
+            .qd
+            .iter()
+            .all(|v| v.abs() <= self.settings.still_speed);
+        let fk = forward(&self.params.chain, &input.q);
+        let shaft = Shaft::new(&fk, &self.params.tool);
+        match action {
+            Action::Status | Action::Deadman | Action::Shutdown => (reply(true, "ok"), None),
+            Action::EStop => (reply(true, "braking"), self.enter_fault(Fault::EStop)),
+            Action::Reset => {
+                if self.state != State::Fault {
+                    return (reply(false, "not in fault"), None);
+                }
+                self.fault = Fault::None;
+                self.tared = false;
+                self.trocar = None;
+                self.hold_q = input.q;
+                self.last_command = None;
+                // A restarted sensor driver may count its sequence from anywhere.
+                self.last_wrench_seq = 0;
+                let t = self.go(State::Idle, "reset by the operator");
+                (reply(true, "reset: idle, tare before co-working"), t)
+            }
+            _ if self.state == State::Fault => (reply(false, "in fault: reset first"), None),
+            Action::Translate => {
+                if !matches!(self.state, State::Idle | State::Holding) {
+                    return (reply(false, "translate only from idle or holding"), None);
+                }
+                self.law =
+                    LawState::Translate(TranslateState::start(&self.params, &input.q, self.bias));
+                if let LawState::Translate(s) = &mut self.law {
+                    s.q_cmd = self.last_command.unwrap_or(input.q);
+                }
+                self.trocar = None;
+                let t = self.go(State::Translate, "translate requested");
+                (reply(true, "translating"), t)
+            }
+            Action::Register => {
+                if !matches!(self.state, State::Idle | State::Translate | State::Holding) {
+                    return (
+                        reply(false, "register from idle, translate or holding"),
+                        None,
+                    );
+                }
+                let depth = if arg[0] > 0.0 {
+                    arg[0]
+                } else {
+                    self.settings.registration_depth
+                };
+                match registration::at_insertion(&shaft, depth) {
+                    Ok(trocar) => {
+                        self.trocar = Some(trocar);
+                        self.start_rcm_law(&input.q, trocar);
+                        let t = self.go(State::Holding, "RCM registered at the insertion point");
+                        (reply(true, "registered"), t)
+                    }
+                    Err(_) => (reply(false, "registration depth must be positive"), None),
+                }
+            }
+            Action::RegisterPivot => {
+                if arg[0] == 0.0 {
+                    self.pivot = Some(PivotCalibration::new());
+                    return (reply(true, "pivot calibration: collecting axes"), None);
+                }
+                let Some(cal) = self.pivot.take() else {
+                    return (reply(false, "no pivot calibration in progress"), None);
+                };
+                match cal.solve(self.settings.pivot_min_spread) {
+                    Ok(mut trocar) => {
+                        trocar.axis = nalgebra::Unit::new_normalize(shaft.z);
+                        self.trocar = Some(trocar);
+                        self.start_rcm_law(&input.q, trocar);
+                        let t = self.go(State::Holding, "RCM registered by pivot calibration");
+                        (reply(true, "registered by pivot calibration"), t)
+                    }
+                    Err(_) => (
+                        reply(false, "pivot calibration: axes do not pivot enough"),
+                        None,
+                    ),
+                }
+            }
+            Action::Enable => {
+                if self.state != State::Holding {
+                    return (reply(false, "enable only from holding"), None);
+                }
+                if !self.tared {
+                    return (reply(false, "tare first"), None);
+                }
+                if !(self.deadman_alive() || self.settings.deadman_latched) {
+                    return (reply(false, "no enabling signal"), None);
+                }
+                let sensor = fk.frame(&self.params.tool.sensor);
+                let ext = external_wrench(
+                    raw,
+                    &self.bias,
+                    &self.params.tool.payload,
+                    &sensor.rotation,
+                    &self.params.chain.gravity,
+                );
+                if !(ext.force.norm() <= self.settings.enable_force_max
+                    && ext.torque.norm() <= self.settings.enable_moment_max)
+                {
+                    return (
+                        reply(false, "the sensor reads a load: release the holder"),
+                        None,
+                    );
+                }
+                let t = self.go(State::CoWorking, "co-working enabled");
+                (reply(true, "co-working"), t)
+            }
+            Action::Disable => {
+                if self.state == State::CoWorking {
+                    let t = self.go(State::Holding, "co-working disabled");
+                    (reply(true, "holding"), t)
+                } else if self.state == State::Translate {
+                    self.law = LawState::None;
+                    self.hold_q = input.q;
+                    let t = self.go(State::Idle, "translate stopped");
+                    (reply(true, "idle"), t)
+                } else {
+                    (reply(false, "nothing to disable"), None)
+                }
+            }
+            Action::Hold => match (self.state, self.trocar) {
+                (State::Holding, _) => (reply(true, "holding"), None),
+                (_, Some(_)) if self.state == State::CoWorking => {
+                    let t = self.go(State::Holding, "hold requested");
+                    (reply(true, "holding"), t)
+                }
+                _ => {
+                    self.law = LawState::None;
+                    self.hold_q = self.last_command.unwrap_or(input.q);
+                    let t = self.go(State::Idle, "hold requested");
+                    (reply(true, "idle"), t)
+                }
+            },
+            Action::Tare => {
+                if !still || self.state == State::CoWorking {
+                    return (
+                        reply(false, "tare needs a still arm outside co-working"),
+                        None,
+                    );
+                }
+                self.set_bias(laws::tare(&self.params, &input.q, raw));
+                self.tared = true;
+                (reply(true, "tared"), None)
+            }
+            Action::IdentifyTool => {
+                if self.state == State::CoWorking {
+                    return (reply(false, "not during co-working"), None);
+                }
+                match arg[0] as i64 {
+                    0 => {
+                        if !still {
+                            return (reply(false, "the arm must be still"), None);
+                        }
+                        if self.sample_count >= IDENTIFY_SAMPLES {
+                            return (reply(false, "identification buffer full"), None);
+                        }
+                        let sensor = fk.frame(&self.params.tool.sensor);
+                        self.samples[self.sample_count] = (sensor.rotation, *raw);
+                        self.sample_count += 1;
+                        (reply(true, "sample added"), None)
+                    }
+                    1 => match identify_tool_load(
+                        &self.samples[..self.sample_count],
+                        &self.params.chain.gravity,
+                    ) {
+                        Ok(load) => {
+                            self.apply_tool_load(&load);
+                            (
+                                reply(true, "tool identified: payload and bias updated"),
+                                None,
+                            )
+                        }
+                        Err(CoreError::Singular) => {
+                            (reply(false, "orientations too similar: add samples"), None)
+                        }
+                        Err(_) => (reply(false, "identification failed"), None),
+                    },
+                    _ => {
+                        self.sample_count = 0;
+                        (reply(true, "samples cleared"), None)
+                    }
+                }
+            }
+        }
+    }
+
+    fn apply_tool_load(&mut self, load: &ToolLoad) {
+        let mut payload: Inertia = load.payload();
+        // The identification cannot see the rotational inertia: keep the model's.
+        payload.inertia = self.params.tool.payload.inertia;
+        self.params.tool.payload = payload;
+        self.set_bias(load.bias());
+        self.tared = true;
+    }
+
+    fn deadman_alive(&self) -> bool {
+        self.deadman_seen && self.deadman_age <= self.settings.deadman_timeout_cycles
+    }
+
+    /// One control cycle.
+    pub fn step(&mut self, input: &CycleInput<N>) -> CycleOutput<N> {
+        let mut transition = None;
+        let note = |t: Option<Transition>, slot: &mut Option<Transition>| {
+            if slot.is_none() {
+                *slot = t;
+            }
+        };
+
+        // The robot's time and order.
+        let mut dt = self.settings.period;
+        let q_ok = input.q.iter().chain(input.qd.iter()).all(|x| x.is_finite());
+        if let Some((tick, time, q_prev)) = self.last {
+            if input.tick <= tick {
+                note(self.enter_fault(Fault::JointStateOrder), &mut transition);
+            } else {
+                let elapsed = input.robot_time_ns.saturating_sub(time) as f64 * 1e-9;
+                if elapsed > 0.0 && elapsed < 10.0 * self.settings.period {
+                    dt = elapsed;
+                }
+                let cycles = (input.tick - tick) as f64;
+                if q_ok {
+                    for i in 0..N {
+                        let vmax = self.params.chain.joints[i].velocity;
+                        let allowed =
+                            self.settings.jump_factor * vmax * self.settings.period * cycles + 1e-6;
+                        if (input.q[i] - q_prev[i]).abs() > allowed {
+                            note(self.enter_fault(Fault::JointJump), &mut transition);
+                        }
+                    }
+                }
+            }
+        } else {
+            self.hold_q = input.q;
+        }
+        if input.tick > self.last.map_or(0, |l| l.0) || self.last.is_none() {
+            self.last = Some((input.tick, input.robot_time_ns, input.q));
+        }
+        if !q_ok {
+            note(self.enter_fault(Fault::JointJump), &mut transition);
+        }
+        use holder_msgs::joint_state_flags as jf;
+        if input.joint_flags & (jf::BRAKED | jf::COMMAND_TIMEOUT) != 0 && self.state != State::Fault
+        {
+            note(self.enter_fault(Fault::RobotFault), &mut transition);
+        }
+
+        // The wrench sample and its freshness in cycles.
+        let w = &input.wrench;
+        if w.seq > self.last_wrench_seq {
+            self.last_wrench_seq = w.seq;
+            self.wrench_age = 0;
+        } else {
+            self.wrench_age = self.wrench_age.saturating_add(1);
+        }
+        let raw = Wrench::new(Vector3::from(w.force), Vector3::from(w.torque));
+        use holder_msgs::wrench_flags as wf;
+        if self.sensor_in_use() {
+            if !raw.is_finite() {
+                note(self.enter_fault(Fault::SensorNonFinite), &mut transition);
+            } else if w.flags & wf::SATURATED != 0 {
+                note(self.enter_fault(Fault::SensorSaturated), &mut transition);
+            } else if w.flags & wf::BAD_STATUS != 0 {
+                note(self.enter_fault(Fault::SensorStatus), &mut transition);
+            } else if self.wrench_age > self.settings.wrench_timeout_cycles || w.seq == 0 {
+                note(self.enter_fault(Fault::SensorStale), &mut transition);
+            }
+        }
+
+        // The enabling signal.
+        if input.requests & Action::Deadman.bit() != 0 {
+            self.deadman_age = 0;
+            self.deadman_seen = true;
+        } else {
+            self.deadman_age = self.deadman_age.saturating_add(1);
+        }
+        if let Some(cal) = &mut self.pivot
+            && self.state == State::Translate
+            && q_ok
+        {
+            cal.add(&Shaft::new(
+                &forward(&self.params.chain, &input.q),
+                &self.params.tool,
+            ));
+        }
+
+        // The operator's request.
+        let mut reply = None;
+        let others = input.requests & !Action::Deadman.bit();
+        if others != 0 {
+            let code = others.trailing_zeros();
+            if let Some(action) = Action::from_code(code) {
+                let raw_ok = if raw.is_finite() { raw } else { Wrench::zero() };
+                if q_ok {
+                    let (r, t) =
+                        self.request(action, input.request_seq, input.request_arg, input, &raw_ok);
+                    reply = Some(r);
+                    note(t, &mut transition);
+                } else {
+                    reply = Some(Reply {
+                        seq: input.request_seq,
+                        action,
+                        ok: false,
+                        text: "joint state unusable",
+                    });
+                }
+            }
+        }
+        if self.state == State::CoWorking
+            && !(self.deadman_alive() || self.settings.deadman_latched)
+        {
+            let t = self.go(State::Holding, "enabling signal lost");
+            note(t, &mut transition);
+        }
+
+        // The state's action.
+        let result: Option<Result<Output<N>, CoreError>> = match (self.state, &mut self.law) {
+            (State::Fault, _) | (State::Idle, _) => None,
+            (State::Translate, LawState::Translate(s)) => Some(laws::translate_step(
+                &self.params,
+                s,
+                &Input {
+                    q: input.q,
+                    qd: input.qd,
+                    wrench: raw,
+                    dt,
+                },
+            )),
+            (State::Holding | State::CoWorking, law) => {
+                let reading = if self.state == State::CoWorking {
+                    raw
+                } else {
+                    laws::quiet_reading(&self.params, &input.q, &self.bias)
+                };
+                let i = Input {
+                    q: input.q,
+                    qd: input.qd,
+                    wrench: reading,
+                    dt,
+                };
+                match law {
+                    LawState::Command(s) => Some(laws::command_step(&self.params, s, &i)),
+                    LawState::Servo(s) => Some(laws::servo_step(&self.params, s, &i)),
+                    _ => None,
+                }
+            }
+            _ => None,
+        };
+        let mut status = empty_status();
+        let mut out_mode = CommandMode::Position;
+        let mut values = self.hold_q;
+        let mut velocity = SVector::<f64, N>::zeros();
+        match result {
+            Some(Ok(o)) => {
+                status = o.status;
+                // Guards on what the law measured.
+                if matches!(self.state, State::Holding | State::CoWorking) {
+                    if status.rcm_error_norm() > self.settings.rcm_error_max {
+                        note(self.enter_fault(Fault::RcmError), &mut transition);
+                    } else if status.trocar_force > self.settings.trocar_force_max {
+                        note(self.enter_fault(Fault::TrocarForce), &mut transition);
+                    }
+                }
+                if status.flags & FLAG_JOINT_LIMITED != 0 {
+                    note(self.enter_fault(Fault::JointLimit), &mut transition);
+                }
+                if self.state != State::Fault {
+                    match o.mode {
+                        laws::CommandMode::Position => {
+                            out_mode = CommandMode::Position;
+                            values = o.q;
+                            velocity = o.qd;
+                            self.last_command = Some(o.q);
+                        }
+                        laws::CommandMode::Torque => {
+                            out_mode = CommandMode::Torque;
+                            values = o.tau;
+                            self.last_command = None;
+                        }
+                    }
+                }
+            }
+            Some(Err(e)) => {
+                let fault = match e {
+                    CoreError::Singular => Fault::Singular,
+                    CoreError::JointLimit(_) => Fault::JointLimit,
+                    CoreError::NonFinite("wrench") => Fault::SensorNonFinite,
+                    _ => Fault::LawRefused,
+                };
+                note(self.enter_fault(fault), &mut transition);
+            }
+            None => {
+                if self.state == State::Idle {
+                    self.last_command = Some(self.hold_q);
+                }
+            }
+        }
+        if self.state == State::Fault {
+            out_mode = if self.fault == Fault::EStop {
+                CommandMode::Brake
+            } else {
+                CommandMode::Hold
+            };
+            values = SVector::zeros();
+            velocity = SVector::zeros();
+            self.last_command = None;
+        }
+
+        let fk = forward(&self.params.chain, &input.q);
+        let tool_pose = fk.frame(&self.params.tool.tool);
+        let admittance_velocity = self.admittance_velocity();
+        CycleOutput {
+            tick: input.tick,
+            mode: out_mode,
+            values,
+            velocity,
+            state: self.state,
+            fault: self.fault,
+            status,
+            admittance_velocity,
+            tool_pose,
+            reply,
+            transition,
+            registered: self.trocar.is_some(),
+            deadman_alive: self.deadman_alive() || self.settings.deadman_latched,
+            tared: self.tared,
+        }
+    }
+
+    fn admittance_velocity(&self) -> [f64; 6] {
+        match &self.law {
+            LawState::Translate(s) => [s.velocity.x, s.velocity.y, s.velocity.z, 0.0, 0.0, 0.0],
+            LawState::Command(CommandState { reference: r, .. })
+            | LawState::Servo(ServoState { reference: r, .. }) => {
+                let z = r.rotation * Vector3::z();
+                let origin = r.tool_pose(self.params.tool.tip_offset).translation.vector;
+                let v = r.omega.cross(&(origin - r.trocar.point)) + z * r.depth_rate;
+                [v.x, v.y, v.z, r.omega.x, r.omega.y, r.omega.z]
+            }
+            LawState::None => [0.0; 6],
+        }
+    }
+}
+
+fn empty_status() -> Status {
+    Status {
+        rcm_error: nalgebra::Vector2::zeros(),
+        depth: 0.0,
+        pivot_angle: 0.0,
+        condition: 1.0,
+        external: Wrench::zero(),
+        trocar_force: 0.0,
+        tool_speed: 0.0,
+        tip_speed: 0.0,
+        flags: 0,
+    }
+}

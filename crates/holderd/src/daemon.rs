@@ -1,0 +1,697 @@
+//! The daemon's loop: the only place that touches IPC, the log, clocks and signals.
+//!
+//! The robot drives the loop: each joint state starts one control cycle. The cycle pairs the
+//! joint state (tick k) with the newest wrench sample whose sequence is at most k (in lockstep it
+//! waits a bounded time for the one with sequence k), takes at most one operator request and any
+//! deadman heartbeats, runs [`Controller::step`], publishes the joint command, and hands the
+//! cycle's records to the logger. Nothing in the cycle allocates after start-up.
+//!
+//! A silent robot is caught by the joint-state deadline; dead peers by iceoryx2's node list,
+//! checked a few times a second between cycles. SIGTERM and SIGINT finish the cycle, command an
+//! explicit position hold, close the log and return.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use hdrhistogram::Histogram;
+use holder_log::{
+    Compression, JointArray, JointStateRecord, LogHeader, Logger, LoggerConfig, PoseRecord, Record,
+    SnapshotRecord, WrenchFrame, WrenchRecord,
+};
+use holder_model::{LoadOptions, Model, joint_count, load_str};
+use holder_msgs::{
+    ControlLevel, ControllerState as MsgState, ControllerStatus, Ipc, IpcConfig, JointCommand,
+    JointCommandMode, JointState, LatencySummary, OperatorReply, OperatorRequest, PeerState,
+    WrenchSample, monotonic_ns, status_flags,
+};
+use nalgebra::SVector;
+
+use crate::config::Loaded;
+use crate::controller::{
+    Action, CommandMode, Controller, CycleInput, Fault, Level, State, WrenchIn,
+};
+use crate::records;
+use crate::rt;
+
+/// Figures of a finished run, printed by the binary and the supervisor.
+#[derive(Clone, Debug, Default)]
+pub struct RunSummary {
+    /// Control cycles run.
+    pub cycles: u64,
+    /// Robot time covered, s.
+    pub duration_s: f64,
+    /// Largest RCM error while an RCM was registered, m.
+    pub max_rcm_error: f64,
+    /// RMS RCM error while an RCM was registered, m.
+    pub rms_rcm_error: f64,
+    /// Largest estimated trocar force, N.
+    pub max_trocar_force: f64,
+    /// Faults raised.
+    pub faults: Vec<String>,
+    /// Sample-to-command latency percentiles p50, p99, p99.9, max, ns.
+    pub latency_ns: [u64; 4],
+    /// Compute time percentiles p50, p99, p99.9, max, ns.
+    pub compute_ns: [u64; 4],
+    /// Cycles late by the wall clock.
+    pub overruns_wall: u64,
+    /// Cycles whose own CPU time exceeded the budget.
+    pub overruns_cpu: u64,
+    /// Log files written.
+    pub log_files: Vec<PathBuf>,
+    /// Records the logger dropped (droppable ones only).
+    pub log_dropped: u64,
+}
+
+/// Loop timing statistics kept in the daemon, as histograms (ns).
+struct Timing {
+    wake: Histogram<u64>,
+    latency: Histogram<u64>,
+    compute: Histogram<u64>,
+    overruns_wall: u64,
+    overruns_cpu: u64,
+    budget_ns: u64,
+}
+
+impl Timing {
+    fn new(period_s: f64) -> Result<Self> {
+        let h = || Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3);
+        Ok(Self {
+            wake: h()?,
+            latency: h()?,
+            compute: h()?,
+            overruns_wall: 0,
+            overruns_cpu: 0,
+            budget_ns: (period_s * 1e9) as u64,
+        })
+    }
+
+    fn summary(h: &Histogram<u64>) -> LatencySummary {
+        LatencySummary {
+            p50_ns: h.value_at_quantile(0.5),
+            p99_ns: h.value_at_quantile(0.99),
+            max_ns: h.max(),
+        }
+    }
+
+    fn percentiles(h: &Histogram<u64>) -> [u64; 4] {
+        [
+            h.value_at_quantile(0.5),
+            h.value_at_quantile(0.99),
+            h.value_at_quantile(0.999),
+            h.max(),
+        ]
+    }
+}
+
+/// Thread CPU time, ns (the part of a cycle our own code is responsible for).
+fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec into the valid, exclusively borrowed `ts`.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Run the daemon until `shutdown` is set (or a Shutdown request arrives).
+pub fn run(loaded: &Loaded, shutdown: Arc<AtomicBool>) -> Result<RunSummary> {
+    let urdf_path = loaded.urdf_path();
+    let urdf = std::fs::read_to_string(&urdf_path)
+        .with_context(|| format!("cannot read the robot model {}", urdf_path.display()))?;
+    let c = &loaded.config;
+    let opts = LoadOptions {
+        base_link: c.robot.base_link.clone(),
+        tool_frame: c.robot.tool_frame.clone(),
+        view_angle: c.robot.view_angle_deg.map(f64::to_radians),
+        ..LoadOptions::default()
+    };
+    let n = joint_count(&urdf, &opts).with_context(|| urdf_path.display().to_string())?;
+    match n {
+        6 => run_n::<6>(loaded, &urdf, &opts, shutdown),
+        7 => run_n::<7>(loaded, &urdf, &opts, shutdown),
+        _ => bail!(
+            "{}: {n} moving joints; holderd runs 6- and 7-joint arms",
+            urdf_path.display()
+        ),
+    }
+}
+
+/// Load the model and build the controller: everything that can be refused before any process
+/// is touched (holderd never starts half-configured).
+pub fn build<const N: usize>(
+    loaded: &Loaded,
+    urdf: &str,
+    opts: &LoadOptions,
+) -> Result<(Model<N>, Controller<N>)> {
+    let model =
+        load_str::<N>(urdf, opts).with_context(|| loaded.urdf_path().display().to_string())?;
+    let (params, settings) = loaded.params(model.chain, model.tool)?;
+    Ok((model.clone(), Controller::new(params, settings)))
+}
+
+fn wrench_in(s: &WrenchSample) -> WrenchIn {
+    WrenchIn {
+        seq: u64::from(s.rdt_sequence),
+        stamp_ns: s.header.stamp_ns,
+        force: s.force,
+        torque: s.torque,
+        flags: s.flags,
+    }
+}
+
+fn run_n<const N: usize>(
+    loaded: &Loaded,
+    urdf: &str,
+    opts: &LoadOptions,
+    shutdown: Arc<AtomicBool>,
+) -> Result<RunSummary> {
+    let c = &loaded.config;
+    let (model, mut controller) = build::<N>(loaded, urdf, opts)?;
+    let level = controller.settings().level;
+    let period = 1.0 / c.robot.rate_hz;
+    let lockstep = c.procedure.pairing == "lockstep";
+
+    holder_msgs::quiet_ipc_logging();
+    let ipc_config = match &c.ipc.root {
+        Some(root) => IpcConfig::isolated(root.clone(), &c.ipc.prefix, "holderd"),
+        None => IpcConfig::new(&c.ipc.prefix, "holderd"),
+    };
+    let ipc = Ipc::open(ipc_config).context("cannot open shared memory")?;
+    let cleaned = ipc.startup_cleanup();
+    eprintln!(
+        "holderd: shared memory under prefix \"{}\" ({cleaned:?})",
+        c.ipc.prefix
+    );
+    let names = ipc.names().clone();
+    let mut joint_sub = ipc.subscriber::<JointState>(&names.joint_state())?;
+    let mut wrench_sub = ipc.subscriber::<WrenchSample>(&names.wrench())?;
+    let mut request_sub = ipc.subscriber::<OperatorRequest>(&names.request())?;
+    let mut deadman_sub = ipc.subscriber::<OperatorRequest>(&names.deadman())?;
+    let mut command_pub = ipc.publisher::<JointCommand>(&names.joint_command())?;
+    let mut status_pub = ipc.publisher::<ControllerStatus>(&names.status())?;
+    let mut reply_pub = ipc.publisher::<OperatorReply>(&names.reply())?;
+
+    // The log: its header makes every file self-contained.
+    let (logger, log) = if c.log.enabled {
+        let dir = c.log.dir.clone();
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("cannot create the log folder {}", dir.display()))?;
+        let mut lc = LoggerConfig::new(&dir, &c.log.name);
+        lc.compression = match c.log.compression.as_str() {
+            "lz4" => Compression::Lz4,
+            "none" => Compression::None,
+            _ => Compression::Zstd,
+        };
+        lc.chunk_max_duration = Duration::from_secs_f64(c.log.chunk_ms * 1e-3);
+        lc.rotate_bytes = (c.log.rotate_mb > 0.0).then_some((c.log.rotate_mb * 1e6) as u64);
+        lc.rotate_duration =
+            (c.log.rotate_s > 0.0).then(|| Duration::from_secs_f64(c.log.rotate_s));
+        lc.queue_capacity = c.log.queue;
+        lc.file_size_limit = (c.log.file_size_limit > 0).then_some(c.log.file_size_limit);
+        let mut meta = std::collections::BTreeMap::new();
+        meta.insert("level".to_string(), c.controller.level.clone());
+        meta.insert("joints".to_string(), N.to_string());
+        meta.insert(
+            "urdf_path".to_string(),
+            loaded.urdf_path().display().to_string(),
+        );
+        let header = LogHeader {
+            urdf: urdf.to_string(),
+            config_toml: loaded.effective_toml(),
+            joint_names: model.joint_names.clone(),
+            frame_names: vec!["world".into(), "tool".into()],
+            metadata: vec![("holder.run".to_string(), meta)],
+            snapshot: SnapshotRecord::new(0, 0, b"start").expect("a short snapshot fits"),
+        };
+        let (logger, handle) = Logger::start(lc, header).context("cannot start the logger")?;
+        (Some(logger), Some(handle))
+    } else {
+        (None, None)
+    };
+
+    rt::apply(&c.realtime);
+    let spin = c.realtime.wake == "spin";
+    let mut timing = Timing::new(period)?;
+    let mut summary = RunSummary::default();
+    let mut rcm_sq = 0.0;
+    let mut rcm_n = 0u64;
+    let mut wrench = WrenchIn {
+        seq: 0,
+        stamp_ns: 0,
+        force: [0.0; 3],
+        torque: [0.0; 3],
+        flags: 0,
+    };
+    let mut pending_wrench: Option<WrenchSample> = None;
+    let mut last_tick = 0u64;
+    let mut first_time: Option<u64> = None;
+    let mut last_time = 0u64;
+    let mut last_joint_at = Instant::now();
+    let mut last_peer_check = Instant::now();
+    let mut robot_seen = false;
+    let mut sensor_seen = false;
+    let joint_deadline = Duration::from_secs_f64(c.procedure.joint_state_timeout_ms * 1e-3);
+    let pairing_wait = Duration::from_secs_f64(c.procedure.pairing_wait_ms * 1e-3);
+    let mut status = ControllerStatus::new(
+        MsgState::Idle,
+        if level == Level::Servo {
+            ControlLevel::Servo
+        } else {
+            ControlLevel::Command
+        },
+    );
+    eprintln!(
+        "holderd: {} joints, {} level, {} Hz, pairing {}, wake {}, log {}",
+        N,
+        c.controller.level,
+        c.robot.rate_hz,
+        c.procedure.pairing,
+        c.realtime.wake,
+        if c.log.enabled {
+            c.log.dir.display().to_string()
+        } else {
+            "off".into()
+        }
+    );
+    if c.procedure.deadman_latched {
+        eprintln!(
+            "holderd: warning: deadman_latched is on: co-working runs without an enabling signal (simulation only)"
+        );
+    }
+
+    loop {
+        if shutdown.load(Ordering::Relaxed) {
+            break;
+        }
+        // Wait for the robot.
+        let js = if spin {
+            let mut got = None;
+            let until = Instant::now() + Duration::from_millis(20);
+            while Instant::now() < until {
+                if let Some(s) = joint_sub.recv().ok().flatten() {
+                    got = Some(s);
+                    break;
+                }
+                std::hint::spin_loop();
+            }
+            got
+        } else {
+            match joint_sub.wait(Duration::from_millis(20)) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("holderd: refused joint state: {e}");
+                    None
+                }
+            }
+        };
+        let now = Instant::now();
+        if last_peer_check.elapsed() > Duration::from_millis(250) {
+            last_peer_check = now;
+            let watch = [
+                (c.ipc.robot_node.as_str(), robot_seen),
+                (c.ipc.sensor_node.as_str(), sensor_seen),
+            ];
+            for (name, seen) in watch {
+                if seen && matches!(ipc.peer_state(name), Ok(PeerState::Dead)) {
+                    if let Some(t) = controller.raise(Fault::PeerDead) {
+                        eprintln!(
+                            "holderd: {} -> {}: {} ({name})",
+                            t.from.name(),
+                            t.to.name(),
+                            t.reason
+                        );
+                        summary.faults.push(format!("{} ({name})", t.reason));
+                    }
+                    let _ = ipc.cleanup_dead_nodes();
+                }
+            }
+        }
+        let Some(js) = js else {
+            if robot_seen
+                && last_joint_at.elapsed() > joint_deadline
+                && controller.state() != State::Fault
+            {
+                if let Some(t) = controller.raise(Fault::RobotSilent) {
+                    eprintln!(
+                        "holderd: {} -> {}: {}",
+                        t.from.name(),
+                        t.to.name(),
+                        t.reason
+                    );
+                    summary.faults.push(t.reason.to_string());
+                }
+                status.state = controller.state().code();
+                status.fault = controller.fault().code();
+                let _ = status_pub.send(&status);
+            }
+            continue;
+        };
+        let wake_ns = monotonic_ns();
+        let cpu0 = thread_cpu_ns();
+        last_joint_at = now;
+        robot_seen = true;
+        if js.n as usize != N {
+            eprintln!(
+                "holderd: refused joint state with {} joints (model has {N})",
+                js.n
+            );
+            continue;
+        }
+        // An out-of-order or repeated tick goes to the controller, which faults on it.
+        last_tick = js.tick;
+
+        // Pair the wrench: newest with sequence <= tick (lockstep: wait for sequence == tick).
+        let tick_seq = js.tick as u32;
+        let mut newest: Option<WrenchSample> = pending_wrench.take();
+        let take = |s: WrenchSample,
+                    newest: &mut Option<WrenchSample>,
+                    pending: &mut Option<WrenchSample>| {
+            if lockstep && s.rdt_sequence > tick_seq {
+                *pending = Some(s);
+            } else {
+                *newest = Some(s);
+            }
+        };
+        loop {
+            match wrench_sub.recv() {
+                Ok(Some(s)) => take(s, &mut newest, &mut pending_wrench),
+                Ok(None) => break,
+                Err(e) => eprintln!("holderd: refused wrench sample: {e}"),
+            }
+            if pending_wrench.is_some() {
+                break;
+            }
+        }
+        if lockstep && newest.is_none_or(|s| s.rdt_sequence < tick_seq) && pending_wrench.is_none()
+        {
+            let until = Instant::now() + pairing_wait;
+            while newest.is_none_or(|s| s.rdt_sequence < tick_seq) {
+                let left = until.saturating_duration_since(Instant::now());
+                if left.is_zero() {
+                    break;
+                }
+                match wrench_sub.wait(left) {
+                    Ok(Some(s)) => {
+                        take(s, &mut newest, &mut pending_wrench);
+                        if pending_wrench.is_some() {
+                            break;
+                        }
+                    }
+                    Ok(None) => break,
+                    Err(e) => eprintln!("holderd: refused wrench sample: {e}"),
+                }
+            }
+        }
+        if let Some(s) = newest {
+            wrench = wrench_in(&s);
+            sensor_seen = true;
+        }
+
+        // Operator: deadman heartbeats and at most one request per cycle.
+        let mut requests = 0u32;
+        let mut request_seq = 0u64;
+        let mut request_arg = [0.0; 4];
+        let mut request_msg: Option<OperatorRequest> = None;
+        while let Ok(Some(_)) = deadman_sub.recv() {
+            requests |= Action::Deadman.bit();
+        }
+        match request_sub.recv() {
+            Ok(Some(r)) => {
+                if let Some(a) = Action::from_code(r.action) {
+                    if a == Action::Shutdown {
+                        shutdown.store(true, Ordering::Relaxed);
+                    }
+                    if a == Action::Deadman {
+                        requests |= a.bit();
+                    } else {
+                        requests |= a.bit();
+                        request_seq = r.header.seq;
+                        request_arg = r.arg;
+                        request_msg = Some(r);
+                    }
+                }
+            }
+            Ok(None) => {}
+            Err(e) => eprintln!("holderd: refused operator request: {e}"),
+        }
+
+        let input = CycleInput::<N> {
+            tick: js.tick,
+            robot_time_ns: js.sim_time_ns,
+            q: SVector::from_column_slice(&js.position[..N]),
+            qd: SVector::from_column_slice(&js.velocity[..N]),
+            tau: SVector::from_column_slice(&js.torque[..N]),
+            joint_flags: js.flags,
+            wrench,
+            requests,
+            request_seq,
+            request_arg,
+        };
+        let out = controller.step(&input);
+
+        // Command out.
+        let cmd = match out.mode {
+            CommandMode::Position => {
+                JointCommand::position(js.tick, out.values.as_slice(), out.velocity.as_slice())
+            }
+            CommandMode::Torque => JointCommand::torque(js.tick, out.values.as_slice()),
+            CommandMode::Hold => Ok(JointCommand::hold(js.tick, N as u32)),
+            CommandMode::Brake => Ok(JointCommand::new(
+                js.tick,
+                JointCommandMode::Brake,
+                N as u32,
+            )),
+        };
+        if let Ok(cmd) = cmd {
+            let _ = command_pub.send(&cmd);
+        }
+        let sent_ns = monotonic_ns();
+        let cpu1 = thread_cpu_ns();
+
+        // Timing.
+        let wake = wake_ns.saturating_sub(js.header.stamp_ns);
+        let latency = sent_ns.saturating_sub(js.header.stamp_ns);
+        let compute = cpu1.saturating_sub(cpu0);
+        let _ = timing.wake.record(wake.max(1));
+        let _ = timing.latency.record(latency.max(1));
+        let _ = timing.compute.record(compute.max(1));
+        if latency > timing.budget_ns {
+            timing.overruns_wall += 1;
+        }
+        if compute > timing.budget_ns / 2 {
+            timing.overruns_cpu += 1;
+        }
+
+        // Log: inputs and outputs are critical; losing one is a fault.
+        let t = js.sim_time_ns;
+        first_time.get_or_insert(t);
+        last_time = t;
+        if let Some(log) = &log {
+            let critical = [
+                Record::ControllerInput(records::input_record(&input)),
+                Record::JointCommand(records::command_record(&out, t)),
+            ];
+            let mut failed = false;
+            for r in critical {
+                failed |= log.push(r).is_err();
+            }
+            let w_world = out.status.external;
+            let extra = [
+                Record::JointState(JointStateRecord {
+                    time_ns: t,
+                    position: JointArray::from_slice(input.q.as_slice()),
+                    velocity: JointArray::from_slice(input.qd.as_slice()),
+                    effort: JointArray::from_slice(input.tau.as_slice()),
+                }),
+                Record::Wrench(WrenchRecord {
+                    time_ns: t,
+                    frame: WrenchFrame::Sensor,
+                    force: wrench.force,
+                    torque: wrench.torque,
+                }),
+                Record::Wrench(WrenchRecord {
+                    time_ns: t,
+                    frame: WrenchFrame::World,
+                    force: w_world.force.into(),
+                    torque: w_world.torque.into(),
+                }),
+                Record::ToolPose(PoseRecord {
+                    time_ns: t,
+                    position: out.tool_pose.translation.vector.into(),
+                    orientation: {
+                        let q = out.tool_pose.rotation.coords;
+                        [q.x, q.y, q.z, q.w]
+                    },
+                }),
+                Record::ControllerState(records::state_record(
+                    &out,
+                    t,
+                    if level == Level::Servo { 1 } else { 0 },
+                    [wake, latency, compute],
+                    timing.overruns_wall,
+                    log.health().dropped,
+                )),
+            ];
+            for r in extra {
+                let _ = log.push(r);
+            }
+            if (failed || log.health().failed)
+                && let Some(tr) = controller.raise(Fault::LogFailure)
+            {
+                eprintln!(
+                    "holderd: {} -> {}: {}",
+                    tr.from.name(),
+                    tr.to.name(),
+                    tr.reason
+                );
+                summary.faults.push(tr.reason.to_string());
+            }
+        }
+
+        // Status, reply, transitions.
+        status.tick = js.tick;
+        status.state = out.state.code();
+        status.fault = out.fault.code();
+        status.flags = (if out.registered {
+            status_flags::RCM_REGISTERED
+        } else {
+            0
+        }) | (if out.deadman_alive {
+            status_flags::DEADMAN_ALIVE
+        } else {
+            0
+        }) | (if out.tared { status_flags::TARED } else { 0 })
+            | (if log.is_some() {
+                status_flags::LOGGING
+            } else {
+                0
+            });
+        status.rcm_error_m = out.status.rcm_error_norm();
+        status.trocar_force_n = out.status.trocar_force;
+        status.insertion_m = out.status.depth;
+        status.cycles += 1;
+        if status.cycles.is_multiple_of(100) {
+            status.wake_latency = Timing::summary(&timing.wake);
+            status.sample_to_command = Timing::summary(&timing.latency);
+            status.compute = Timing::summary(&timing.compute);
+        }
+        status.overruns = timing.overruns_wall;
+        status.log_dropped = log.as_ref().map_or(0, |l| l.health().dropped);
+        if let Some(tr) = controller.trocar() {
+            status.rcm_point = tr.point.into();
+        }
+        let _ = status_pub.send(&status);
+        if let (Some(reply), Some(req)) = (out.reply, request_msg) {
+            let mut msg = OperatorReply::new(&req, reply.ok, reply.action as u32);
+            msg.set_message_truncated(reply.text);
+            let _ = reply_pub.send(&msg);
+            eprintln!(
+                "holderd: request {:?}: {} ({})",
+                reply.action,
+                if reply.ok { "done" } else { "refused" },
+                reply.text
+            );
+        }
+        if let Some(tr) = out.transition {
+            eprintln!(
+                "holderd: {} -> {}: {}",
+                tr.from.name(),
+                tr.to.name(),
+                tr.reason
+            );
+            if tr.to == State::Fault {
+                summary.faults.push(tr.reason.to_string());
+            }
+        }
+        if out.registered && matches!(out.state, State::Holding | State::CoWorking) {
+            let e = out.status.rcm_error_norm();
+            summary.max_rcm_error = summary.max_rcm_error.max(e);
+            rcm_sq += e * e;
+            rcm_n += 1;
+        }
+        summary.max_trocar_force = summary.max_trocar_force.max(out.status.trocar_force);
+        summary.cycles += 1;
+    }
+
+    // Shutdown: an explicit position hold, so a torque-mode arm is not left to sag.
+    let _ = command_pub.send(&JointCommand::hold(last_tick, N as u32));
+    eprintln!("holderd: shutting down: hold commanded");
+    summary.duration_s = first_time.map_or(0.0, |f| last_time.saturating_sub(f) as f64 * 1e-9);
+    summary.rms_rcm_error = if rcm_n > 0 {
+        (rcm_sq / rcm_n as f64).sqrt()
+    } else {
+        0.0
+    };
+    summary.latency_ns = Timing::percentiles(&timing.latency);
+    summary.compute_ns = Timing::percentiles(&timing.compute);
+    summary.overruns_wall = timing.overruns_wall;
+    summary.overruns_cpu = timing.overruns_cpu;
+    if let Some(logger) = logger {
+        drop(log);
+        match logger.finish() {
+            Ok(s) => {
+                summary.log_files = s.files;
+                summary.log_dropped = s.dropped;
+            }
+            Err(e) => eprintln!("holderd: log: {e}"),
+        }
+    }
+    Ok(summary)
+}
+
+/// Check a configuration and its robot model without touching any process.
+pub fn check(loaded: &Loaded) -> Result<()> {
+    let urdf_path = loaded.urdf_path();
+    let urdf = std::fs::read_to_string(&urdf_path)
+        .with_context(|| format!("cannot read the robot model {}", urdf_path.display()))?;
+    let c = &loaded.config;
+    let opts = LoadOptions {
+        base_link: c.robot.base_link.clone(),
+        tool_frame: c.robot.tool_frame.clone(),
+        view_angle: c.robot.view_angle_deg.map(f64::to_radians),
+        ..LoadOptions::default()
+    };
+    match joint_count(&urdf, &opts).with_context(|| urdf_path.display().to_string())? {
+        6 => build::<6>(loaded, &urdf, &opts).map(|_| ()),
+        7 => build::<7>(loaded, &urdf, &opts).map(|_| ()),
+        n => bail!(
+            "{}: {n} moving joints; holderd runs 6- and 7-joint arms",
+            urdf_path.display()
+        ),
+    }
+}
+
+/// The run summary as the lines a person reads at the end.
+pub fn render_summary(s: &RunSummary) -> String {
+    let us = |ns: u64| ns as f64 * 1e-3;
+    let mut out = format!(
+        "summary: {:.2} s, {} cycles\n  RCM error: max {:.3} mm, RMS {:.3} mm\n  trocar force: max {:.2} N\n  sample-to-command: p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us\n  compute: p50 {:.1} us, p99 {:.1} us, max {:.1} us\n  overruns: {} by the wall clock, {} by CPU time\n",
+        s.duration_s,
+        s.cycles,
+        s.max_rcm_error * 1e3,
+        s.rms_rcm_error * 1e3,
+        s.max_trocar_force,
+        us(s.latency_ns[0]),
+        us(s.latency_ns[1]),
+        us(s.latency_ns[2]),
+        us(s.latency_ns[3]),
+        us(s.compute_ns[0]),
+        us(s.compute_ns[1]),
+        us(s.compute_ns[3]),
+        s.overruns_wall,
+        s.overruns_cpu,
+    );
+    if s.faults.is_empty() {
+        out.push_str("  faults: none\n");
+    } else {
+        out.push_str(&format!("  faults: {}\n", s.faults.join("; ")));
+    }
+    for f in &s.log_files {
+        out.push_str(&format!("  log: {}\n", f.display()));
+    }
+    out
+}
