@@ -14,8 +14,8 @@ pub const MAX_JOINTS: usize = 8;
 /// The capacity of a [`FixedText`] in bytes.
 pub const TEXT_BYTES: usize = 64;
 
-/// The capacity of a controller snapshot in bytes.
-pub const SNAPSHOT_BYTES: usize = 512;
+/// The capacity of a controller snapshot in bytes (a 7-joint controller needs about 560).
+pub const SNAPSHOT_BYTES: usize = 768;
 
 /// A short UTF-8 text stored inline, truncated at a character boundary to [`TEXT_BYTES`].
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -389,9 +389,9 @@ mod tests {
 
     #[test]
     fn record_stays_small_enough_to_copy_cheaply() {
-        // The snapshot is the largest variant; every record copy moves at most about 600 bytes.
+        // The snapshot is the largest variant; every record copy moves at most about 800 bytes.
         assert!(
-            core::mem::size_of::<Record>() <= 600,
+            core::mem::size_of::<Record>() <= 800,
             "{}",
             core::mem::size_of::<Record>()
         );

@@ -350,7 +350,7 @@ impl Default for LogConfig {
             chunk_ms: 500.0,
             rotate_mb: 0.0,
             rotate_s: 0.0,
-            queue: 65536,
+            queue: 16384,
             file_size_limit: 0,
         }
     }

@@ -1026,3 +1026,300 @@ fn empty_status() -> Status {
         flags: 0,
     }
 }
+
+/// Version of the snapshot layout.
+pub const SNAPSHOT_VERSION: u8 = 1;
+
+/// Why a snapshot cannot be restored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum SnapshotError {
+    /// Too short, a wrong version or a wrong joint count.
+    #[error("snapshot is not a version {SNAPSHOT_VERSION} snapshot of a {0}-joint controller")]
+    Layout(usize),
+    /// A code inside it names nothing.
+    #[error("snapshot holds an unknown {0} code")]
+    Code(&'static str),
+}
+
+struct Writer<'a> {
+    buf: &'a mut [u8],
+    pos: usize,
+    ok: bool,
+}
+
+impl Writer<'_> {
+    fn bytes(&mut self, b: &[u8]) {
+        if self.pos + b.len() <= self.buf.len() {
+            self.buf[self.pos..self.pos + b.len()].copy_from_slice(b);
+            self.pos += b.len();
+        } else {
+            self.ok = false;
+        }
+    }
+    fn u8(&mut self, x: u8) {
+        self.bytes(&[x]);
+    }
+    fn u64(&mut self, x: u64) {
+        self.bytes(&x.to_le_bytes());
+    }
+    fn f(&mut self, x: f64) {
+        self.u64(x.to_bits());
+    }
+    fn fs(&mut self, xs: &[f64]) {
+        for x in xs {
+            self.f(*x);
+        }
+    }
+}
+
+struct Reader<'a> {
+    buf: &'a [u8],
+    pos: usize,
+}
+
+impl Reader<'_> {
+    fn take<const K: usize>(&mut self) -> Option<[u8; K]> {
+        let s = self.buf.get(self.pos..self.pos + K)?;
+        self.pos += K;
+        s.try_into().ok()
+    }
+    fn u8(&mut self) -> Option<u8> {
+        self.take::<1>().map(|b| b[0])
+    }
+    fn u64(&mut self) -> Option<u64> {
+        self.take::<8>().map(u64::from_le_bytes)
+    }
+    fn f(&mut self) -> Option<f64> {
+        self.u64().map(f64::from_bits)
+    }
+    fn fs<const K: usize>(&mut self) -> Option<[f64; K]> {
+        let mut out = [0.0; K];
+        for x in out.iter_mut() {
+            *x = self.f()?;
+        }
+        Some(out)
+    }
+    fn vec<const N: usize>(&mut self) -> Option<SVector<f64, N>> {
+        let mut v = SVector::<f64, N>::zeros();
+        for i in 0..N {
+            v[i] = self.f()?;
+        }
+        Some(v)
+    }
+}
+
+fn write_reference(w: &mut Writer<'_>, r: &laws::RcmReference) {
+    w.fs(r.trocar.point.as_slice());
+    w.fs(r.trocar.axis.as_slice());
+    w.fs(r.rotation.coords.as_slice());
+    w.f(r.depth);
+    w.fs(r.omega.as_slice());
+    w.f(r.depth_rate);
+    w.fs(r.hold_rotation.coords.as_slice());
+    w.f(r.hold_depth);
+}
+
+fn read_reference(r: &mut Reader<'_>) -> Option<laws::RcmReference> {
+    let quat = |c: [f64; 4]| {
+        nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(c[3], c[0], c[1], c[2]))
+    };
+    let point = Vector3::from(r.fs::<3>()?);
+    let axis = nalgebra::Unit::new_unchecked(Vector3::from(r.fs::<3>()?));
+    let rotation = quat(r.fs::<4>()?);
+    let depth = r.f()?;
+    let omega = Vector3::from(r.fs::<3>()?);
+    let depth_rate = r.f()?;
+    let hold_rotation = quat(r.fs::<4>()?);
+    let hold_depth = r.f()?;
+    Some(laws::RcmReference {
+        trocar: Trocar { point, axis },
+        rotation,
+        depth,
+        omega,
+        depth_rate,
+        hold_rotation,
+        hold_depth,
+    })
+}
+
+impl<const N: usize> Controller<N> {
+    /// Write the controller's state into `out` (about 560 bytes for 7 joints) so a replay can
+    /// start at this cycle boundary. `None` while a tool identification holds samples (they
+    /// are not carried) or if `out` is too small.
+    pub fn snapshot(&self, out: &mut [u8]) -> Option<usize> {
+        if self.sample_count > 0 {
+            return None;
+        }
+        let mut w = Writer {
+            buf: out,
+            pos: 0,
+            ok: true,
+        };
+        w.u8(SNAPSHOT_VERSION);
+        w.u8(N as u8);
+        w.u8(self.state.code() as u8);
+        w.u8(self.fault.code() as u8);
+        w.fs(&self.bias.to_array());
+        w.u8(self.tared as u8);
+        match &self.trocar {
+            Some(t) => {
+                w.u8(1);
+                w.fs(t.point.as_slice());
+                w.fs(t.axis.as_slice());
+            }
+            None => w.u8(0),
+        }
+        w.fs(self.hold_q.as_slice());
+        match &self.last {
+            Some((tick, time, q)) => {
+                w.u8(1);
+                w.u64(*tick);
+                w.u64(*time);
+                w.fs(q.as_slice());
+            }
+            None => w.u8(0),
+        }
+        w.u64(self.last_wrench_seq);
+        w.u64(u64::from(self.wrench_age));
+        w.u64(u64::from(self.deadman_age));
+        w.u8(self.deadman_seen as u8);
+        match &self.last_command {
+            Some(q) => {
+                w.u8(1);
+                w.fs(q.as_slice());
+            }
+            None => w.u8(0),
+        }
+        let p = &self.params.tool.payload;
+        w.f(p.mass);
+        w.fs(p.com.as_slice());
+        match &self.pivot {
+            Some(cal) => {
+                w.u8(1);
+                w.fs(&cal.to_array());
+            }
+            None => w.u8(0),
+        }
+        match &self.law {
+            LawState::None => w.u8(0),
+            LawState::Translate(s) => {
+                w.u8(1);
+                w.fs(s.reference.translation.vector.as_slice());
+                w.fs(s.reference.rotation.coords.as_slice());
+                w.fs(s.velocity.as_slice());
+                w.fs(s.q_cmd.as_slice());
+            }
+            LawState::Command(s) => {
+                w.u8(2);
+                write_reference(&mut w, &s.reference);
+                w.fs(s.q_cmd.as_slice());
+            }
+            LawState::Servo(s) => {
+                w.u8(3);
+                write_reference(&mut w, &s.reference);
+            }
+        }
+        w.ok.then_some(w.pos)
+    }
+
+    /// Restore the state written by [`Controller::snapshot`]. The parameters and settings are
+    /// the controller's own (from the same configuration); the state is replaced as a whole or
+    /// not at all.
+    pub fn restore(&mut self, bytes: &[u8]) -> Result<(), SnapshotError> {
+        let mut copy = self.clone();
+        copy.restore_into(bytes)?;
+        *self = copy;
+        Ok(())
+    }
+
+    fn restore_into(&mut self, bytes: &[u8]) -> Result<(), SnapshotError> {
+        let layout = SnapshotError::Layout(N);
+        let mut r = Reader { buf: bytes, pos: 0 };
+        let quat = |c: [f64; 4]| {
+            nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
+                c[3], c[0], c[1], c[2],
+            ))
+        };
+        (|| -> Option<Result<(), SnapshotError>> {
+            if r.u8()? != SNAPSHOT_VERSION || r.u8()? as usize != N {
+                return Some(Err(layout));
+            }
+            let state = r.u8()?;
+            self.state = match state {
+                1 => State::Idle,
+                2 => State::Translate,
+                3 => State::Holding,
+                4 => State::CoWorking,
+                5 => State::Fault,
+                _ => return Some(Err(SnapshotError::Code("state"))),
+            };
+            let Some(fault) = Fault::from_code(u32::from(r.u8()?)) else {
+                return Some(Err(SnapshotError::Code("fault")));
+            };
+            self.fault = fault;
+            self.bias = Wrench::from_array(r.fs::<6>()?);
+            self.tared = r.u8()? != 0;
+            self.trocar = if r.u8()? == 1 {
+                let point = Vector3::from(r.fs::<3>()?);
+                let axis = nalgebra::Unit::new_unchecked(Vector3::from(r.fs::<3>()?));
+                Some(Trocar { point, axis })
+            } else {
+                None
+            };
+            self.hold_q = r.vec::<N>()?;
+            self.last = if r.u8()? == 1 {
+                Some((r.u64()?, r.u64()?, r.vec::<N>()?))
+            } else {
+                None
+            };
+            self.last_wrench_seq = r.u64()?;
+            self.wrench_age = r.u64()? as u32;
+            self.deadman_age = r.u64()? as u32;
+            self.deadman_seen = r.u8()? != 0;
+            self.last_command = if r.u8()? == 1 {
+                Some(r.vec::<N>()?)
+            } else {
+                None
+            };
+            self.params.tool.payload.mass = r.f()?;
+            self.params.tool.payload.com = Vector3::from(r.fs::<3>()?);
+            self.pivot = if r.u8()? == 1 {
+                Some(PivotCalibration::from_array(&r.fs::<16>()?))
+            } else {
+                None
+            };
+            self.sample_count = 0;
+            self.law = match r.u8()? {
+                0 => LawState::None,
+                1 => {
+                    let t = Vector3::from(r.fs::<3>()?);
+                    let rot = quat(r.fs::<4>()?);
+                    let velocity = Vector3::from(r.fs::<3>()?);
+                    let q_cmd = r.vec::<N>()?;
+                    LawState::Translate(TranslateState {
+                        reference: Isometry3::from_parts(t.into(), rot),
+                        velocity,
+                        q_cmd,
+                        bias: self.bias,
+                    })
+                }
+                2 => {
+                    let reference = read_reference(&mut r)?;
+                    let q_cmd = r.vec::<N>()?;
+                    LawState::Command(CommandState {
+                        reference,
+                        q_cmd,
+                        bias: self.bias,
+                    })
+                }
+                3 => LawState::Servo(ServoState {
+                    reference: read_reference(&mut r)?,
+                    bias: self.bias,
+                }),
+                _ => return Some(Err(SnapshotError::Code("law"))),
+            };
+            Some(Ok(()))
+        })()
+        .unwrap_or(Err(layout))
+    }
+}

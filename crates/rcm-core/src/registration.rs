@@ -49,6 +49,27 @@ impl PivotCalibration {
         }
     }
 
+    /// The accumulated sums as 16 numbers (normal matrix row-major, right-hand side, axis sum,
+    /// count), for snapshots.
+    pub fn to_array(&self) -> [f64; 16] {
+        let mut out = [0.0; 16];
+        out[..9].copy_from_slice(self.a.transpose().as_slice());
+        out[9..12].copy_from_slice(self.b.as_slice());
+        out[12..15].copy_from_slice(self.axis_sum.as_slice());
+        out[15] = self.count as f64;
+        out
+    }
+
+    /// The inverse of [`PivotCalibration::to_array`].
+    pub fn from_array(v: &[f64; 16]) -> Self {
+        Self {
+            a: Matrix3::from_row_slice(&v[..9]),
+            b: Vector3::new(v[9], v[10], v[11]),
+            axis_sum: Vector3::new(v[12], v[13], v[14]),
+            count: v[15] as usize,
+        }
+    }
+
     /// Number of axes added.
     pub fn count(&self) -> usize {
         self.count

@@ -1,0 +1,395 @@
+//! The controller's state machine and guards, driven cycle by cycle with the shipped RA605-710
+//! model and an ideal position servo (the robot reaches every position command), the load cell
+//! reading computed from the tool's weight and a hand force.
+
+use std::path::{Path, PathBuf};
+
+use holder_model::LoadOptions;
+use holderd::config::Loaded;
+use holderd::controller::{
+    Action, CommandMode, Controller, CycleInput, CycleOutput, Fault, State, WrenchIn,
+};
+use nalgebra::{SVector, Vector3};
+use rcm_core::kinematics::forward;
+use rcm_core::rcm::Shaft;
+use rcm_core::wrench::{self, Wrench};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn controller(extra: &str) -> Controller<6> {
+    let urdf_path = root().join("models/ra605_710.urdf");
+    let text = format!("[robot]\nurdf = \"{}\"\n{extra}", urdf_path.display());
+    let loaded = Loaded::from_str(&text, Path::new("test.toml")).expect("config");
+    let urdf = std::fs::read_to_string(&urdf_path).unwrap();
+    holderd::daemon::build::<6>(&loaded, &urdf, &LoadOptions::default())
+        .expect("builds")
+        .1
+}
+
+fn start_q() -> SVector<f64, 6> {
+    SVector::from([
+        0.0,
+        -0.2,
+        -0.3,
+        0.0,
+        -std::f64::consts::FRAC_PI_2 + 0.5,
+        0.0,
+    ])
+}
+
+/// A robot with an ideal position servo and a load cell, cycle by cycle.
+struct Rig {
+    c: Controller<6>,
+    q: SVector<f64, 6>,
+    tick: u64,
+    seq: u64,
+    hand: Vector3<f64>,
+    bias: Wrench,
+    deadman: bool,
+    /// When false the sensor sends nothing new.
+    sensor_alive: bool,
+    last_wrench: WrenchIn,
+    next_request: Option<(Action, [f64; 4])>,
+    request_seq: u64,
+}
+
+impl Rig {
+    fn new(c: Controller<6>) -> Self {
+        Self {
+            c,
+            q: start_q(),
+            tick: 0,
+            seq: 0,
+            hand: Vector3::zeros(),
+            bias: Wrench::new(
+                Vector3::new(0.7, -0.3, 1.1),
+                Vector3::new(0.02, 0.01, -0.03),
+            ),
+            deadman: true,
+            sensor_alive: true,
+            last_wrench: WrenchIn {
+                seq: 0,
+                stamp_ns: 0,
+                force: [0.0; 3],
+                torque: [0.0; 3],
+                flags: 0,
+            },
+            next_request: None,
+            request_seq: 0,
+        }
+    }
+
+    /// The reading: the payload's weight, the sensor's own bias, and the hand force applied at
+    /// the tool origin.
+    fn reading(&self) -> Wrench {
+        let p = self.c.params();
+        let fk = forward(&p.chain, &self.q);
+        let sensor = fk.frame(&p.tool.sensor);
+        let tool = fk.frame(&p.tool.tool);
+        let weight = wrench::payload_wrench(&p.tool.payload, &sensor.rotation, &p.chain.gravity);
+        let hand = Wrench::new(self.hand, Vector3::zeros())
+            .moved(&tool.translation.vector, &sensor.translation.vector)
+            .rotated(&sensor.rotation.inverse());
+        weight + hand + self.bias
+    }
+
+    fn input(&mut self) -> CycleInput<6> {
+        self.tick += 1;
+        if self.sensor_alive {
+            self.seq += 1;
+            let r = self.reading();
+            self.last_wrench = WrenchIn {
+                seq: self.seq,
+                stamp_ns: self.tick * 1_000_000,
+                force: r.force.into(),
+                torque: r.torque.into(),
+                flags: 0,
+            };
+        }
+        let mut requests = if self.deadman {
+            Action::Deadman.bit()
+        } else {
+            0
+        };
+        let (mut request_seq, mut request_arg) = (0, [0.0; 4]);
+        if let Some((a, arg)) = self.next_request.take() {
+            self.request_seq += 1;
+            requests |= a.bit();
+            request_seq = self.request_seq;
+            request_arg = arg;
+        }
+        CycleInput {
+            tick: self.tick,
+            robot_time_ns: self.tick * 1_000_000,
+            q: self.q,
+            qd: SVector::zeros(),
+            tau: SVector::zeros(),
+            joint_flags: 0,
+            wrench: self.last_wrench,
+            requests,
+            request_seq,
+            request_arg,
+        }
+    }
+
+    fn apply(&mut self, out: &CycleOutput<6>) {
+        if out.mode == CommandMode::Position {
+            self.q = out.values;
+        }
+    }
+
+    fn cycle(&mut self) -> CycleOutput<6> {
+        let i = self.input();
+        let out = self.c.step(&i);
+        self.apply(&out);
+        out
+    }
+
+    fn request(&mut self, a: Action, arg: [f64; 4]) -> CycleOutput<6> {
+        self.next_request = Some((a, arg));
+        self.cycle()
+    }
+
+    fn shaft(&self) -> Shaft {
+        let p = self.c.params();
+        Shaft::new(&forward(&p.chain, &self.q), &p.tool)
+    }
+
+    /// Tare, register at 8 cm and enable co-working.
+    fn to_coworking(&mut self) {
+        for _ in 0..5 {
+            self.cycle();
+        }
+        assert!(self.request(Action::Tare, [0.0; 4]).reply.unwrap().ok);
+        let out = self.request(Action::Register, [0.08, 0.0, 0.0, 0.0]);
+        assert!(out.reply.unwrap().ok, "{:?}", out.reply);
+        assert_eq!(out.state, State::Holding);
+        let out = self.request(Action::Enable, [0.0; 4]);
+        assert!(out.reply.unwrap().ok, "{:?}", out.reply);
+        assert_eq!(out.state, State::CoWorking);
+    }
+}
+
+#[test]
+fn the_procedure_runs_and_the_scope_pivots_about_the_registered_trocar() {
+    let mut rig = Rig::new(controller(""));
+    rig.to_coworking();
+    let trocar = rig.c.trocar().unwrap().point;
+    let x0 = rig.shaft().origin;
+    rig.hand = rig.shaft().x * 2.0;
+    let mut max_e: f64 = 0.0;
+    for _ in 0..1500 {
+        let out = rig.cycle();
+        assert_eq!(out.state, State::CoWorking);
+        max_e = max_e.max(rig.shaft().rcm_error(&trocar).norm());
+    }
+    assert!(max_e < 1e-4, "RCM held: {max_e} m");
+    let moved = (rig.shaft().origin - x0).dot(&rig.shaft().x);
+    assert!(
+        moved > 0.005,
+        "the tool origin followed the push: {moved} m"
+    );
+}
+
+#[test]
+fn holding_is_stiff_and_co_working_yields() {
+    let mut rig = Rig::new(controller(""));
+    rig.to_coworking();
+    assert_eq!(rig.request(Action::Disable, [0.0; 4]).state, State::Holding);
+    let q0 = rig.q;
+    rig.hand = rig.shaft().x * 3.0;
+    for _ in 0..500 {
+        assert_eq!(rig.cycle().state, State::Holding);
+    }
+    assert!(
+        (rig.q - q0).norm() < 1e-9,
+        "holding does not move under a push"
+    );
+}
+
+#[test]
+fn enabling_is_refused_while_the_sensor_reads_a_load_and_before_a_tare() {
+    let mut rig = Rig::new(controller(""));
+    for _ in 0..5 {
+        rig.cycle();
+    }
+    rig.request(Action::Register, [0.08, 0.0, 0.0, 0.0]);
+    let out = rig.request(Action::Enable, [0.0; 4]);
+    assert!(!out.reply.unwrap().ok && out.reply.unwrap().text.contains("tare"));
+    rig.request(Action::Tare, [0.0; 4]);
+    rig.hand = Vector3::new(0.0, 5.0, 0.0);
+    let out = rig.request(Action::Enable, [0.0; 4]);
+    assert!(
+        !out.reply.unwrap().ok && out.reply.unwrap().text.contains("load"),
+        "{:?}",
+        out.reply
+    );
+    assert_eq!(out.state, State::Holding);
+    rig.hand = Vector3::zeros();
+    assert_eq!(
+        rig.request(Action::Enable, [0.0; 4]).state,
+        State::CoWorking
+    );
+}
+
+#[test]
+fn losing_the_enabling_signal_stops_co_working_and_the_arm_holds() {
+    let mut rig = Rig::new(controller("[procedure]\ndeadman_timeout_ms = 20\n"));
+    rig.to_coworking();
+    rig.hand = rig.shaft().x * 2.0;
+    for _ in 0..100 {
+        rig.cycle();
+    }
+    rig.deadman = false;
+    let mut stopped_at = None;
+    for k in 0..100 {
+        let out = rig.cycle();
+        if out.state == State::Holding {
+            stopped_at = Some(k);
+            assert_eq!(out.transition.unwrap().reason, "enabling signal lost");
+            break;
+        }
+    }
+    assert_eq!(
+        stopped_at,
+        Some(20),
+        "within the 20-cycle watchdog plus one"
+    );
+}
+
+fn fault_after(
+    setup: impl Fn(&mut Rig),
+    mutate: impl Fn(&mut CycleInput<6>),
+) -> (Fault, usize, f64) {
+    let mut rig = Rig::new(controller(""));
+    rig.to_coworking();
+    rig.hand = rig.shaft().x * 2.0;
+    for _ in 0..200 {
+        rig.cycle();
+    }
+    setup(&mut rig);
+    let tip0 = rig.shaft().tip;
+    for k in 1..50 {
+        let mut i = rig.input();
+        mutate(&mut i);
+        let out = rig.c.step(&i);
+        rig.apply(&out);
+        if out.state == State::Fault {
+            assert_eq!(out.mode, CommandMode::Hold);
+            return (out.fault, k, (rig.shaft().tip - tip0).norm());
+        }
+    }
+    panic!("no fault");
+}
+
+#[test]
+fn sensor_faults_are_detected_within_their_bounds_and_the_arm_holds() {
+    // Non-finite and saturated samples: within 2 cycles.
+    let (f, k, moved) = fault_after(|_| {}, |i| i.wrench.force[1] = f64::NAN);
+    assert_eq!((f, k), (Fault::SensorNonFinite, 1));
+    assert!(moved < 5e-4);
+    let (f, k, _) = fault_after(|_| {}, |i| i.wrench.torque[0] = f64::INFINITY);
+    assert_eq!((f, k), (Fault::SensorNonFinite, 1));
+    let (f, k, _) = fault_after(
+        |_| {},
+        |i| i.wrench.flags |= holder_msgs::wrench_flags::SATURATED,
+    );
+    assert_eq!((f, k), (Fault::SensorSaturated, 1));
+    // A silent sensor: within its watchdog (10 cycles) plus one.
+    let (f, k, moved) = fault_after(|r| r.sensor_alive = false, |_| {});
+    assert_eq!(f, Fault::SensorStale);
+    assert_eq!(k, 11);
+    assert!(moved < 5e-4, "tool moved {moved} m after the fault");
+}
+
+#[test]
+fn joint_state_faults_are_detected_at_once() {
+    let (f, k, _) = fault_after(|_| {}, |i| i.q[2] += 0.05);
+    assert_eq!((f, k), (Fault::JointJump, 1));
+    let (f, k, _) = fault_after(|r| r.tick -= 2, |_| {});
+    assert_eq!((f, k), (Fault::JointStateOrder, 1));
+    let (f, k, _) = fault_after(
+        |_| {},
+        |i| i.joint_flags |= holder_msgs::joint_state_flags::BRAKED,
+    );
+    assert_eq!((f, k), (Fault::RobotFault, 1));
+}
+
+#[test]
+fn a_fault_is_left_only_by_reset_and_co_working_needs_a_new_tare() {
+    let (mut rig, _) = {
+        let mut rig = Rig::new(controller(""));
+        rig.to_coworking();
+        let out = rig.request(Action::EStop, [0.0; 4]);
+        assert_eq!(out.mode, CommandMode::Brake);
+        (rig, out)
+    };
+    assert!(!rig.request(Action::Enable, [0.0; 4]).reply.unwrap().ok);
+    assert!(
+        !rig.request(Action::Register, [0.08, 0.0, 0.0, 0.0])
+            .reply
+            .unwrap()
+            .ok
+    );
+    let out = rig.request(Action::Reset, [0.0; 4]);
+    assert_eq!(out.state, State::Idle);
+    rig.request(Action::Register, [0.08, 0.0, 0.0, 0.0]);
+    let out = rig.request(Action::Enable, [0.0; 4]);
+    assert!(!out.reply.unwrap().ok, "tare needed after reset");
+    rig.request(Action::Tare, [0.0; 4]);
+    assert_eq!(
+        rig.request(Action::Enable, [0.0; 4]).state,
+        State::CoWorking
+    );
+}
+
+#[test]
+fn a_snapshot_restores_a_controller_that_continues_bit_for_bit() {
+    let mut rig = Rig::new(controller(""));
+    rig.to_coworking();
+    rig.hand = rig.shaft().y * 1.5;
+    for _ in 0..300 {
+        rig.cycle();
+    }
+    let mut buf = [0u8; 768];
+    let n = rig.c.snapshot(&mut buf).expect("fits");
+    assert!(n < 768, "snapshot of {n} bytes");
+    let mut copy = controller("");
+    copy.restore(&buf[..n]).unwrap();
+    for _ in 0..300 {
+        let i = rig.input();
+        let a = rig.c.step(&i);
+        let b = copy.step(&i);
+        rig.apply(&a);
+        assert_eq!(a.values.map(f64::to_bits), b.values.map(f64::to_bits));
+        assert_eq!(a.state, b.state);
+    }
+    // A damaged snapshot is refused and changes nothing.
+    let mut fresh = controller("");
+    assert!(fresh.restore(&buf[..10]).is_err());
+    assert_eq!(fresh.state(), State::Idle);
+    buf[0] = 99;
+    assert!(fresh.restore(&buf[..n]).is_err());
+}
+
+#[test]
+fn the_servo_level_runs_the_same_procedure_in_torque_mode() {
+    let mut rig = Rig::new(controller("[controller]\nlevel = \"servo\"\n"));
+    for _ in 0..5 {
+        rig.cycle();
+    }
+    rig.request(Action::Tare, [0.0; 4]);
+    let out = rig.request(Action::Register, [0.08, 0.0, 0.0, 0.0]);
+    assert_eq!(out.state, State::Holding);
+    assert_eq!(out.mode, CommandMode::Torque);
+    // At rest the torques hold the arm against gravity.
+    let g = rcm_core::dynamics::gravity(&rig.c.params().chain, &rig.q);
+    assert!(
+        (out.values - g).norm() < 1e-6 * g.norm(),
+        "{:?} vs {:?}",
+        out.values,
+        g
+    );
+}
