@@ -310,6 +310,9 @@ impl core::fmt::Debug for SnapshotRecord {
 }
 
 /// One record handed to the logger.
+// Fixed size on purpose: the hand-off queue is preallocated and a push never allocates, so the
+// snapshot is stored inline rather than boxed.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Record {
     /// `/joint_states` (droppable).

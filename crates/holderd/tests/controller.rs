@@ -158,7 +158,7 @@ impl Rig {
     }
 
     /// Tare, register at 8 cm and enable co-working.
-    fn to_coworking(&mut self) {
+    fn enter_coworking(&mut self) {
         for _ in 0..5 {
             self.cycle();
         }
@@ -175,7 +175,7 @@ impl Rig {
 #[test]
 fn the_procedure_runs_and_the_scope_pivots_about_the_registered_trocar() {
     let mut rig = Rig::new(controller(""));
-    rig.to_coworking();
+    rig.enter_coworking();
     let trocar = rig.c.trocar().unwrap().point;
     let x0 = rig.shaft().origin;
     rig.hand = rig.shaft().x * 2.0;
@@ -196,7 +196,7 @@ fn the_procedure_runs_and_the_scope_pivots_about_the_registered_trocar() {
 #[test]
 fn holding_is_stiff_and_co_working_yields() {
     let mut rig = Rig::new(controller(""));
-    rig.to_coworking();
+    rig.enter_coworking();
     assert_eq!(rig.request(Action::Disable, [0.0; 4]).state, State::Holding);
     let q0 = rig.q;
     rig.hand = rig.shaft().x * 3.0;
@@ -237,7 +237,7 @@ fn enabling_is_refused_while_the_sensor_reads_a_load_and_before_a_tare() {
 #[test]
 fn losing_the_enabling_signal_stops_co_working_and_the_arm_holds() {
     let mut rig = Rig::new(controller("[procedure]\ndeadman_timeout_ms = 20\n"));
-    rig.to_coworking();
+    rig.enter_coworking();
     rig.hand = rig.shaft().x * 2.0;
     for _ in 0..100 {
         rig.cycle();
@@ -264,7 +264,7 @@ fn fault_after(
     mutate: impl Fn(&mut CycleInput<6>),
 ) -> (Fault, usize, f64) {
     let mut rig = Rig::new(controller(""));
-    rig.to_coworking();
+    rig.enter_coworking();
     rig.hand = rig.shaft().x * 2.0;
     for _ in 0..200 {
         rig.cycle();
@@ -321,7 +321,7 @@ fn joint_state_faults_are_detected_at_once() {
 fn a_fault_is_left_only_by_reset_and_co_working_needs_a_new_tare() {
     let (mut rig, _) = {
         let mut rig = Rig::new(controller(""));
-        rig.to_coworking();
+        rig.enter_coworking();
         let out = rig.request(Action::EStop, [0.0; 4]);
         assert_eq!(out.mode, CommandMode::Brake);
         (rig, out)
@@ -348,7 +348,7 @@ fn a_fault_is_left_only_by_reset_and_co_working_needs_a_new_tare() {
 #[test]
 fn a_snapshot_restores_a_controller_that_continues_bit_for_bit() {
     let mut rig = Rig::new(controller(""));
-    rig.to_coworking();
+    rig.enter_coworking();
     rig.hand = rig.shaft().y * 1.5;
     for _ in 0..300 {
         rig.cycle();
