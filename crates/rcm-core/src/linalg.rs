@@ -1,11 +1,17 @@
 //! The rank-truncated singular value decomposition of a wide matrix, the pseudoinverse and the
 //! null-space projector built from it.
 //!
-//! The control laws need `J+` and `N = I - J+ J` for 2 x N and 4 x N Jacobians. We compute the SVD
-//! by one-sided Jacobi rotations on the rows of the matrix: for an M x N matrix with M <= N this
-//! converges in a few sweeps, needs no allocation, has a fixed iteration bound and gives
-//! orthonormal right singular vectors to machine precision, which is what makes `J N = 0` and
-//! `N N = N` hold.
+//! The control laws need `J+` and `N = I - J+ J` for 2 x N, 4 x N and 6 x N Jacobians. We compute
+//! the SVD by one-sided Jacobi rotations on the rows of the matrix: for an M x N matrix with
+//! M <= N this converges in a few sweeps, needs no allocation, has a fixed iteration bound and
+//! gives orthonormal right singular vectors to machine precision, which is what makes `J N = 0`
+//! and `N N = N` hold.
+//!
+//! The row pairs of a sweep are visited in round-robin (tournament) order: each round rotates
+//! about M/2 disjoint pairs, which do not depend on each other, so the processor overlaps their
+//! square roots and divisions instead of waiting for one rotation after the other. For M = 2 a
+//! sweep is the single rotation that diagonalises the 2 x 2 Gram matrix exactly; the next sweep
+//! only confirms it.
 //!
 //! - The projector is undamped and rank-truncated: singular values at or below
 //!   `rank_tolerance * s_max` count as zero and their directions belong to the null space.
@@ -68,30 +74,69 @@ pub struct Pinv<const M: usize, const N: usize> {
     pub s_min: f64,
 }
 
+/// The pair of rows that meet at position `k` of round `r` in a round-robin tournament of
+/// `players` rows (`players` even): row `players - 1` stays put while the others turn, so the
+/// `players - 1` rounds of `players / 2` disjoint pairs visit every pair exactly once.
+#[inline(always)]
+fn tournament_pair(players: usize, r: usize, k: usize) -> (usize, usize) {
+    let m = players - 1;
+    if k == 0 {
+        (r, m)
+    } else {
+        ((r + k) % m, (r + m - k) % m)
+    }
+}
+
+/// Squared Euclidean norm of row `i` of `b`.
+#[inline(always)]
+fn row_norm2<const M: usize, const N: usize>(b: &SMatrix<f64, M, N>, i: usize) -> f64 {
+    let mut sum = 0.0;
+    for k in 0..N {
+        let x = b[(i, k)];
+        sum += x * x;
+    }
+    sum
+}
+
 /// One-sided Jacobi SVD of an M x N matrix with M <= N.
+///
+/// At most [`MAX_SWEEPS`] sweeps; each sweep visits every pair of rows once and rotates the
+/// pair unless it is already orthogonal to [`ORTHO_EPS`].
 pub fn svd<const M: usize, const N: usize>(a: &SMatrix<f64, M, N>) -> Svd<M, N> {
     let mut b = *a;
     let mut g = SMatrix::<f64, M, M>::identity();
+    // An odd number of rows plays with a bye: pairs with the phantom row M are skipped.
+    let players = M + (M & 1);
+    let mut norm2 = [0.0; M];
     for _ in 0..MAX_SWEEPS {
+        // Squared row norms, fresh each sweep and updated exactly by each rotation below.
+        for (i, n) in norm2.iter_mut().enumerate() {
+            *n = row_norm2(&b, i);
+        }
         let mut rotated = false;
-        for i in 0..M {
-            for j in (i + 1)..M {
-                let mut alpha = 0.0;
-                let mut beta = 0.0;
+        for r in 0..players.saturating_sub(1) {
+            for k in 0..players / 2 {
+                let (p, q) = tournament_pair(players, r, k);
+                if p >= M || q >= M {
+                    continue;
+                }
+                let (i, j) = (p.min(q), p.max(q));
                 let mut gamma = 0.0;
                 for k in 0..N {
-                    let bi = b[(i, k)];
-                    let bj = b[(j, k)];
-                    alpha += bi * bi;
-                    beta += bj * bj;
-                    gamma += bi * bj;
+                    gamma += b[(i, k)] * b[(j, k)];
                 }
-                if gamma == 0.0 || gamma.abs() <= ORTHO_EPS * ComplexField::sqrt(alpha * beta) {
+                let (alpha, beta) = (norm2[i], norm2[j]);
+                if gamma == 0.0 || gamma * gamma <= ORTHO_EPS * ORTHO_EPS * (alpha * beta) {
+                    continue;
+                }
+                let zeta = (beta - alpha) / (2.0 * gamma);
+                let t = zeta.signum() / (zeta.abs() + ComplexField::sqrt(1.0 + zeta * zeta));
+                if t == 0.0 {
+                    // The rotation would be the identity (the pair is orthogonal to the last
+                    // bit the angle can resolve).
                     continue;
                 }
                 rotated = true;
-                let zeta = (beta - alpha) / (2.0 * gamma);
-                let t = zeta.signum() / (zeta.abs() + ComplexField::sqrt(1.0 + zeta * zeta));
                 let c = 1.0 / ComplexField::sqrt(1.0 + t * t);
                 let s = c * t;
                 for k in 0..N {
@@ -106,6 +151,9 @@ pub fn svd<const M: usize, const N: usize>(a: &SMatrix<f64, M, N>) -> Svd<M, N> 
                     g[(i, k)] = c * gi - s * gj;
                     g[(j, k)] = s * gi + c * gj;
                 }
+                // The rotation zeroes gamma and moves t * gamma between the two squared norms.
+                norm2[i] = alpha - t * gamma;
+                norm2[j] = beta + t * gamma;
             }
         }
         if !rotated {
@@ -113,9 +161,9 @@ pub fn svd<const M: usize, const N: usize>(a: &SMatrix<f64, M, N>) -> Svd<M, N> 
         }
     }
     // Now b = G a has orthogonal rows: row k = s_k v_k^T, and a = G^T b.
-    let mut norms = SVector::<f64, M>::zeros();
-    for k in 0..M {
-        norms[k] = b.row(k).norm();
+    let mut norms = [0.0; M];
+    for (i, n) in norms.iter_mut().enumerate() {
+        *n = ComplexField::sqrt(row_norm2(&b, i));
     }
     // Sort indices by descending singular value (insertion sort: M is tiny).
     let mut order = [0usize; M];
@@ -139,8 +187,9 @@ pub fn svd<const M: usize, const N: usize>(a: &SMatrix<f64, M, N>) -> Svd<M, N> 
             u[(k, dst)] = g[(src, k)];
         }
         if sv > 0.0 {
+            let inv = 1.0 / sv;
             for k in 0..N {
-                vt[(dst, k)] = b[(src, k)] / sv;
+                vt[(dst, k)] = b[(src, k)] * inv;
             }
         }
     }
@@ -164,10 +213,20 @@ impl<const M: usize, const N: usize> Svd<M, N> {
                 continue;
             }
             rank += 1;
-            let v = self.vt.row(k).transpose();
-            let u = self.u.column(k);
-            pinv += v * u.transpose() * (sv / (sv * sv + lambda2));
-            null -= v * v.transpose();
+            let w = sv / (sv * sv + lambda2);
+            for r in 0..N {
+                let vr = self.vt[(k, r)];
+                let scaled = vr * w;
+                for c in 0..M {
+                    pinv[(r, c)] += scaled * self.u[(c, k)];
+                }
+                // The projector is symmetric: form the upper triangle and mirror it.
+                for c in r..N {
+                    let x = null[(r, c)] - vr * self.vt[(k, c)];
+                    null[(r, c)] = x;
+                    null[(c, r)] = x;
+                }
+            }
         }
         let condition = if s_min > 0.0 {
             s_max / s_min

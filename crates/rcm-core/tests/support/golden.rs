@@ -15,9 +15,9 @@ use sha2::{Digest, Sha256};
 
 /// Digests of the translate, command-level and servo-level runs.
 pub const EXPECTED: [&str; 3] = [
-    "63098abf260f3679dcc353f757773e92b5340e5c1edca13be722fe8171be4dfc",
-    "30846f9d703c948b4c5b447113ff8b2d7f58838eb429114dfa84cbae1b80030a",
-    "aae317cd6aa339a6a5c9c3765b3b1735407b80295e8a229f5ef65669a174d09c",
+    "777b0af4ee63fe80623fdc17e5a38e63cc74be01127c77e33503137c948480fd",
+    "29ff9f6fd0de75e0678ca7e295f9d2a8d8e98a830c1bc80f2baa305077cab236",
+    "68706c537de2da5904ddb77e742c0a8ec7cb11350c9d56e297dd7234f938c4b9",
 ];
 
 /// Steps per golden run.
