@@ -433,6 +433,7 @@ pub struct Controller<const N: usize> {
     samples: [(nalgebra::UnitQuaternion<f64>, Wrench); IDENTIFY_SAMPLES],
     sample_count: usize,
     last_command: Option<SVector<f64, N>>,
+    last_mode: Option<CommandMode>,
 }
 
 impl<const N: usize> Controller<N> {
@@ -457,6 +458,7 @@ impl<const N: usize> Controller<N> {
             samples: [(nalgebra::UnitQuaternion::identity(), Wrench::zero()); IDENTIFY_SAMPLES],
             sample_count: 0,
             last_command: None,
+            last_mode: None,
         }
     }
 
@@ -976,6 +978,20 @@ impl<const N: usize> Controller<N> {
             velocity = SVector::zeros();
             self.last_command = None;
         }
+        // The robot interface: the first command is Hold, and position and torque mode are
+        // switched only through one cycle of Hold, so every switch starts from rest.
+        let through_hold = matches!(
+            (self.last_mode, out_mode),
+            (None, _)
+                | (Some(CommandMode::Position), CommandMode::Torque)
+                | (Some(CommandMode::Torque), CommandMode::Position)
+        );
+        if through_hold && matches!(out_mode, CommandMode::Position | CommandMode::Torque) {
+            out_mode = CommandMode::Hold;
+            values = SVector::zeros();
+            velocity = SVector::zeros();
+        }
+        self.last_mode = Some(out_mode);
 
         let fk = forward(&self.params.chain, &input.q);
         let tool_pose = fk.frame(&self.params.tool.tool);
@@ -1190,6 +1206,13 @@ impl<const N: usize> Controller<N> {
             }
             None => w.u8(0),
         }
+        w.u8(match self.last_mode {
+            None => 0,
+            Some(CommandMode::Position) => 1,
+            Some(CommandMode::Torque) => 2,
+            Some(CommandMode::Hold) => 3,
+            Some(CommandMode::Brake) => 4,
+        });
         let p = &self.params.tool.payload;
         w.f(p.mass);
         w.fs(p.com.as_slice());
@@ -1280,6 +1303,14 @@ impl<const N: usize> Controller<N> {
                 Some(r.vec::<N>()?)
             } else {
                 None
+            };
+            self.last_mode = match r.u8()? {
+                0 => None,
+                1 => Some(CommandMode::Position),
+                2 => Some(CommandMode::Torque),
+                3 => Some(CommandMode::Hold),
+                4 => Some(CommandMode::Brake),
+                _ => return Some(Err(SnapshotError::Code("command mode"))),
             };
             self.params.tool.payload.mass = r.f()?;
             self.params.tool.payload.com = Vector3::from(r.fs::<3>()?);

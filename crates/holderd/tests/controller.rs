@@ -173,6 +173,17 @@ impl Rig {
 }
 
 #[test]
+fn the_first_command_is_hold_then_idle_holds_its_position() {
+    let mut rig = Rig::new(controller(""));
+    let first = rig.cycle();
+    assert_eq!((first.state, first.mode), (State::Idle, CommandMode::Hold));
+    let q0 = rig.q;
+    let next = rig.cycle();
+    assert_eq!(next.mode, CommandMode::Position);
+    assert_eq!(next.values, q0);
+}
+
+#[test]
 fn the_procedure_runs_and_the_scope_pivots_about_the_registered_trocar() {
     let mut rig = Rig::new(controller(""));
     rig.enter_coworking();
@@ -383,6 +394,9 @@ fn the_servo_level_runs_the_same_procedure_in_torque_mode() {
     rig.request(Action::Tare, [0.0; 4]);
     let out = rig.request(Action::Register, [0.08, 0.0, 0.0, 0.0]);
     assert_eq!(out.state, State::Holding);
+    // Position (idle) to torque goes through one cycle of Hold.
+    assert_eq!(out.mode, CommandMode::Hold);
+    let out = rig.cycle();
     assert_eq!(out.mode, CommandMode::Torque);
     // At rest the torques hold the arm against gravity.
     let g = rcm_core::dynamics::gravity(&rig.c.params().chain, &rig.q);
