@@ -8,10 +8,11 @@
 //! and `N N = N` hold.
 //!
 //! The row pairs of a sweep are visited in round-robin (tournament) order: each round rotates
-//! about M/2 disjoint pairs, which do not depend on each other, so the processor overlaps their
-//! square roots and divisions instead of waiting for one rotation after the other. For M = 2 a
-//! sweep is the single rotation that diagonalises the 2 x 2 Gram matrix exactly; the next sweep
-//! only confirms it.
+//! about M/2 disjoint pairs, which do not depend on each other. The round's angles are computed
+//! first and applied after, so the processor overlaps their square roots and divisions instead
+//! of waiting for one rotation after the other; each angle costs two square roots and one
+//! division. For M = 2 a sweep is the single rotation that diagonalises the 2 x 2 Gram matrix;
+//! the next sweep only confirms it.
 //!
 //! - The projector is undamped and rank-truncated: singular values at or below
 //!   `rank_tolerance * s_max` count as zero and their directions belong to the null space.
@@ -98,6 +99,64 @@ fn row_norm2<const M: usize, const N: usize>(b: &SMatrix<f64, M, N>, i: usize) -
     sum
 }
 
+/// The Jacobi rotation of rows `i` and `j`: `b_i <- c b_i - s b_j`, `b_j <- s b_i + c b_j`,
+/// which makes the two rows orthogonal. `gamma` is their inner product before the rotation.
+#[derive(Clone, Copy)]
+struct Turn {
+    i: usize,
+    j: usize,
+    c: f64,
+    s: f64,
+    gamma: f64,
+}
+
+impl Turn {
+    /// No rotation (row indices out of range).
+    const NONE: Turn = Turn {
+        i: usize::MAX,
+        j: usize::MAX,
+        c: 1.0,
+        s: 0.0,
+        gamma: 0.0,
+    };
+
+    /// The rotation for rows `i` and `j` of `b` with squared norms `alpha` and `beta`, or
+    /// [`Turn::NONE`] when they are already orthogonal to [`ORTHO_EPS`].
+    #[inline(always)]
+    fn of<const M: usize, const N: usize>(
+        b: &SMatrix<f64, M, N>,
+        i: usize,
+        j: usize,
+        alpha: f64,
+        beta: f64,
+    ) -> Turn {
+        let mut gamma = 0.0;
+        for k in 0..N {
+            gamma += b[(i, k)] * b[(j, k)];
+        }
+        if gamma == 0.0 || gamma * gamma <= ORTHO_EPS * ORTHO_EPS * (alpha * beta) {
+            return Turn::NONE;
+        }
+        // The rotation by theta with tan(2 theta) = 2 gamma / (beta - alpha), the smaller of the
+        // two solutions: with h = |(beta - alpha, 2 gamma)| and r = |beta - alpha| + h,
+        // tan(theta) = sign(beta - alpha) 2 gamma / r and 1 + tan^2 = 2 h / r. Two square roots
+        // and one division on the critical path.
+        let d = beta - alpha;
+        let g2 = 2.0 * gamma;
+        let h = ComplexField::sqrt(d * d + g2 * g2);
+        let r = d.abs() + h;
+        let inv = 1.0 / ComplexField::sqrt(2.0 * h * r);
+        let c = r * inv;
+        let s = 1.0f64.copysign(d) * g2 * inv;
+        if s == 0.0 || !inv.is_finite() {
+            // The rotation would be the identity (the pair is orthogonal to the last bit the
+            // angle can resolve), or the pair is too small to rotate.
+            return Turn::NONE;
+        }
+        Turn { i, j, c, s, gamma }
+    }
+}
+
 /// One-sided Jacobi SVD of an M x N matrix with M <= N.
 ///
 /// At most [`MAX_SWEEPS`] sweeps; each sweep visits every pair of rows once and rotates the
@@ -109,36 +168,29 @@ pub fn svd<const M: usize, const N: usize>(a: &SMatrix<f64, M, N>) -> Svd<M, N> 
     let players = M + (M & 1);
     let mut norm2 = [0.0; M];
     for _ in 0..MAX_SWEEPS {
-        // Squared row norms, fresh each sweep and updated exactly by each rotation below.
+        // Squared row norms, fresh each sweep and carried through each rotation below.
         for (i, n) in norm2.iter_mut().enumerate() {
             *n = row_norm2(&b, i);
         }
         let mut rotated = false;
         for r in 0..players.saturating_sub(1) {
-            for k in 0..players / 2 {
+            // First the angles of the round's disjoint pairs, which are independent of each
+            // other (the processor overlaps their square roots and divisions), then the
+            // rotations. The result is the same as rotating each pair right after its angle.
+            let mut turns = [Turn::NONE; M];
+            for (k, turn) in turns.iter_mut().enumerate().take(players / 2) {
                 let (p, q) = tournament_pair(players, r, k);
-                if p >= M || q >= M {
-                    continue;
+                if p < M && q < M {
+                    let (i, j) = (p.min(q), p.max(q));
+                    *turn = Turn::of(&b, i, j, norm2[i], norm2[j]);
                 }
-                let (i, j) = (p.min(q), p.max(q));
-                let mut gamma = 0.0;
-                for k in 0..N {
-                    gamma += b[(i, k)] * b[(j, k)];
-                }
-                let (alpha, beta) = (norm2[i], norm2[j]);
-                if gamma == 0.0 || gamma * gamma <= ORTHO_EPS * ORTHO_EPS * (alpha * beta) {
-                    continue;
-                }
-                let zeta = (beta - alpha) / (2.0 * gamma);
-                let t = zeta.signum() / (zeta.abs() + ComplexField::sqrt(1.0 + zeta * zeta));
-                if t == 0.0 {
-                    // The rotation would be the identity (the pair is orthogonal to the last
-                    // bit the angle can resolve).
+            }
+            for turn in turns.iter().take(players / 2) {
+                let Turn { i, j, c, s, gamma } = *turn;
+                if i >= M || j >= M {
                     continue;
                 }
                 rotated = true;
-                let c = 1.0 / ComplexField::sqrt(1.0 + t * t);
-                let s = c * t;
                 for k in 0..N {
                     let bi = b[(i, k)];
                     let bj = b[(j, k)];
@@ -151,9 +203,12 @@ pub fn svd<const M: usize, const N: usize>(a: &SMatrix<f64, M, N>) -> Svd<M, N> 
                     g[(i, k)] = c * gi - s * gj;
                     g[(j, k)] = s * gi + c * gj;
                 }
-                // The rotation zeroes gamma and moves t * gamma between the two squared norms.
-                norm2[i] = alpha - t * gamma;
-                norm2[j] = beta + t * gamma;
+                // The rotation zeroes gamma and moves t gamma = s gamma / c from row i's squared
+                // norm to row j's; the form below, |c b_i - s b_j|^2 - alpha, needs no division.
+                let (alpha, beta) = (norm2[i], norm2[j]);
+                let moved = (s * s) * (beta - alpha) - 2.0 * (c * s) * gamma;
+                norm2[i] = alpha + moved;
+                norm2[j] = beta - moved;
             }
         }
         if !rotated {

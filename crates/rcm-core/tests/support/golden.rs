@@ -15,9 +15,9 @@ use sha2::{Digest, Sha256};
 
 /// Digests of the translate, command-level and servo-level runs.
 pub const EXPECTED: [&str; 3] = [
-    "777b0af4ee63fe80623fdc17e5a38e63cc74be01127c77e33503137c948480fd",
-    "29ff9f6fd0de75e0678ca7e295f9d2a8d8e98a830c1bc80f2baa305077cab236",
-    "68706c537de2da5904ddb77e742c0a8ec7cb11350c9d56e297dd7234f938c4b9",
+    "0b0694bc6178e0c9386cc27f61fdff04cebf371cbf35b8ecabbacb5249aa8566",
+    "8f3bb8052c62ed43982e28f6f1baed2ed896f25ce3094ba88ee1ba88afb386de",
+    "56314acfd81032442a0e32ff3d570f1813d193483c5c3d20559b0d1f9866139a",
 ];
 
 /// Steps per golden run.
