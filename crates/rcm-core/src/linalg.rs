@@ -90,10 +90,10 @@ fn tournament_pair(players: usize, r: usize, k: usize) -> (usize, usize) {
 
 /// Squared Euclidean norm of row `i` of `b`.
 #[inline(always)]
-fn row_norm2<const M: usize, const N: usize>(b: &SMatrix<f64, M, N>, i: usize) -> f64 {
+fn row_norm2<const M: usize, const N: usize>(b: &[[f64; N]; M], i: usize) -> f64 {
     let mut sum = 0.0;
     for k in 0..N {
-        let x = b[(i, k)];
+        let x = b[i][k];
         sum += x * x;
     }
     sum
@@ -124,7 +124,7 @@ impl Turn {
     /// [`Turn::NONE`] when they are already orthogonal to [`ORTHO_EPS`].
     #[inline(always)]
     fn of<const M: usize, const N: usize>(
-        b: &SMatrix<f64, M, N>,
+        b: &[[f64; N]; M],
         i: usize,
         j: usize,
         alpha: f64,
@@ -132,7 +132,7 @@ impl Turn {
     ) -> Turn {
         let mut gamma = 0.0;
         for k in 0..N {
-            gamma += b[(i, k)] * b[(j, k)];
+            gamma += b[i][k] * b[j][k];
         }
         if gamma == 0.0 || gamma * gamma <= ORTHO_EPS * ORTHO_EPS * (alpha * beta) {
             return Turn::NONE;
@@ -162,8 +162,17 @@ impl Turn {
 /// At most [`MAX_SWEEPS`] sweeps; each sweep visits every pair of rows once and rotates the
 /// pair unless it is already orthogonal to [`ORTHO_EPS`].
 pub fn svd<const M: usize, const N: usize>(a: &SMatrix<f64, M, N>) -> Svd<M, N> {
-    let mut b = *a;
-    let mut g = SMatrix::<f64, M, M>::identity();
+    // Rows as contiguous arrays: the rotations and inner products then run over adjacent memory.
+    let mut b = [[0.0f64; N]; M];
+    for (i, row) in b.iter_mut().enumerate() {
+        for (k, x) in row.iter_mut().enumerate() {
+            *x = a[(i, k)];
+        }
+    }
+    let mut g = [[0.0f64; M]; M];
+    for (i, row) in g.iter_mut().enumerate() {
+        row[i] = 1.0;
+    }
     // An odd number of rows plays with a bye: pairs with the phantom row M are skipped.
     let players = M + (M & 1);
     let mut norm2 = [0.0; M];
@@ -192,16 +201,16 @@ pub fn svd<const M: usize, const N: usize>(a: &SMatrix<f64, M, N>) -> Svd<M, N> 
                 }
                 rotated = true;
                 for k in 0..N {
-                    let bi = b[(i, k)];
-                    let bj = b[(j, k)];
-                    b[(i, k)] = c * bi - s * bj;
-                    b[(j, k)] = s * bi + c * bj;
+                    let bi = b[i][k];
+                    let bj = b[j][k];
+                    b[i][k] = c * bi - s * bj;
+                    b[j][k] = s * bi + c * bj;
                 }
                 for k in 0..M {
-                    let gi = g[(i, k)];
-                    let gj = g[(j, k)];
-                    g[(i, k)] = c * gi - s * gj;
-                    g[(j, k)] = s * gi + c * gj;
+                    let gi = g[i][k];
+                    let gj = g[j][k];
+                    g[i][k] = c * gi - s * gj;
+                    g[j][k] = s * gi + c * gj;
                 }
                 // The rotation zeroes gamma and moves t gamma = s gamma / c from row i's squared
                 // norm to row j's; the form below, |c b_i - s b_j|^2 - alpha, needs no division.
@@ -239,12 +248,12 @@ pub fn svd<const M: usize, const N: usize>(a: &SMatrix<f64, M, N>) -> Svd<M, N> 
         let sv = norms[src];
         s[dst] = sv;
         for k in 0..M {
-            u[(k, dst)] = g[(src, k)];
+            u[(k, dst)] = g[src][k];
         }
         if sv > 0.0 {
             let inv = 1.0 / sv;
             for k in 0..N {
-                vt[(dst, k)] = b[(src, k)] * inv;
+                vt[(dst, k)] = b[src][k] * inv;
             }
         }
     }
