@@ -57,6 +57,10 @@ pub const FLAG_JOINT_SPEED: u32 = 1 << 7;
 /// Status flag: the Jacobian's condition number is above half its guard.
 pub const FLAG_NEAR_SINGULAR: u32 = 1 << 8;
 
+/// Rate (1/s) at which the reference may approach a patient-side limit, per unit of room left:
+/// the approach slows exponentially with a 0.2 s time constant.
+pub const LIMIT_APPROACH_RATE: f64 = 5.0;
+
 /// Cartesian, joint and patient-side limits.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Limits {
@@ -66,7 +70,9 @@ pub struct Limits {
     pub tip_speed: f64,
     /// Speed limit at the grasp point, m/s.
     pub grasp_speed: f64,
-    /// Where the surgeon holds the holder, in the tool frame, m.
+    /// Where the surgeon holds the holder, in the tool frame, m (default: on the shaft 0.12 m
+    /// past the tool origin, above the port). It also separates the hand's lateral force from
+    /// the body wall's in the trocar-force estimate.
     pub grasp_point: Vector3<f64>,
     /// Minimum insertion depth (tip past the trocar), m: the tip never leaves through the port.
     pub depth_min: f64,
@@ -90,7 +96,7 @@ impl Default for Limits {
             tool_speed: 0.5,
             tip_speed: 0.05,
             grasp_speed: 0.25,
-            grasp_point: Vector3::new(0.0, 0.0, -0.05),
+            grasp_point: Vector3::new(0.0, 0.0, 0.12),
             depth_min: 0.02,
             depth_max: 0.25,
             pivot_cone: 1.0,
@@ -640,24 +646,31 @@ fn advance_reference(
     let mut depth_rate = adm.translation.step(r.depth_rate, force, dt);
     let mut flags = 0;
 
-    // Insertion range: never push past the maximum, never pull the tip out through the port.
-    if (r.depth >= limits.depth_max && depth_rate > 0.0)
-        || (r.depth <= limits.depth_min && depth_rate < 0.0)
-    {
-        depth_rate = 0.0;
+    // Insertion range and pivot cone are approached gently: the rate toward a limit may not
+    // exceed `LIMIT_APPROACH_RATE` times the room left, so the reference slows down
+    // continuously (exponentially, with a 0.2 s time constant) instead of stopping with a jump
+    // in velocity that the servo could not follow without losing the RCM. At the limit the rate
+    // toward it is zero: never past the maximum depth, never out through the port.
+    let k = LIMIT_APPROACH_RATE;
+    let room_in = (limits.depth_max - r.depth).max(0.0);
+    let room_out = (r.depth - limits.depth_min).max(0.0);
+    if depth_rate > k * room_in {
+        depth_rate = k * room_in;
+        flags |= FLAG_DEPTH_LIMITED;
+    } else if -depth_rate > k * room_out {
+        depth_rate = -k * room_out;
         flags |= FLAG_DEPTH_LIMITED;
     }
-    // Pivot cone about the registered axis: remove the part of the pivot rate that opens the
-    // angle further once at the edge.
     let axis = r.trocar.axis.into_inner();
     let away = axis.cross(&z);
     let s = away.norm();
     let angle = nalgebra::RealField::atan2(s, z.dot(&axis));
-    if angle >= limits.pivot_cone && s > 0.0 {
+    if s > 0.0 {
         let u = away / s;
         let opening = omega.dot(&u);
-        if opening > 0.0 {
-            omega -= u * opening;
+        let allowed = k * (limits.pivot_cone - angle).max(0.0);
+        if opening > allowed {
+            omega -= u * (opening - allowed);
             flags |= FLAG_CONE_LIMITED;
         }
     }
@@ -725,8 +738,31 @@ fn rcm_status<const N: usize>(
     status.depth = shaft.depth(&trocar.point);
     status.pivot_angle = shaft.pivot_angle(&trocar.axis);
     status.external = ext;
-    status.trocar_force = parts.lateral_force.norm();
+    status.trocar_force = trocar_force_estimate(params, &shaft, trocar, &parts);
     (status, ext)
+}
+
+/// The body wall's lateral force at the trocar, N, estimated from the external wrench.
+///
+/// The sensor sees the hand and the body wall together. The wall pushes at the trocar, so it
+/// has no moment about it; a hand at the grasp point, a distance `l` above the trocar along the
+/// shaft, pushing with a lateral force `F` has the moment `M = -l z x F` about it, so
+/// `F = (z x M) / l`. What remains of the lateral force is the wall's. With the grasp point at or
+/// below the trocar the hand cannot be told apart and the whole lateral force is reported.
+pub fn trocar_force_estimate<const N: usize>(
+    params: &Params<N>,
+    shaft: &Shaft,
+    trocar: &Trocar,
+    parts: &wrench::RcmWrench,
+) -> f64 {
+    let grasp = shaft.origin + shaft.rotation * params.limits.grasp_point;
+    let above = (trocar.point - grasp).dot(&shaft.z);
+    if above > 0.01 {
+        let hand = shaft.z.cross(&parts.pivot_moment) / above;
+        (parts.lateral_force - hand).norm()
+    } else {
+        parts.lateral_force.norm()
+    }
 }
 
 /// The command-level RCM law (eq. 21 in RCM coordinates).

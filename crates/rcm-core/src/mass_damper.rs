@@ -303,9 +303,11 @@ impl Admittance {
     /// - Translation M = 2 kg, B = 60 N s/m: a 5 N push gives a steady 0.083 m/s, reached with a
     ///   time constant of 33 ms, so the scope follows the hand without feeling heavy; the clamp
     ///   of 0.1 m/s keeps the tool well below the paper's 0.5 m/s Cartesian limit next to tissue.
-    /// - Rotation M = 0.02 kg m^2, B = 0.5 N m s/rad: a 0.1 N m pivot moment (a 1 N push 0.1 m
-    ///   from the trocar) gives 0.2 rad/s with a 40 ms time constant; the clamp of 0.5 rad/s
-    ///   keeps a tip 0.15 m past the trocar under 0.075 m/s.
+    /// - Rotation M = 0.05 kg m^2, B = 2 N m s/rad: a surgeon's 5 N push on the shaft 0.12 m
+    ///   above the trocar (0.6 N m) pivots the scope at about 0.26 rad/s (15 degrees/s) after
+    ///   the deadband, with a 25 ms time constant: a deliberate view change of 30 degrees takes
+    ///   about 2 s, an accidental brush barely moves it. The clamp of 0.5 rad/s keeps a tip
+    ///   0.1 m past the trocar under 0.05 m/s.
     /// - Force deadband 0.5 N with a 0.5 N ramp: four times the resolution of a Mini45-class
     ///   cell (about 1/8 N) and above the residual drift of a tared cell, so a hands-off holder
     ///   does not creep; the ramp makes the onset C1.
@@ -321,8 +323,8 @@ impl Admittance {
                 max_speed: 0.1,
             },
             rotation: MassDamper {
-                mass: 0.02,
-                damping: 0.5,
+                mass: 0.05,
+                damping: 2.0,
                 max_speed: 0.5,
             },
             force_deadband: Deadband {

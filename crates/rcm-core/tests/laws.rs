@@ -552,3 +552,51 @@ fn holding_on_the_quiet_reading_keeps_the_pose_against_a_push() {
     }
     assert!((q - q0).norm() < 1e-12);
 }
+
+#[test]
+fn the_trocar_force_estimate_separates_the_hand_from_the_body_wall() {
+    let q0 = common::ra605_pose();
+    let (params, trocar) = setup(common::ra605(), q0);
+    let mut state = CommandState::start(&params, &q0, trocar, Wrench::zero());
+    let shaft = Shaft::new(&forward(&params.chain, &q0), &params.tool);
+    let grasp = shaft.origin + shaft.rotation * params.limits.grasp_point;
+    // A 5 N hand push at the grasp point and a 2 N body-wall force at the trocar, both lateral.
+    let sensor = forward(&params.chain, &q0).frame(&params.tool.sensor);
+    let to_sensor = |w: Wrench, at: Vector3<f64>| {
+        w.moved(&at, &sensor.translation.vector)
+            .rotated(&sensor.rotation.inverse())
+    };
+    let weight = wrench::payload_wrench(
+        &params.tool.payload,
+        &sensor.rotation,
+        &params.chain.gravity,
+    );
+    let hand = to_sensor(Wrench::new(shaft.x * 5.0, Vector3::zeros()), grasp);
+    let wall = to_sensor(Wrench::new(shaft.y * 2.0, Vector3::zeros()), trocar.point);
+    let input = Input {
+        q: q0,
+        qd: SVector::zeros(),
+        wrench: weight + hand + wall,
+        dt: DT,
+    };
+    let out = command_step(&params, &mut state, &input).unwrap();
+    assert!(
+        (out.status.trocar_force - 2.0).abs() < 1e-6,
+        "estimate {}",
+        out.status.trocar_force
+    );
+    // The hand alone: no wall force.
+    let mut state = CommandState::start(&params, &q0, trocar, Wrench::zero());
+    let input = Input {
+        q: q0,
+        qd: SVector::zeros(),
+        wrench: weight + hand,
+        dt: DT,
+    };
+    let out = command_step(&params, &mut state, &input).unwrap();
+    assert!(
+        out.status.trocar_force < 1e-6,
+        "estimate {}",
+        out.status.trocar_force
+    );
+}

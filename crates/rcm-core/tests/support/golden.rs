@@ -16,8 +16,8 @@ use sha2::{Digest, Sha256};
 /// Digests of the translate, command-level and servo-level runs.
 pub const EXPECTED: [&str; 3] = [
     "0b0694bc6178e0c9386cc27f61fdff04cebf371cbf35b8ecabbacb5249aa8566",
-    "8f3bb8052c62ed43982e28f6f1baed2ed896f25ce3094ba88ee1ba88afb386de",
-    "56314acfd81032442a0e32ff3d570f1813d193483c5c3d20559b0d1f9866139a",
+    "b009a9bc5c82cec9d063273eaaf63e0dfae5372e60868686bdd16b5dd4944730",
+    "e62d6be1cb132ef5fb023087201824bd4db1a4613767251996ee7853de127848",
 ];
 
 /// Steps per golden run.
