@@ -1,4 +1,5 @@
-//! `holder-ft`: the sensor-driver process. Streams an ATI Net F/T over RDT and publishes wrench
+//! The `holder-ft` command line (the binary and `holder ft` both run [`main_from`]): the
+//! sensor-driver process. Streams an ATI Net F/T over RDT and publishes wrench
 //! samples on the iceoryx2 wrench service until SIGINT or SIGTERM.
 
 use std::net::SocketAddr;
@@ -8,9 +9,9 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
+use crate::driver::{MINI45_FORCE_RANGE_N, MINI45_TORQUE_RANGE_NM, saturation_from_ranges};
+use crate::{Calibration, DriverConfig, FtDriver};
 use clap::Parser;
-use holder_ft::driver::{MINI45_FORCE_RANGE_N, MINI45_TORQUE_RANGE_NM, saturation_from_ranges};
-use holder_ft::{Calibration, DriverConfig, FtDriver};
 use holder_msgs::{IpcConfig, ServiceNames};
 
 /// ATI Net F/T RDT client publishing wrench samples (sensor frame, N and N m) over iceoryx2.
@@ -49,8 +50,13 @@ struct Cli {
     silence_ms: u64,
 }
 
-fn main() -> ExitCode {
-    let cli = match Cli::try_parse() {
+/// Run the sensor driver with command-line arguments `args` (the first is the program name).
+pub fn main_from<I, T>(args: I) -> ExitCode
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    let cli = match Cli::try_parse_from(args) {
         Ok(cli) => cli,
         Err(e) if !e.use_stderr() => {
             // --help and --version.

@@ -13,6 +13,7 @@
 //! The wrench keeps ATI's convention (the force and moment applied to the sensor's tool side, in
 //! the sensor frame); tare and gravity compensation belong to the daemon, which knows the pose.
 
+pub mod cli;
 pub mod driver;
 pub mod rdt;
 pub mod server;

@@ -1,4 +1,5 @@
-//! `holder-sim`: the simulated robot, patient and load cell as one process.
+//! The `holder-sim` command line: the simulated robot, patient and load cell as one process.
+//! The `holder-sim` binary and `holder sim` both run [`main_from`].
 //!
 //! Starts with no arguments: the `hands-off` scenario, nominal plant, real time at 1 kHz, the
 //! `holder` iceoryx2 prefix and RDT on 127.0.0.1:49152. Exit codes: 0 after the run or on
@@ -9,13 +10,13 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
+use crate::plant::PlantConfig;
+use crate::process::{ProcessConfig, RdtFaults, TimeMode, run};
+use crate::reference::{endoscope_tool, ra605_chain};
+use crate::scenario::Scenario;
+use crate::sim::{Sim, SimConfig};
 use anyhow::{Context, Result, bail};
 use clap::{Parser, ValueEnum};
-use holder_sim::plant::PlantConfig;
-use holder_sim::process::{ProcessConfig, RdtFaults, TimeMode, run};
-use holder_sim::reference::{endoscope_tool, ra605_chain};
-use holder_sim::scenario::Scenario;
-use holder_sim::sim::{Sim, SimConfig};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum ModeArg {
@@ -57,6 +58,10 @@ struct Cli {
     /// Robot model URDF (default: models/ra605_710.urdf if present, else the built-in model).
     #[arg(long)]
     urdf: Option<PathBuf>,
+    /// Do not play the scenario's operator requests and deadman pedal (drive the daemon with
+    /// `holder ctl` instead).
+    #[arg(long)]
+    no_operator: bool,
     /// Folder holding scenarios/ and plants/.
     #[arg(long, default_value = "config")]
     config_dir: PathBuf,
@@ -144,12 +149,18 @@ fn setup(cli: &Cli) -> Result<(Sim, ProcessConfig, String)> {
             saturated_after: cli.rdt_saturated_after,
             seed: cli.seed,
         },
+        operator: !cli.no_operator,
     };
     Ok((sim, process, summary))
 }
 
-fn main() -> ExitCode {
-    let cli = Cli::parse();
+/// Run the simulator with command-line arguments `args` (the first is the program name).
+pub fn main_from<I, T>(args: I) -> ExitCode
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    let cli = Cli::parse_from(args);
     let (sim, process, summary) = match setup(&cli) {
         Ok(s) => s,
         Err(e) => {

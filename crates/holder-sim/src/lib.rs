@@ -29,6 +29,7 @@
 //! - Units are SI throughout: m, rad, s, kg, N, N m.
 
 pub mod arm;
+pub mod cli;
 pub mod error;
 pub mod hand;
 pub mod loadcell;

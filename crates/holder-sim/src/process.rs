@@ -27,8 +27,8 @@ use anyhow::{Context, Result};
 use holder_ft::rdt::RdtRecord;
 use holder_ft::server::{RdtServer, ServerEvent};
 use holder_msgs::{
-    Ipc, IpcConfig, JointCommand, JointCommandMode, JointState as JointStateMsg, SimTruth,
-    joint_state_flags,
+    Ipc, IpcConfig, JointCommand, JointCommandMode, JointState as JointStateMsg, OperatorRequest,
+    SimTruth, joint_state_flags,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -79,6 +79,9 @@ pub struct ProcessConfig {
     pub lockstep_wait: f64,
     /// RDT fault injection.
     pub faults: RdtFaults,
+    /// Play the scenario's operator requests and deadman pedal (off when a person drives the
+    /// daemon with `holder ctl`).
+    pub operator: bool,
 }
 
 /// What a run did.
@@ -235,6 +238,26 @@ pub fn run(
     let mut states = ipc.publisher::<JointStateMsg>(&names.joint_state())?;
     let mut truths = ipc.publisher::<SimTruth>(&names.sim_truth())?;
     let mut commands = ipc.subscriber::<JointCommand>(&names.joint_command())?;
+    let mut requests = ipc.publisher::<OperatorRequest>(&names.request())?;
+    let mut pedal = ipc.publisher::<OperatorRequest>(&names.deadman())?;
+    let script: Vec<(u64, OperatorRequest)> = if config.operator {
+        sim.scenario()
+            .operator
+            .iter()
+            .filter_map(|step| {
+                let mut req = OperatorRequest::new(step.action_code()?, 0x5115);
+                req.arg = step.arg;
+                if step.action == "register" && req.arg[0] == 0.0 {
+                    req.arg[0] = sim.scenario().insertion_depth;
+                }
+                Some(((step.at / sim.dt()).round() as u64, req))
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let deadman = config.operator && sim.scenario().deadman;
+    let mut next_step = 0;
     let server = RdtServer::bind(config.rdt_bind.as_str())
         .with_context(|| format!("binding RDT on {}", config.rdt_bind))?;
     let range = sim.loadcell_config().clone();
@@ -270,6 +293,17 @@ pub fn run(
             break;
         }
         let tick = out.state.tick;
+        // The operator acts before this tick's joint state, one request per tick.
+        if next_step < script.len() && script[next_step].0 <= tick {
+            requests.send(&script[next_step].1)?;
+            next_step += 1;
+        }
+        if deadman && tick % 10 == 0 {
+            pedal.send(&OperatorRequest::new(
+                holder_msgs::OperatorAction::Deadman,
+                0x5115,
+            ))?;
+        }
         device.publish(out.state.time, tick, out.reading.counts)?;
         states.send(&state_message(&out))?;
         truths.send(&truth_message(&out))?;

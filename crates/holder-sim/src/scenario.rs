@@ -29,6 +29,66 @@ pub struct Scenario {
     /// The hand's actions, played together.
     #[serde(default)]
     pub hand: Vec<HandAction>,
+    /// The operator's requests to the controller, at simulated times (default: tare at 0.1 s,
+    /// register at the insertion depth at 0.2 s, enable co-working at 0.3 s). Sent before the
+    /// joint state of the tick they fall on, so a lockstep run repeats them exactly.
+    #[serde(default = "default_operator")]
+    pub operator: Vec<OperatorStep>,
+    /// Whether the surgeon holds the enabling pedal for the whole run (a heartbeat every 10
+    /// ticks on the deadman service).
+    #[serde(default = "default_deadman")]
+    pub deadman: bool,
+}
+
+/// One operator request at a simulated time.
+#[derive(Clone, Debug, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OperatorStep {
+    /// Simulated time, s.
+    pub at: f64,
+    /// One of: translate, register, register-pivot, enable, disable, hold, tare, identify-tool,
+    /// reset, estop.
+    pub action: String,
+    /// The request's arguments (register: depth in m, 0 = the scenario's insertion depth).
+    #[serde(default)]
+    pub arg: [f64; 4],
+}
+
+impl OperatorStep {
+    /// The IPC action code of `action`, if it names one.
+    pub fn action_code(&self) -> Option<holder_msgs::OperatorAction> {
+        use holder_msgs::OperatorAction as A;
+        Some(match self.action.as_str() {
+            "translate" => A::Translate,
+            "register" => A::Register,
+            "register-pivot" => A::RegisterPivot,
+            "enable" => A::Enable,
+            "disable" => A::Disable,
+            "hold" => A::Hold,
+            "tare" => A::Tare,
+            "identify-tool" => A::IdentifyTool,
+            "reset" => A::Reset,
+            "estop" => A::EStop,
+            _ => return None,
+        })
+    }
+}
+
+fn default_operator() -> Vec<OperatorStep> {
+    let step = |at: f64, action: &str| OperatorStep {
+        at,
+        action: action.into(),
+        arg: [0.0; 4],
+    };
+    vec![
+        step(0.1, "tare"),
+        step(0.2, "register"),
+        step(0.3, "enable"),
+    ]
+}
+
+fn default_deadman() -> bool {
+    true
 }
 
 fn default_depth() -> f64 {
@@ -51,6 +111,19 @@ impl Scenario {
             return Err(SimError::Config(format!(
                 "{origin}: insertion_depth must be positive"
             )));
+        }
+        for (i, step) in s.operator.iter().enumerate() {
+            if step.action_code().is_none() {
+                return Err(SimError::Config(format!(
+                    "{origin}: operator[{i}].action \"{}\" is not an operator action",
+                    step.action
+                )));
+            }
+            if !(step.at.is_finite() && step.at >= 0.0) || step.arg.iter().any(|a| !a.is_finite()) {
+                return Err(SimError::Config(format!(
+                    "{origin}: operator[{i}]: at and arg must be finite, at >= 0"
+                )));
+            }
         }
         Ok(s)
     }
@@ -82,6 +155,8 @@ impl Scenario {
             insertion_depth: default_depth(),
             trocar: TrocarConfig::default(),
             hand: Vec::new(),
+            operator: default_operator(),
+            deadman: true,
         }
     }
 }

@@ -1,12 +1,13 @@
-//! `holderd --config FILE`: the holder service.
+//! The `holderd --config FILE` command line (the binary and `holder daemon` both run
+//! [`main_from`]).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
+use crate::config::Loaded;
 use clap::Parser;
-use holderd::config::Loaded;
 
 /// The holder service: keeps the endoscope pivoting about the trocar and compliant to touch.
 #[derive(Parser)]
@@ -20,8 +21,13 @@ struct Args {
     check: bool,
 }
 
-fn main() -> ExitCode {
-    let args = Args::parse();
+/// Run the daemon with command-line arguments `args` (the first is the program name).
+pub fn main_from<I, T>(args: I) -> ExitCode
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    let args = Args::parse_from(args);
     let loaded = match &args.config {
         Some(p) => Loaded::from_file(p),
         None => Ok(Loaded::defaults()),
@@ -34,7 +40,7 @@ fn main() -> ExitCode {
         }
     };
     if args.check {
-        return match holderd::daemon::check(&loaded) {
+        return match crate::daemon::check(&loaded) {
             Ok(()) => {
                 print!("{}", loaded.effective_toml());
                 ExitCode::SUCCESS
@@ -52,9 +58,9 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     }
-    match holderd::daemon::run(&loaded, shutdown) {
+    match crate::daemon::run(&loaded, shutdown) {
         Ok(s) => {
-            eprintln!("{}", holderd::daemon::render_summary(&s));
+            eprintln!("{}", crate::daemon::render_summary(&s));
             ExitCode::SUCCESS
         }
         Err(e) => {

@@ -19,13 +19,13 @@ use anyhow::{Context, Result, bail};
 use hdrhistogram::Histogram;
 use holder_log::{
     Compression, JointArray, JointStateRecord, LogHeader, Logger, LoggerConfig, PoseRecord, Record,
-    SnapshotRecord, WrenchFrame, WrenchRecord,
+    SimTruthRecord, SnapshotRecord, WrenchFrame, WrenchRecord,
 };
 use holder_model::{LoadOptions, Model, joint_count, load_str};
 use holder_msgs::{
     ControlLevel, ControllerState as MsgState, ControllerStatus, Ipc, IpcConfig, JointCommand,
     JointCommandMode, JointState, LatencySummary, OperatorReply, OperatorRequest, PeerState,
-    WrenchSample, monotonic_ns, status_flags,
+    SimTruth, WrenchSample, monotonic_ns, status_flags,
 };
 use nalgebra::SVector;
 
@@ -194,6 +194,9 @@ fn run_n<const N: usize>(
     let mut command_pub = ipc.publisher::<JointCommand>(&names.joint_command())?;
     let mut status_pub = ipc.publisher::<ControllerStatus>(&names.status())?;
     let mut reply_pub = ipc.publisher::<OperatorReply>(&names.reply())?;
+    // The simulator's ground truth, when there is one: logged for analysis, never given to
+    // the controller.
+    let mut truth_sub = ipc.subscriber::<SimTruth>(&names.sim_truth())?;
 
     // The log: its header makes every file self-contained.
     let (logger, log) = if c.log.enabled {
@@ -538,6 +541,17 @@ fn run_n<const N: usize>(
             ];
             for r in extra {
                 let _ = log.push(r);
+            }
+            while let Ok(Some(truth)) = truth_sub.recv() {
+                let p = truth.tool_pose;
+                let _ = log.push(Record::SimTruth(SimTruthRecord {
+                    time_ns: truth.sim_time_ns,
+                    hand_force: truth.hand_force,
+                    hand_torque: truth.hand_torque,
+                    body_wall_force: truth.body_wall_force,
+                    tool_position: [p[0], p[1], p[2]],
+                    tool_orientation: [p[3], p[4], p[5], p[6]],
+                }));
             }
             if (failed || log.health().failed)
                 && let Some(tr) = controller.raise(Fault::LogFailure)
