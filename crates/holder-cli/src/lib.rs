@@ -2,3 +2,4 @@
 //! call them. The binary (`src/main.rs`) is the clap definition and the glue around these.
 
 pub mod model;
+pub mod up;

@@ -1,5 +1,6 @@
 //! The `holder` command: CLI definition and glue; the work is in the library crates.
 
+use std::ffi::OsString;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -50,10 +51,102 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Run the whole system with the simulated robot, sensor and patient: holder-sim, the
+    /// sensor driver and holderd as separate processes. Registers the RCM, plays the scenario
+    /// (the surgeon's pushes), writes the MCAP log and prints a summary.
+    Up {
+        /// Scenario name (config/scenarios) or TOML file.
+        #[arg(long, default_value = "push-x")]
+        scenario: String,
+        /// Which design holds the RCM: command (eq. 21) or servo (eq. 22).
+        #[arg(long, default_value = "command")]
+        level: String,
+        /// realtime (paced by the wall clock) or lockstep (as fast as the CPU allows, repeatable).
+        #[arg(long, default_value = "realtime")]
+        mode: String,
+        /// The MCAP log file.
+        #[arg(long, default_value = "logs/holder.mcap")]
+        log: PathBuf,
+        /// A holderd configuration to start from.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// The simulator's plant: nominal, realistic or a TOML file.
+        #[arg(long, default_value = "nominal")]
+        plant: String,
+        /// The simulator's noise seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Simulated seconds (default: the scenario's duration).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// A daemon setting, table.key=value (repeatable).
+        #[arg(long = "set")]
+        set: Vec<String>,
+        /// Print every line the three processes write.
+        #[arg(long, short)]
+        verbose: bool,
+        /// Further simulator arguments (fault injection), after `--`.
+        #[arg(last = true)]
+        sim_args: Vec<String>,
+    },
+    /// The simulator process (as the `holder-sim` binary).
+    #[command(hide = true)]
+    Sim {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<OsString>,
+    },
+    /// The sensor-driver process (as the `holder-ft` binary).
+    #[command(hide = true)]
+    Ft {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<OsString>,
+    },
+    /// The daemon (as the `holderd` binary).
+    #[command(hide = true)]
+    Daemon {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<OsString>,
+    },
 }
 
-fn run(cli: Cli) -> Result<()> {
+fn with_name(name: &str, args: Vec<OsString>) -> Vec<OsString> {
+    std::iter::once(OsString::from(name)).chain(args).collect()
+}
+
+fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
+        Command::Up {
+            scenario,
+            level,
+            mode,
+            log,
+            config,
+            plant,
+            seed,
+            duration,
+            set,
+            verbose,
+            sim_args,
+        } => {
+            let opts = holder_cli::up::UpOptions {
+                scenario,
+                level,
+                mode,
+                log,
+                config,
+                plant,
+                seed,
+                duration,
+                set,
+                sim_args,
+                root: holder_cli::up::find_root(),
+                verbose,
+            };
+            holder_cli::up::run_cli(&opts)
+        }
+        Command::Sim { args } => Ok(holder_sim::cli::main_from(with_name("holder-sim", args))),
+        Command::Ft { args } => Ok(holder_ft::cli::main_from(with_name("holder-ft", args))),
+        Command::Daemon { args } => Ok(holderd::cli::main_from(with_name("holderd", args))),
         Command::Model {
             urdf,
             tool,
@@ -74,14 +167,14 @@ fn run(cli: Cli) -> Result<()> {
             } else {
                 print!("{}", render_text(&report));
             }
-            Ok(())
+            Ok(ExitCode::SUCCESS)
         }
     }
 }
 
 fn main() -> ExitCode {
     match run(Cli::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("holder: error: {e:#}");
             ExitCode::FAILURE

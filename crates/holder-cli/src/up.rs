@@ -1,0 +1,376 @@
+//! `holder up`: the whole system with the simulated robot, sensor and patient, as three
+//! separate processes (holder-sim, the sensor driver holder-ft, and holderd), supervised.
+//!
+//! The supervisor gives the three their own iceoryx2 instance (a fresh root folder and prefix)
+//! and a free loopback UDP port for the sensor, writes the daemon's effective configuration next
+//! to them, starts the daemon and the driver, waits until the daemon's node is alive, then starts
+//! the simulator. The scenario's operator script (tare, register, enable) and the surgeon's hand
+//! run inside the simulator, so a lockstep run repeats exactly. When the scenario ends the
+//! supervisor stops the daemon and the driver with SIGTERM (the daemon commands a hold and closes
+//! its log) and prints the daemon's summary. Ctrl-C stops all three cleanly; a child that dies
+//! is reported and the others are stopped.
+
+use std::ffi::OsString;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use holder_msgs::{Ipc, IpcConfig, PeerState};
+use holderd::config::Loaded;
+
+/// Options of `holder up`.
+#[derive(Clone, Debug)]
+pub struct UpOptions {
+    /// Scenario name (config/scenarios) or file.
+    pub scenario: String,
+    /// "command" or "servo".
+    pub level: String,
+    /// "realtime" or "lockstep".
+    pub mode: String,
+    /// The MCAP log file to write.
+    pub log: PathBuf,
+    /// A daemon configuration to start from.
+    pub config: Option<PathBuf>,
+    /// The simulator's plant: nominal, realistic or a file.
+    pub plant: String,
+    /// Noise seed of the simulator.
+    pub seed: u64,
+    /// Simulated seconds (default: the scenario's).
+    pub duration: Option<f64>,
+    /// Further daemon settings, `table.key=value`.
+    pub set: Vec<String>,
+    /// Extra simulator arguments (fault injection).
+    pub sim_args: Vec<String>,
+    /// The workspace folder holding models/ and config/.
+    pub root: PathBuf,
+    /// Print the children's output.
+    pub verbose: bool,
+}
+
+/// What a run produced.
+#[derive(Clone, Debug)]
+pub struct UpReport {
+    /// The daemon's summary lines.
+    pub summary: String,
+    /// The log files written.
+    pub log: PathBuf,
+    /// Whether every child ended cleanly.
+    pub clean: bool,
+}
+
+/// Locate the workspace folder (models/ and config/): the working directory or the folder of
+/// this crate's source, whichever has them.
+pub fn find_root() -> PathBuf {
+    let cwd = std::env::current_dir().unwrap_or_default();
+    if cwd.join("models").is_dir() && cwd.join("config").is_dir() {
+        return cwd;
+    }
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn free_udp_port() -> Result<u16> {
+    let s = std::net::UdpSocket::bind("127.0.0.1:0").context("no free loopback UDP port")?;
+    Ok(s.local_addr()?.port())
+}
+
+struct Proc {
+    name: &'static str,
+    child: Child,
+}
+
+fn spawn(
+    name: &'static str,
+    args: Vec<OsString>,
+    verbose: bool,
+    collect: Option<Arc<Mutex<String>>>,
+) -> Result<Proc> {
+    let exe = std::env::current_exe().context("cannot find the holder executable")?;
+    let mut child = Command::new(exe)
+        .args(&args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .with_context(|| format!("cannot start {name}"))?;
+    for stream in [
+        child
+            .stdout
+            .take()
+            .map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
+        child
+            .stderr
+            .take()
+            .map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
+    ]
+    .into_iter()
+    .flatten()
+    {
+        let collect = collect.clone();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stream).lines().map_while(Result::ok) {
+                if let Some(c) = &collect {
+                    let mut c = c.lock().unwrap_or_else(|p| p.into_inner());
+                    c.push_str(&line);
+                    c.push('\n');
+                }
+                if verbose || line.contains("error") || line.contains("->") {
+                    eprintln!("[{name}] {line}");
+                }
+            }
+        });
+    }
+    Ok(Proc { name, child })
+}
+
+fn terminate(p: &mut Proc) {
+    if let Ok(None) = p.child.try_wait() {
+        // SAFETY: kill sends a signal to a child process we own; no memory is involved.
+        unsafe { libc::kill(p.child.id() as i32, libc::SIGTERM) };
+    }
+}
+
+fn wait_for(p: &mut Proc, timeout: Duration) -> Option<std::process::ExitStatus> {
+    let until = Instant::now() + timeout;
+    loop {
+        if let Ok(Some(s)) = p.child.try_wait() {
+            return Some(s);
+        }
+        if Instant::now() > until {
+            let _ = p.child.kill();
+            return p.child.wait().ok();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn os(args: &[&str]) -> Vec<OsString> {
+    args.iter().map(OsString::from).collect()
+}
+
+/// Run the whole system once. `stop` (Ctrl-C) ends it early.
+pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
+    if !matches!(opts.level.as_str(), "command" | "servo") {
+        bail!("--level must be command or servo, not {}", opts.level);
+    }
+    if !matches!(opts.mode.as_str(), "realtime" | "lockstep") {
+        bail!("--mode must be realtime or lockstep, not {}", opts.mode);
+    }
+    let run_dir = std::env::temp_dir().join(format!(
+        "holder-up-{}-{}",
+        std::process::id(),
+        Instant::now().elapsed().as_nanos()
+    ));
+    std::fs::create_dir_all(&run_dir)
+        .with_context(|| format!("cannot create {}", run_dir.display()))?;
+    let _cleanup = RemoveOnDrop(run_dir.clone());
+    let iox_root = run_dir.join("iceoryx2");
+    std::fs::create_dir_all(&iox_root)?;
+    let prefix = "holder";
+    let port = free_udp_port()?;
+    let urdf = opts.root.join("models/ra605_710.urdf");
+    let log_dir = opts
+        .log
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+    let log_name = opts
+        .log
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("holder")
+        .to_string();
+    std::fs::create_dir_all(&log_dir)
+        .with_context(|| format!("cannot create the log folder {}", log_dir.display()))?;
+
+    // The daemon's configuration: the user's file (or the defaults) with this run's wiring.
+    let base = match &opts.config {
+        Some(p) => Loaded::from_file(p)?,
+        None => Loaded::from_str(
+            &format!("[robot]\nurdf = {:?}\n", urdf.display().to_string()),
+            &opts.root.join("holderd.toml"),
+        )?,
+    };
+    let quote = |p: &Path| format!("{:?}", p.display().to_string());
+    let mut sets = vec![
+        format!("ipc.prefix={prefix:?}"),
+        format!("ipc.root={}", quote(&iox_root)),
+        format!("controller.level={:?}", opts.level),
+        format!("log.dir={}", quote(&std::path::absolute(&log_dir)?)),
+        format!("log.name={log_name:?}"),
+    ];
+    if opts.mode == "lockstep" {
+        sets.push("procedure.pairing=\"lockstep\"".into());
+    }
+    sets.extend(opts.set.iter().cloned());
+    let loaded = base.with_overrides(&sets)?;
+    let config_path = run_dir.join("holderd.toml");
+    std::fs::write(&config_path, loaded.effective_toml())?;
+    holderd::daemon::check(&loaded).context("the daemon's configuration")?;
+
+    let summary = Arc::new(Mutex::new(String::new()));
+    let mut daemon = spawn(
+        "holderd",
+        vec![
+            "daemon".into(),
+            "--config".into(),
+            config_path.clone().into(),
+        ],
+        opts.verbose,
+        Some(summary.clone()),
+    )?;
+    let iox = iox_root.to_string_lossy().to_string();
+    let mut driver = spawn(
+        "holder-ft",
+        os(&[
+            "ft",
+            "--sensor",
+            &format!("127.0.0.1:{port}"),
+            "--prefix",
+            prefix,
+            "--iceoryx-root",
+            &iox,
+        ]),
+        opts.verbose,
+        None,
+    )?;
+
+    // Wait for the daemon's node before the robot starts driving the loop.
+    let ipc = Ipc::open(IpcConfig::isolated(&iox_root, prefix, "holder-up"))?;
+    let until = Instant::now() + Duration::from_secs(20);
+    while !matches!(ipc.peer_state("holderd"), Ok(PeerState::Alive)) {
+        if let Ok(Some(s)) = daemon.child.try_wait() {
+            std::thread::sleep(Duration::from_millis(100));
+            bail!(
+                "holderd exited at start ({s}):\n{}",
+                summary.lock().map(|s| s.clone()).unwrap_or_default()
+            );
+        }
+        if Instant::now() > until {
+            terminate(&mut daemon);
+            terminate(&mut driver);
+            bail!("holderd did not come up within 20 s");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Give the daemon time to create its subscribers after its node appears.
+    std::thread::sleep(Duration::from_millis(300));
+
+    let mut sim_args = os(&[
+        "sim",
+        "--scenario",
+        &opts.scenario,
+        "--mode",
+        &opts.mode,
+        "--plant",
+        &opts.plant,
+        "--prefix",
+        prefix,
+        "--iceoryx-root",
+        &iox,
+        "--rdt-port",
+        &port.to_string(),
+        "--seed",
+        &opts.seed.to_string(),
+        "--urdf",
+        &urdf.to_string_lossy(),
+        "--config-dir",
+        &opts.root.join("config").to_string_lossy(),
+    ]);
+    if let Some(d) = opts.duration {
+        sim_args.extend(os(&["--duration", &d.to_string()]));
+    }
+    sim_args.extend(opts.sim_args.iter().map(OsString::from));
+    let mut sim = spawn("holder-sim", sim_args, opts.verbose, None)?;
+
+    let mut clean = true;
+    let mut died: Option<String> = None;
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            terminate(&mut sim);
+            break;
+        }
+        if let Ok(Some(s)) = sim.child.try_wait() {
+            if !s.success() {
+                died = Some(format!("holder-sim exited with {s}"));
+            }
+            break;
+        }
+        for p in [&mut daemon, &mut driver] {
+            if let Ok(Some(s)) = p.child.try_wait() {
+                died = Some(format!("{} exited with {s}", p.name));
+            }
+        }
+        if died.is_some() {
+            terminate(&mut sim);
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    if let Some(d) = &died {
+        eprintln!("holder up: {d}; stopping the others");
+        clean = false;
+    }
+    for p in [&mut sim, &mut driver, &mut daemon] {
+        terminate(p);
+        match wait_for(p, Duration::from_secs(10)) {
+            Some(s) if s.success() => {}
+            Some(s) => {
+                if died.is_none() {
+                    eprintln!("holder up: {} ended with {s}", p.name);
+                }
+                clean = false;
+            }
+            None => clean = false,
+        }
+    }
+    // Let the output threads finish.
+    std::thread::sleep(Duration::from_millis(100));
+    let text = summary.lock().map(|s| s.clone()).unwrap_or_default();
+    let summary_lines: String = text
+        .lines()
+        .skip_while(|l| !l.starts_with("summary:"))
+        .filter(|l| !l.trim_start().starts_with("log:"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let log = log_dir.join(format!("{log_name}.mcap"));
+    Ok(UpReport {
+        summary: summary_lines,
+        log,
+        clean,
+    })
+}
+
+struct RemoveOnDrop(PathBuf);
+
+impl Drop for RemoveOnDrop {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// `holder up` as the binary runs it: prints the summary, exit 0 when every child ended cleanly.
+pub fn run_cli(opts: &UpOptions) -> Result<ExitCode> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))?;
+    }
+    eprintln!(
+        "holder up: scenario {}, {} level, {} mode; log {}",
+        opts.scenario,
+        opts.level,
+        opts.mode,
+        opts.log.display()
+    );
+    let report = up(opts, stop)?;
+    print!("{}", report.summary);
+    println!("  log: {}", report.log.display());
+    Ok(if report.clean {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
