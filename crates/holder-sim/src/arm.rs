@@ -171,7 +171,17 @@ impl<const N: usize> Arm<N> {
         let mut kinds = [JointKind::Revolute; N];
         let mut handle = None;
         for (i, joint) in chain.joints.iter().enumerate() {
-            let inertia = &joint.inertia;
+            // The model's last link carries the payload (the URDF's tool links are folded into
+            // it); here the payload is its own body, so the last link keeps only the rest.
+            let bare;
+            let inertia = if i + 1 == N {
+                bare = joint
+                    .inertia
+                    .without(&tool.payload.transformed(&tool.sensor));
+                &bare
+            } else {
+                &joint.inertia
+            };
             let finite = inertia.mass.is_finite()
                 && inertia.com.iter().all(|c| c.is_finite())
                 && inertia.inertia.iter().all(|c| c.is_finite());

@@ -128,12 +128,21 @@ impl PlantConfig {
         let mut factor = |percent: f64| 1.0 + percent / 100.0 * rng.random_range(-1.0..=1.0);
         let mut chain = *chain;
         let mut tool = *tool;
+        // The last link carries the payload: perturb its own part and the payload separately.
+        if N > 0 {
+            let last = &mut chain.joints[N - 1].inertia;
+            *last = last.without(&tool.payload.transformed(&tool.sensor));
+        }
         for joint in chain.joints.iter_mut() {
             joint.inertia.mass *= factor(self.mass_error_percent);
             joint.inertia.inertia *= factor(self.inertia_error_percent);
         }
         tool.payload.mass *= factor(self.mass_error_percent);
         tool.payload.inertia *= factor(self.inertia_error_percent);
+        if N > 0 {
+            let last = &mut chain.joints[N - 1].inertia;
+            *last = last.combined(&tool.payload.transformed(&tool.sensor));
+        }
         (chain, tool)
     }
 

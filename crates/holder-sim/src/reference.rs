@@ -30,7 +30,8 @@ fn diag(x: f64, y: f64, z: f64) -> Matrix3<f64> {
     Matrix3::from_diagonal(&Vector3::new(x, y, z))
 }
 
-/// The RA605-710 chain: base at the world origin, gravity down the world z axis.
+/// The RA605-710 chain: base at the world origin, gravity down the world z axis, the tool's
+/// payload folded into the last link (as holder-model loads a URDF).
 #[allow(
     clippy::approx_constant,
     reason = "the limits are the vendor's rounded figures, not 2 pi"
@@ -143,6 +144,12 @@ pub fn ra605_chain() -> Chain<6> {
             },
         },
     );
+    let mut joints = joints;
+    // As holder-model loads a URDF, the last link carries the tool it holds.
+    let tool = endoscope_tool();
+    joints[5].inertia = joints[5]
+        .inertia
+        .combined(&tool.payload.transformed(&tool.sensor));
     Chain {
         base: Isometry3::identity(),
         joints,

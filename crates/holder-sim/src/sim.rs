@@ -122,15 +122,6 @@ pub struct StepOutput {
     pub torque_saturated: bool,
 }
 
-/// The model chain with the payload folded into the last link (what the servo's gravity
-/// feed-forward and the dynamics comparisons use).
-pub fn with_payload(chain: &Chain<DOF>, tool: &ToolFrames) -> Chain<DOF> {
-    let mut c = *chain;
-    let last = &mut c.joints[DOF - 1].inertia;
-    *last = last.combined(&tool.payload.transformed(&tool.sensor));
-    c
-}
-
 /// The tool pose of the start: scope straight down with the trocar `depth` (m) above the tip.
 pub fn start_tool_pose(trocar: &Vector3<f64>, tip_offset: f64, depth: f64) -> Isometry3<f64> {
     let r = Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0);
@@ -267,9 +258,7 @@ impl Sim {
         let mut arm = Arm::new(&plant_chain, &plant_tool, &options)?;
         arm.set_state(&q0, &[0.0; DOF]);
 
-        let gravity_model = ModelGravity {
-            chain: with_payload(chain, tool),
-        };
+        let gravity_model = ModelGravity { chain: *chain };
         let effort = chain.joints.map(|j| j.effort);
         let velocity_limit = chain.joints.map(|j| j.velocity);
         let servo = Servo::new(config.servo.clone(), effort);

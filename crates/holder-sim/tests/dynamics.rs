@@ -11,7 +11,6 @@
 
 use holder_sim::arm::{Arm, ArmOptions};
 use holder_sim::reference::{endoscope_tool, ra605_chain};
-use holder_sim::sim::with_payload;
 use nalgebra::SVector;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -30,7 +29,7 @@ fn random_config(rng: &mut ChaCha8Rng, chain: &rcm_core::Chain<6>) -> V6 {
 fn agreement(speed: f64, seed: u64) -> f64 {
     let chain = ra605_chain();
     let tool = endoscope_tool();
-    let model = with_payload(&chain, &tool);
+    let model = chain;
     let mut arm = Arm::<6>::new(&chain, &tool, &ArmOptions::default()).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut worst: f64 = 0.0;
@@ -66,7 +65,7 @@ fn rnea_torques_give_back_the_accelerations_at_speed() {
 fn free_swinging_arm_keeps_its_energy() {
     let chain = ra605_chain();
     let tool = endoscope_tool();
-    let model = with_payload(&chain, &tool);
+    let model = chain;
     // Two rapier substeps per 1 ms step; with one substep the semi-implicit integrator loses
     // about 1.6 % of the peak kinetic energy over these 5 s (numerical damping, not gain).
     let options = ArmOptions {
@@ -124,7 +123,7 @@ fn rnea_agreement_holds_on_the_urdf_models() {
         let path = std::path::Path::new(models).join(file);
         let model = holder_model::load_file::<6>(&path, &holder_model::LoadOptions::default())
             .unwrap_or_else(|e| panic!("{file}: {e}"));
-        let folded = with_payload(&model.chain, &model.tool);
+        let folded = model.chain;
         let mut arm = Arm::<6>::new(&model.chain, &model.tool, &ArmOptions::default()).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(21);
         for _ in 0..10 {

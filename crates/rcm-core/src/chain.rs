@@ -65,6 +65,31 @@ impl Inertia {
         }
     }
 
+    /// What remains of `self` when the part `part` (in the same frame) is taken away: the
+    /// inverse of [`Inertia::combined`]. Mass and inertia are returned as computed, so a part
+    /// heavier than the whole gives a negative mass for the caller to refuse.
+    pub fn without(&self, part: &Inertia) -> Inertia {
+        let mass = self.mass - part.mass;
+        if mass == 0.0 {
+            return Inertia::zero();
+        }
+        let com = (self.com * self.mass - part.com * part.mass) / mass;
+        let about_origin = |i: &Matrix3<f64>, c: &Vector3<f64>, m: f64| {
+            i + (Matrix3::identity() * c.norm_squared() - c * c.transpose()) * m
+        };
+        // Both about the frame origin, subtract, then back to the remaining centre of mass.
+        let whole = about_origin(&self.inertia, &self.com, self.mass);
+        let piece = about_origin(&part.inertia, &part.com, part.mass);
+        let rest = whole
+            - piece
+            - (Matrix3::identity() * com.norm_squared() - com * com.transpose()) * mass;
+        Inertia {
+            mass,
+            com,
+            inertia: rest,
+        }
+    }
+
     /// The same body seen in a frame where the current frame sits at `pose`
     /// (`pose` maps coordinates of the current frame into the new one).
     pub fn transformed(&self, pose: &Isometry3<f64>) -> Inertia {
