@@ -544,10 +544,15 @@ fn run_n<const N: usize>(
             }
             while let Ok(Some(truth)) = truth_sub.recv() {
                 let p = truth.tool_pose;
+                // The log gives the hand's moment about the tool origin.
+                let f = nalgebra::Vector3::from(truth.hand_force);
+                let about = nalgebra::Vector3::from(truth.hand_point)
+                    - nalgebra::Vector3::new(p[0], p[1], p[2]);
+                let m = nalgebra::Vector3::from(truth.hand_torque) + about.cross(&f);
                 let _ = log.push(Record::SimTruth(SimTruthRecord {
                     time_ns: truth.sim_time_ns,
                     hand_force: truth.hand_force,
-                    hand_torque: truth.hand_torque,
+                    hand_torque: m.into(),
                     body_wall_force: truth.body_wall_force,
                     tool_position: [p[0], p[1], p[2]],
                     tool_orientation: [p[3], p[4], p[5], p[6]],

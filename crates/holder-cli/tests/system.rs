@@ -1,0 +1,278 @@
+//! The whole system end to end: `holder up` starts the three real processes (holder-sim, the
+//! sensor driver, holderd) in lockstep on their own iceoryx2 instance and loopback port, runs the
+//! push-x scenario (the paper's figure 8) with each controller level, and the checks read the
+//! MCAP log the daemon wrote.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use holder_log::{LogReader, Record};
+use holder_model::{LoadOptions, load_file};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use rcm_core::mass_damper::Admittance;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// Run `holder up` in lockstep and return the log's path.
+fn up(dir: &Path, name: &str, level: &str, scenario: &str, extra: &[&str]) -> PathBuf {
+    let log = dir.join(format!("{name}.mcap"));
+    let out = Command::new(env!("CARGO_BIN_EXE_holder"))
+        .current_dir(root())
+        .args([
+            "up",
+            "--mode",
+            "lockstep",
+            "--scenario",
+            scenario,
+            "--level",
+            level,
+            "--log",
+        ])
+        .arg(&log)
+        .args(extra)
+        .output()
+        .expect("holder up runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "holder up failed\nstdout:\n{stdout}\nstderr:\n{stderr}"
+    );
+    assert!(
+        stdout.contains("RCM error") && stdout.contains("log:"),
+        "summary printed:\n{stdout}"
+    );
+    assert!(
+        stdout.contains("faults: none"),
+        "no fault in push-x:\n{stdout}\n{stderr}"
+    );
+    log
+}
+
+struct Run {
+    ticks: Vec<u64>,
+    states: Vec<(f64, u8, f64)>,
+    commands: Vec<(u64, holder_log::CommandMode, Vec<f64>)>,
+    joints: Vec<Vec<f64>>,
+    truth: Vec<(f64, [f64; 3], [f64; 3], [f64; 3], [f64; 3], [f64; 4])>,
+    poses: Vec<(f64, [f64; 3], [f64; 4])>,
+}
+
+fn read(path: &Path) -> Run {
+    let reader = LogReader::open(path).expect("log opens");
+    assert!(reader.recovery().complete, "the log was closed cleanly");
+    let mut run = Run {
+        ticks: vec![],
+        states: vec![],
+        commands: vec![],
+        joints: vec![],
+        truth: vec![],
+        poses: vec![],
+    };
+    for item in reader.records() {
+        let (_, record) = item.expect("record decodes");
+        match record {
+            Record::ControllerInput(r) => run.ticks.push(r.tick),
+            Record::ControllerState(s) => {
+                run.states
+                    .push((s.time_ns as f64 * 1e-9, s.mode, s.rcm_error))
+            }
+            Record::JointCommand(c) => {
+                run.commands
+                    .push((c.tick, c.mode, c.values.as_slice().to_vec()))
+            }
+            Record::JointState(j) => run.joints.push(j.position.as_slice().to_vec()),
+            Record::SimTruth(t) => run.truth.push((
+                t.time_ns as f64 * 1e-9,
+                t.hand_force,
+                t.hand_torque,
+                t.body_wall_force,
+                t.tool_position,
+                t.tool_orientation,
+            )),
+            Record::ToolPose(p) => {
+                run.poses
+                    .push((p.time_ns as f64 * 1e-9, p.position, p.orientation))
+            }
+            _ => {}
+        }
+    }
+    run
+}
+
+fn quat(q: [f64; 4]) -> UnitQuaternion<f64> {
+    UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[0], q[1], q[2]))
+}
+
+fn check_push_x(run: &Run, level: &str) {
+    // No input dropped, no sequence gap: one controller input per tick, consecutive.
+    assert!(
+        run.ticks.len() >= 5900,
+        "{level}: {} cycles logged",
+        run.ticks.len()
+    );
+    assert!(
+        run.ticks.windows(2).all(|w| w[1] == w[0] + 1),
+        "{level}: ticks consecutive"
+    );
+    assert_eq!(
+        run.commands.len(),
+        run.ticks.len(),
+        "{level}: one command per input"
+    );
+
+    // The RCM error (measured) while registered, under 1 mm.
+    let registered: Vec<_> = run.states.iter().filter(|s| s.1 == 3 || s.1 == 4).collect();
+    assert!(
+        registered.len() > 5000,
+        "{level}: registered for most of the run"
+    );
+    let max_e = registered.iter().map(|s| s.2).fold(0.0, f64::max);
+    assert!(max_e < 1e-3, "{level}: RCM error {max_e} m");
+
+    // The lateral body-wall force (the simulator's ground truth), under 1 N.
+    let max_wall = run
+        .truth
+        .iter()
+        .map(|t| Vector3::from(t.3).norm())
+        .fold(0.0, f64::max);
+    assert!(max_wall < 1.0, "{level}: trocar force {max_wall} N");
+
+    // Every step's joint change within q_dot_max * dt.
+    let model = load_file::<6>(
+        &root().join("models/ra605_710.urdf"),
+        &LoadOptions::default(),
+    )
+    .unwrap();
+    let dt = 1e-3;
+    for w in run.joints.windows(2) {
+        for i in 0..6 {
+            let limit = model.chain.joints[i].velocity * dt;
+            assert!(
+                (w[1][i] - w[0][i]).abs() <= limit * 1.01,
+                "{level}: joint {} moved {} in one step",
+                i + 1,
+                w[1][i] - w[0][i]
+            );
+        }
+    }
+    if level == "command" {
+        for w in run.commands.windows(2) {
+            if w[0].1 == holder_log::CommandMode::Position
+                && w[1].1 == holder_log::CommandMode::Position
+                && w[0].2.len() == 6
+                && w[1].2.len() == 6
+            {
+                for i in 0..6 {
+                    assert!(
+                        (w[1].2[i] - w[0].2[i]).abs()
+                            <= model.chain.joints[i].velocity * dt * (1.0 + 1e-9)
+                    );
+                }
+            }
+        }
+    }
+
+    // The tool really pivots, by what the admittance predicts for the hand's moment about the
+    // trocar, about the moment's direction. The trocar: where the controller registered it,
+    // 0.08 m before the tip at the first registered cycle.
+    let registered_at = run.states.iter().find(|s| s.1 == 3).expect("registered").0;
+    let pose0 = run.poses.iter().find(|p| p.0 >= registered_at).unwrap();
+    let r0 = quat(pose0.2);
+    let z0 = r0 * Vector3::z();
+    let trocar = Vector3::from(pose0.1) + z0 * (model.tool.tip_offset - 0.08);
+    let adm = Admittance::default_holder();
+    let mut omega = Vector3::zeros();
+    let mut predicted = Vector3::zeros();
+    let push: Vec<_> = run
+        .truth
+        .iter()
+        .filter(|t| t.0 >= 0.9 && t.0 <= 4.1)
+        .collect();
+    for t in &push {
+        let origin = Vector3::from(t.4);
+        let z = quat(t.5) * Vector3::z();
+        let m_origin = Vector3::from(t.2);
+        let f = Vector3::from(t.1);
+        let m = m_origin + (origin - trocar).cross(&f);
+        let perp = m - z * z.dot(&m);
+        omega = adm
+            .rotation
+            .step_vec(omega, adm.moment_deadband.apply_vec(perp), dt);
+        predicted += omega * dt;
+    }
+    let (first, last) = (push.first().unwrap(), push.last().unwrap());
+    let turned = (quat(last.5) * quat(first.5).inverse()).scaled_axis();
+    let ratio = turned.norm() / predicted.norm();
+    assert!(
+        predicted.norm() > 0.1,
+        "{level}: the push predicts a real pivot: {} rad",
+        predicted.norm()
+    );
+    assert!(
+        (ratio - 1.0).abs() < 0.2,
+        "{level}: turned {} rad, predicted {} rad",
+        turned.norm(),
+        predicted.norm()
+    );
+    assert!(
+        turned.normalize().dot(&predicted.normalize()) > 0.9,
+        "{level}: about the moment's axis"
+    );
+}
+
+#[test]
+fn push_x_holds_the_rcm_and_pivots_at_both_levels_and_repeats_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    for level in ["command", "servo"] {
+        let log = up(dir.path(), level, level, "push-x", &[]);
+        let run = read(&log);
+        check_push_x(&run, level);
+    }
+    // The same lockstep scenario twice: identical command streams.
+    let again = read(&up(dir.path(), "command-again", "command", "push-x", &[]));
+    let first = read(&dir.path().join("command.mcap"));
+    assert_eq!(first.commands.len(), again.commands.len());
+    for (a, b) in first.commands.iter().zip(&again.commands) {
+        assert_eq!(a.0, b.0);
+        assert_eq!(a.1, b.1);
+        assert_eq!(
+            a.2.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            b.2.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            "tick {}",
+            a.0
+        );
+    }
+
+    // An independent reader (PyPI's mcap and mcap-ros2-support) decodes every message.
+    let script = root().join("crates/holder-log/tests/py/read_mcap.py");
+    let out = Command::new("python3")
+        .arg(&script)
+        .arg(dir.path().join("servo.mcap"))
+        .output()
+        .expect("python3 runs");
+    assert!(
+        out.status.success(),
+        "the Python reader failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    for topic in [
+        "/joint_states",
+        "/wrench/sensor",
+        "/wrench/world",
+        "/tool_pose",
+        "/joint_command",
+        "/controller/state",
+        "/controller/input",
+        "/sim/truth",
+        "/robot_description",
+    ] {
+        assert!(
+            report["counts"][topic].as_u64().unwrap_or(0) > 0,
+            "{topic} decoded: {report}"
+        );
+    }
+}
