@@ -79,15 +79,41 @@ enum Command {
         /// Simulated seconds (default: the scenario's duration).
         #[arg(long)]
         duration: Option<f64>,
+        /// The robot's cycle rate, Hz.
+        #[arg(long, default_value_t = 1000.0)]
+        rate: f64,
         /// A daemon setting, table.key=value (repeatable).
         #[arg(long = "set")]
         set: Vec<String>,
         /// Print every line the three processes write.
         #[arg(long, short)]
         verbose: bool,
-        /// Further simulator arguments (fault injection), after `--`.
+        /// iceoryx2 root for the three processes (default: a fresh folder), to reach them with
+        /// `holder ctl --iceoryx-root`.
+        #[arg(long)]
+        iceoryx_root: Option<PathBuf>,
+        /// Further simulator arguments (fault injection, --no-operator), after `--`.
         #[arg(last = true)]
         sim_args: Vec<String>,
+    },
+    /// Talk to a running holderd: status, translate, register [DEPTH_M], register-pivot
+    /// start|finish, enable, disable, hold, tare, identify-tool add|solve|clear, reset, estop,
+    /// deadman SECONDS (the enabling pedal), shutdown.
+    Ctl {
+        /// The action.
+        action: String,
+        /// The action's argument (register: depth in m; register-pivot: start or finish;
+        /// identify-tool: add, solve or clear; deadman: seconds).
+        arg: Option<String>,
+        /// Service prefix of the daemon.
+        #[arg(long, default_value = "holder")]
+        prefix: String,
+        /// iceoryx2 root of an isolated instance.
+        #[arg(long)]
+        iceoryx_root: Option<PathBuf>,
+        /// Seconds to wait for the daemon's answer.
+        #[arg(long, default_value_t = 2.0)]
+        timeout: f64,
     },
     /// The simulator process (as the `holder-sim` binary).
     #[command(hide = true)]
@@ -124,8 +150,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
             plant,
             seed,
             duration,
+            rate,
             set,
             verbose,
+            iceoryx_root,
             sim_args,
         } => {
             let opts = holder_cli::up::UpOptions {
@@ -137,12 +165,65 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 plant,
                 seed,
                 duration,
+                rate,
                 set,
                 sim_args,
                 root: holder_cli::up::find_root(),
                 verbose,
+                iceoryx_root,
             };
             holder_cli::up::run_cli(&opts)
+        }
+        Command::Ctl {
+            action,
+            arg,
+            prefix,
+            iceoryx_root,
+            timeout,
+        } => {
+            use holder_cli::ctl;
+            let target = ctl::Target {
+                prefix,
+                root: iceoryx_root,
+            };
+            let wait = std::time::Duration::from_secs_f64(timeout);
+            if action == "status" {
+                print!("{}", ctl::render_status(&ctl::status(&target, wait)?));
+                return Ok(ExitCode::SUCCESS);
+            }
+            if action == "deadman" {
+                let seconds: f64 = arg
+                    .as_deref()
+                    .unwrap_or("10")
+                    .parse()
+                    .map_err(|_| anyhow::anyhow!("deadman SECONDS must be a number"))?;
+                let sent = ctl::deadman(&target, seconds, 20.0)?;
+                println!("deadman released after {sent} heartbeats");
+                return Ok(ExitCode::SUCCESS);
+            }
+            let a = ctl::action(&action)?;
+            let mut args = [0.0; 4];
+            match (action.as_str(), arg.as_deref()) {
+                ("register", Some(d)) => {
+                    args[0] = d.parse().map_err(|_| {
+                        anyhow::anyhow!("register DEPTH_M must be a number of metres")
+                    })?
+                }
+                ("register-pivot", Some("start") | None) => args[0] = 0.0,
+                ("register-pivot", Some("finish")) => args[0] = 1.0,
+                ("identify-tool", Some("add") | None) => args[0] = 0.0,
+                ("identify-tool", Some("solve")) => args[0] = 1.0,
+                ("identify-tool", Some("clear")) => args[0] = 2.0,
+                (_, None) => {}
+                (a, Some(x)) => anyhow::bail!("{a} does not take {x:?}"),
+            }
+            let (ok, text) = ctl::request(&target, a, args, wait)?;
+            println!("{}: {text}", if ok { "done" } else { "refused" });
+            Ok(if ok {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            })
         }
         Command::Sim { args } => Ok(holder_sim::cli::main_from(with_name("holder-sim", args))),
         Command::Ft { args } => Ok(holder_ft::cli::main_from(with_name("holder-ft", args))),

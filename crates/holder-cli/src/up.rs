@@ -41,6 +41,8 @@ pub struct UpOptions {
     pub seed: u64,
     /// Simulated seconds (default: the scenario's).
     pub duration: Option<f64>,
+    /// The robot's cycle rate, Hz (the simulator's physics and the daemon's nominal rate).
+    pub rate: f64,
     /// Further daemon settings, `table.key=value`.
     pub set: Vec<String>,
     /// Extra simulator arguments (fault injection).
@@ -49,6 +51,9 @@ pub struct UpOptions {
     pub root: PathBuf,
     /// Print the children's output.
     pub verbose: bool,
+    /// The iceoryx2 root to use (default: a fresh folder for this run), so `holder ctl
+    /// --iceoryx-root` can reach the daemon.
+    pub iceoryx_root: Option<PathBuf>,
 }
 
 /// What a run produced.
@@ -167,7 +172,10 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
     std::fs::create_dir_all(&run_dir)
         .with_context(|| format!("cannot create {}", run_dir.display()))?;
     let _cleanup = RemoveOnDrop(run_dir.clone());
-    let iox_root = run_dir.join("iceoryx2");
+    let iox_root = opts
+        .iceoryx_root
+        .clone()
+        .unwrap_or_else(|| run_dir.join("iceoryx2"));
     std::fs::create_dir_all(&iox_root)?;
     let prefix = "holder";
     let port = free_udp_port()?;
@@ -201,6 +209,7 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
         format!("controller.level={:?}", opts.level),
         format!("log.dir={}", quote(&std::path::absolute(&log_dir)?)),
         format!("log.name={log_name:?}"),
+        format!("robot.rate_hz={}", opts.rate),
     ];
     if opts.mode == "lockstep" {
         sets.push("procedure.pairing=\"lockstep\"".into());
@@ -275,6 +284,8 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
         &port.to_string(),
         "--seed",
         &opts.seed.to_string(),
+        "--rate",
+        &opts.rate.to_string(),
         "--urdf",
         &urdf.to_string_lossy(),
         "--config-dir",

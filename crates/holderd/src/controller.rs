@@ -589,6 +589,8 @@ impl<const N: usize> Controller<N> {
                 self.last_command = None;
                 // A restarted sensor driver may count its sequence from anywhere.
                 self.last_wrench_seq = 0;
+                // Start again from Hold: that is how a braked robot is released.
+                self.last_mode = None;
                 let t = self.go(State::Idle, "reset by the operator");
                 (reply(true, "reset: idle, tare before co-working"), t)
             }
@@ -813,7 +815,15 @@ impl<const N: usize> Controller<N> {
             note(self.enter_fault(Fault::JointJump), &mut transition);
         }
         use holder_msgs::joint_state_flags as jf;
-        if input.joint_flags & (jf::BRAKED | jf::COMMAND_TIMEOUT) != 0 && self.state != State::Fault
+        // A braked or timed-out robot is a fault only while we command it to move; after our own
+        // hold or brake (and the first command after a reset) it is what we asked for.
+        let commanding = matches!(
+            self.last_mode,
+            Some(CommandMode::Position | CommandMode::Torque)
+        );
+        if input.joint_flags & (jf::BRAKED | jf::COMMAND_TIMEOUT) != 0
+            && self.state != State::Fault
+            && commanding
         {
             note(self.enter_fault(Fault::RobotFault), &mut transition);
         }

@@ -1,0 +1,153 @@
+//! `holder ctl`: the operator interface to a running holderd, over iceoryx2.
+//!
+//! Every action is one `OperatorRequest` on the daemon's request service; the daemon answers on
+//! its reply service (matched by this process's client id and the request's sequence number).
+//! `deadman` is the enabling signal: heartbeats on the deadman service for as long as it runs,
+//! as a foot pedal held down would send them. `status` prints the daemon's latest status.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use holder_msgs::{
+    ControllerStatus, Ipc, IpcConfig, OperatorAction, OperatorReply, OperatorRequest, status_flags,
+};
+
+/// Where the daemon is.
+#[derive(Clone, Debug)]
+pub struct Target {
+    /// Service prefix.
+    pub prefix: String,
+    /// iceoryx2 root (an isolated instance), if any.
+    pub root: Option<std::path::PathBuf>,
+}
+
+fn open(target: &Target) -> Result<Ipc> {
+    holder_msgs::quiet_ipc_logging();
+    let name = format!("holder-ctl-{}", std::process::id());
+    let cfg = match &target.root {
+        Some(r) => IpcConfig::isolated(r.clone(), &target.prefix, &name),
+        None => IpcConfig::new(&target.prefix, &name),
+    };
+    Ipc::open(cfg).context("cannot open shared memory")
+}
+
+/// The action for a command-line word.
+pub fn action(word: &str) -> Result<OperatorAction> {
+    use OperatorAction as A;
+    Ok(match word {
+        "status" => A::Status,
+        "translate" => A::Translate,
+        "register" => A::Register,
+        "register-pivot" => A::RegisterPivot,
+        "enable" => A::Enable,
+        "disable" => A::Disable,
+        "hold" => A::Hold,
+        "tare" => A::Tare,
+        "identify-tool" => A::IdentifyTool,
+        "reset" => A::Reset,
+        "estop" => A::EStop,
+        "shutdown" => A::Shutdown,
+        other => bail!(
+            "unknown action {other:?}: status, translate, register, register-pivot, enable, disable, hold, tare, identify-tool, reset, estop, deadman, shutdown"
+        ),
+    })
+}
+
+/// Send one request and wait for its reply. Returns (ok, message).
+pub fn request(
+    target: &Target,
+    action: OperatorAction,
+    arg: [f64; 4],
+    timeout: Duration,
+) -> Result<(bool, String)> {
+    let ipc = open(target)?;
+    let names = ipc.names().clone();
+    let mut replies = ipc.subscriber::<OperatorReply>(&names.reply())?;
+    let mut requests = ipc.publisher::<OperatorRequest>(&names.request())?;
+    let client = u64::from(std::process::id());
+    let mut req = OperatorRequest::new(action, client);
+    req.arg = arg;
+    // Let the daemon's subscriber see the new publisher before the first sample.
+    std::thread::sleep(Duration::from_millis(50));
+    let seq = requests.send(&req)?;
+    let until = Instant::now() + timeout;
+    while Instant::now() < until {
+        if let Some(r) = replies.wait(Duration::from_millis(50))?
+            && r.client_id == client
+            && r.request_seq == seq
+        {
+            return Ok((r.ok != 0, r.message().unwrap_or("").to_string()));
+        }
+    }
+    bail!(
+        "no reply from holderd within {timeout:?} (is it running with prefix {:?}?)",
+        target.prefix
+    )
+}
+
+/// The daemon's latest status, waiting up to `timeout` for one.
+pub fn status(target: &Target, timeout: Duration) -> Result<ControllerStatus> {
+    let ipc = open(target)?;
+    let mut sub = ipc.subscriber::<ControllerStatus>(&ipc.names().status())?;
+    let until = Instant::now() + timeout;
+    while Instant::now() < until {
+        if let Some(s) = sub.wait(Duration::from_millis(50))? {
+            let newest = sub.drain_latest()?.unwrap_or(s);
+            return Ok(newest);
+        }
+    }
+    bail!(
+        "no status from holderd within {timeout:?} (is it running with prefix {:?}?)",
+        target.prefix
+    )
+}
+
+/// The status as lines a person reads.
+pub fn render_status(s: &ControllerStatus) -> String {
+    let state = match s.state {
+        1 => "idle",
+        2 => "translate",
+        3 => "holding",
+        4 => "co-working",
+        5 => "fault",
+        _ => "unknown",
+    };
+    let level = if s.level == 2 { "servo" } else { "command" };
+    let flag = |f: u32| if s.flags & f != 0 { "yes" } else { "no" };
+    format!(
+        "state: {state} ({level} level), fault code {}\ncycle {}: RCM error {:.3} mm, trocar force {:.2} N, insertion {:.1} mm\nregistered {}, deadman {}, tared {}, logging {}\nsample-to-command p50 {:.1} us, p99 {:.1} us; compute p99 {:.1} us; overruns {}, log drops {}\n",
+        s.fault,
+        s.tick,
+        s.rcm_error_m * 1e3,
+        s.trocar_force_n,
+        s.insertion_m * 1e3,
+        flag(status_flags::RCM_REGISTERED),
+        flag(status_flags::DEADMAN_ALIVE),
+        flag(status_flags::TARED),
+        flag(status_flags::LOGGING),
+        s.sample_to_command.p50_ns as f64 * 1e-3,
+        s.sample_to_command.p99_ns as f64 * 1e-3,
+        s.compute.p99_ns as f64 * 1e-3,
+        s.overruns,
+        s.log_dropped,
+    )
+}
+
+/// Send enabling-signal heartbeats at `rate_hz` for `seconds` (the foot pedal).
+pub fn deadman(target: &Target, seconds: f64, rate_hz: f64) -> Result<u64> {
+    if !(seconds > 0.0 && rate_hz > 0.0) {
+        bail!("deadman needs a positive duration and rate");
+    }
+    let ipc = open(target)?;
+    let mut pedal = ipc.publisher::<OperatorRequest>(&ipc.names().deadman())?;
+    let client = u64::from(std::process::id());
+    let period = Duration::from_secs_f64(1.0 / rate_hz);
+    let until = Instant::now() + Duration::from_secs_f64(seconds);
+    let mut sent = 0;
+    while Instant::now() < until {
+        pedal.send(&OperatorRequest::new(OperatorAction::Deadman, client))?;
+        sent += 1;
+        std::thread::sleep(period);
+    }
+    Ok(sent)
+}
