@@ -28,12 +28,13 @@ fn bench(c: &mut Criterion) {
     let report = replay(&log, &options).expect("replays");
     assert!(report.all_matched(), "{}", report.render());
     eprintln!(
-        "replay: {} steps ({:.1} s of log) in {:.3} s: {:.0} steps/s, {:.0}x real time",
+        "replay: {} steps ({:.1} s of log) in {:.3} s, reading included: {:.0}x real time; \
+         the loop alone {:.0} steps/s",
         report.steps,
         report.summary.duration_s,
-        report.elapsed_s,
-        report.steps_per_s,
-        report.realtime_factor
+        report.total_s,
+        report.realtime_factor,
+        report.steps_per_s
     );
 
     let mut group = c.benchmark_group("replay");

@@ -59,6 +59,16 @@ pub struct ReplayOptions {
 /// metadata, schema mismatch, refused configuration or model, a start snapshot that cannot be
 /// restored) and for files that cannot be written; a mismatch is a finding in the report.
 pub fn replay(path: &Path, options: &ReplayOptions) -> Result<ReplayReport, ReplayError> {
+    let started = Instant::now();
+    let mut report = replay_inner(path, options)?;
+    report.total_s = started.elapsed().as_secs_f64();
+    if report.total_s > 0.0 {
+        report.realtime_factor = report.summary.duration_s / report.total_s;
+    }
+    Ok(report)
+}
+
+fn replay_inner(path: &Path, options: &ReplayOptions) -> Result<ReplayReport, ReplayError> {
     let log = load_log(path, options.config.as_deref(), options.urdf.as_deref())?;
     let changed = if options.sets.is_empty() {
         None
@@ -485,23 +495,9 @@ fn run<const N: usize>(
     let mut world = Cursor::new(reader, topic::WRENCH_WORLD);
     let mut states = Cursor::new(reader, topic::CONTROLLER_STATE);
 
+    // Loop timing as the daemon logged it, gathered from the state messages compared below.
     let mut timing = TimingSummary::default();
     let (mut wake, mut latency, mut compute) = (Vec::new(), Vec::new(), Vec::new());
-    for m in reader.messages_on(topic::CONTROLLER_STATE) {
-        if let Ok(d) = decode_topic(m.topic, m.data)
-            && let Some(Record::ControllerState(s)) = to_record(&d, &[])
-        {
-            wake.push(s.wakeup_latency_ns);
-            latency.push(s.sample_to_command_ns);
-            compute.push(s.compute_time_ns);
-            timing.overruns = timing.overruns.max(s.overruns);
-            timing.log_drops = timing.log_drops.max(s.log_drops);
-        }
-    }
-    timing.samples = wake.len() as u64;
-    timing.wakeup = Percentiles::of(&mut wake);
-    timing.sample_to_command = Percentiles::of(&mut latency);
-    timing.compute = Percentiles::of(&mut compute);
 
     let mut report = ReplayReport {
         path: log.path.clone(),
@@ -513,7 +509,6 @@ fn run<const N: usize>(
     };
     let mut summary = Summary {
         topic_counts: reader.topic_counts(),
-        timing: (timing.samples > 0).then_some(timing),
         ..Summary::default()
     };
     let mut stats = RcmStats::default();
@@ -571,6 +566,13 @@ fn run<const N: usize>(
         })?;
         let out = controller.step(&input);
         report.steps += 1;
+        if let Some(st) = &logged_state {
+            wake.push(st.wakeup_latency_ns);
+            latency.push(st.sample_to_command_ns);
+            compute.push(st.compute_time_ns);
+            timing.overruns = timing.overruns.max(st.overruns);
+            timing.log_drops = timing.log_drops.max(st.log_drops);
+        }
         if in_gap {
             report.after_gap += 1;
         } else if let Some(c) = &logged {
@@ -659,6 +661,11 @@ fn run<const N: usize>(
     bar.finish_and_clear();
     report.elapsed_s = started.elapsed().as_secs_f64();
 
+    timing.samples = wake.len() as u64;
+    timing.wakeup = Percentiles::of(&mut wake);
+    timing.sample_to_command = Percentiles::of(&mut latency);
+    timing.compute = Percentiles::of(&mut compute);
+    summary.timing = (timing.samples > 0).then_some(timing);
     summary.duration_s = first_time.map_or(0.0, |f| last_time.saturating_sub(f) as f64 * 1e-9);
     summary.max_rcm_error_m = stats.max;
     summary.rms_rcm_error_m = stats.rms();
@@ -679,7 +686,6 @@ fn run<const N: usize>(
     };
     if report.elapsed_s > 0.0 {
         report.steps_per_s = report.steps as f64 / report.elapsed_s;
-        report.realtime_factor = report.summary.duration_s / report.elapsed_s;
     }
 
     if let Some(dir) = &options.csv_dir {

@@ -213,11 +213,13 @@ pub struct ReplayReport {
     pub what_if: Option<WhatIfReport>,
     /// Files written (`--csv`, `--plot`).
     pub outputs: Vec<PathBuf>,
-    /// Wall time of the replay loop, s.
+    /// Wall time of the replay loop (controller steps, decoding, comparison), s.
     pub elapsed_s: f64,
-    /// Replayed steps per second of wall time.
+    /// Wall time of the whole replay, reading the file and writing outputs included, s.
+    pub total_s: f64,
+    /// Replayed steps per second of loop time.
     pub steps_per_s: f64,
-    /// Log time replayed per second of wall time.
+    /// Log time per second of the whole replay's wall time.
     pub realtime_factor: f64,
 }
 
@@ -387,8 +389,8 @@ impl ReplayReport {
         }
         let _ = writeln!(
             s,
-            "speed: {:.0} steps/s, {:.1}x real time",
-            self.steps_per_s, self.realtime_factor
+            "speed: {:.2} s in all ({:.1}x real time), the replay loop {:.0} steps/s",
+            self.total_s, self.realtime_factor, self.steps_per_s
         );
         s
     }

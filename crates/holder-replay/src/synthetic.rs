@@ -9,7 +9,9 @@
 //! daemon's file header (URDF, effective configuration, `holder.run`, start snapshot), so these
 //! logs replay like daemon logs.
 //!
-//! Used by the tests and benchmarks of replay; whole-system logs come from `holder up`.
+//! The loop-timing fields of `/controller/state` are a fixed synthetic pattern (there is no
+//! real loop to time). Used by the tests and benchmarks of replay; whole-system logs come from
+//! `holder up`.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

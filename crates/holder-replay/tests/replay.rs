@@ -260,3 +260,38 @@ fn a_rotated_part_without_a_restorable_snapshot_is_refused() {
     let mut err = Vec::new();
     assert_eq!(replay_command(&args(&part), &mut out, &mut err), 2);
 }
+
+#[test]
+fn config_and_model_overrides_take_the_place_of_the_logs_own() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = support::session_log(dir.path(), "session", 500);
+    // The same model from a file: still bit-exact.
+    let urdf = dir.path().join("model.urdf");
+    std::fs::write(&urdf, support::urdf()).expect("model written");
+    let options = ReplayOptions {
+        urdf: Some(urdf),
+        ..ReplayOptions::default()
+    };
+    let r = replay(&log, &options).expect("replays");
+    assert!(r.all_matched(), "{}", r.render());
+    assert!(r.urdf_origin.ends_with("model.urdf"));
+
+    // The log's configuration with a stiffer rotational damping: the replay no longer matches
+    // once the hand pushes.
+    let reader = holder_log::LogReader::open(&log).expect("log");
+    let text = reader.config_toml().expect("config").to_string();
+    let mut doc: toml::Table = toml::from_str(&text).expect("toml");
+    doc["admittance"]
+        .as_table_mut()
+        .expect("table")
+        .insert("rot_damping".into(), toml::Value::Float(0.8));
+    let config = dir.path().join("holderd.toml");
+    std::fs::write(&config, toml::to_string(&doc).expect("toml")).expect("config written");
+    let mut a = args(&log);
+    a.config = Some(config);
+    let (mut out, mut err) = (Vec::new(), Vec::new());
+    assert_eq!(replay_command(&a, &mut out, &mut err), 1);
+    let text = String::from_utf8_lossy(&out);
+    assert!(text.contains("MISMATCH"), "{text}");
+    assert!(text.contains("holderd.toml"), "{text}");
+}
