@@ -312,7 +312,10 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
         }
         for p in [&mut daemon, &mut driver] {
             if let Ok(Some(s)) = p.child.try_wait() {
-                died = Some(format!("{} exited with {s}", p.name));
+                // The daemon ends by itself at the scenario's end (the operator's shutdown).
+                if !(s.success() && p.name == "holderd") {
+                    died = Some(format!("{} exited with {s}", p.name));
+                }
             }
         }
         if died.is_some() {

@@ -51,12 +51,16 @@ fn up(dir: &Path, name: &str, level: &str, scenario: &str, extra: &[&str]) -> Pa
     log
 }
 
+/// Time (s), hand force and moment about the tool origin, body-wall force, tool position and
+/// orientation, from the simulator's ground truth.
+type Truth = (f64, [f64; 3], [f64; 3], [f64; 3], [f64; 3], [f64; 4]);
+
 struct Run {
     ticks: Vec<u64>,
     states: Vec<(f64, u8, f64)>,
     commands: Vec<(u64, holder_log::CommandMode, Vec<f64>)>,
     joints: Vec<Vec<f64>>,
-    truth: Vec<(f64, [f64; 3], [f64; 3], [f64; 3], [f64; 3], [f64; 4])>,
+    truth: Vec<Truth>,
     poses: Vec<(f64, [f64; 3], [f64; 4])>,
 }
 

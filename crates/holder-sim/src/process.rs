@@ -298,7 +298,15 @@ pub fn run(
             requests.send(&script[next_step].1)?;
             next_step += 1;
         }
-        if deadman && tick % 10 == 0 {
+        // At the scenario's end the operator shuts the daemon down (it holds and closes its log)
+        // before the robot stops, so the end of a run is not a silent robot.
+        if config.operator && summary.steps + 1 == steps {
+            requests.send(&OperatorRequest::new(
+                holder_msgs::OperatorAction::Shutdown,
+                0x5115,
+            ))?;
+        }
+        if deadman && tick.is_multiple_of(10) {
             pedal.send(&OperatorRequest::new(
                 holder_msgs::OperatorAction::Deadman,
                 0x5115,
