@@ -221,6 +221,46 @@ pub fn draw(signals: &Signals, path: &Path) -> Result<(), ReplayError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::signals::Row;
+
+    fn signals() -> Signals {
+        let rows = (0..500)
+            .map(|k| {
+                let t = f64::from(k) * 1e-3;
+                Row {
+                    time_s: t,
+                    state: "co-working",
+                    q: vec![0.0; 6],
+                    cmd_mode: "position",
+                    cmd: vec![0.0; 6],
+                    wrench_sensor: [0.0; 6],
+                    wrench_world: [t.sin(), 0.0, 0.0, 0.0, 0.1 * t, 0.0],
+                    tool_position: [0.1 * t, 0.2, 0.3],
+                    zxz: [0.0, 3.0, 0.0],
+                    rcm_error: 1e-4 * t,
+                    trocar_force: 0.0,
+                    what_if: None,
+                }
+            })
+            .collect();
+        Signals { joints: 6, rows }
+    }
+
+    #[test]
+    fn the_text_free_fallback_still_draws_the_curves() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let panels = panels(&signals());
+        let with_text = dir.path().join("text.png");
+        let without = dir.path().join("plain.png");
+        draw_file(&with_text, &panels, true).expect("drawn with text");
+        draw_file(&without, &panels, false).expect("drawn without text");
+        let a = std::fs::read(&with_text).expect("png");
+        let b = std::fs::read(&without).expect("png");
+        assert_eq!(&b[..4], b"\x89PNG");
+        // Both hold curves; the one with captions and labels has more to encode.
+        assert!(b.len() > 5_000, "{}", b.len());
+        assert!(a.len() > b.len(), "{} vs {}", a.len(), b.len());
+    }
 
     #[test]
     fn unwrap_removes_the_jump_through_pi() {

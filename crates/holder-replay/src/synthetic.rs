@@ -36,12 +36,12 @@ use crate::source::START_SNAPSHOT;
 pub struct Session {
     /// The configuration (`Loaded::defaults()` with overrides, for instance).
     pub config: Loaded,
-    /// The robot model's URDF text (a 6-joint arm).
+    /// The robot model's URDF text (a 6- or 7-joint arm).
     pub urdf: String,
     /// Control cycles to run (one per robot tick, at the configured rate).
     pub cycles: u64,
-    /// Start joint positions, rad.
-    pub start: [f64; 6],
+    /// Start joint positions, rad, one per joint of the model.
+    pub start: Vec<f64>,
     /// The sensor's constant bias (force N, moment N m), sensor frame.
     pub bias: [f64; 6],
     /// Tick of the tare request.
@@ -70,7 +70,7 @@ impl Session {
             config: Loaded::defaults(),
             urdf: urdf.to_string(),
             cycles,
-            start: [0.0, 0.5, 0.5, 0.0, -1.0, 0.0],
+            start: vec![0.0, 0.5, 0.5, 0.0, -1.0, 0.0],
             bias: [0.4, -0.3, 0.2, 0.01, -0.02, 0.005],
             tare_at: 10,
             register_at: 20,
@@ -116,15 +116,43 @@ impl Noise {
 
 /// Runs `session` and writes its log as `dir/name.mcap`; returns the file's path.
 pub fn write_session(dir: &Path, name: &str, session: &Session) -> Result<PathBuf, ReplayError> {
-    let loaded = &session.config;
-    let c = &loaded.config;
+    let c = &session.config.config;
     let opts = holder_model::LoadOptions {
         base_link: c.robot.base_link.clone(),
         tool_frame: c.robot.tool_frame.clone(),
         view_angle: c.robot.view_angle_deg.map(f64::to_radians),
         ..holder_model::LoadOptions::default()
     };
-    let (model, mut controller) = holderd::daemon::build::<6>(loaded, &session.urdf, &opts)
+    let model_error = |message: String| ReplayError::Model {
+        origin: "synthetic session".into(),
+        message,
+    };
+    let n =
+        holder_model::joint_count(&session.urdf, &opts).map_err(|e| model_error(e.to_string()))?;
+    if session.start.len() != n {
+        return Err(model_error(format!(
+            "the start pose has {} joints, the model {n}",
+            session.start.len()
+        )));
+    }
+    match n {
+        6 => run::<6>(dir, name, session, &opts),
+        7 => run::<7>(dir, name, session, &opts),
+        _ => Err(model_error(format!(
+            "{n} moving joints; sessions run 6- and 7-joint arms"
+        ))),
+    }
+}
+
+fn run<const N: usize>(
+    dir: &Path,
+    name: &str,
+    session: &Session,
+    opts: &holder_model::LoadOptions,
+) -> Result<PathBuf, ReplayError> {
+    let loaded = &session.config;
+    let c = &loaded.config;
+    let (model, mut controller) = holderd::daemon::build::<N>(loaded, &session.urdf, opts)
         .map_err(|e| ReplayError::Model {
             origin: "synthetic session".into(),
             message: format!("{e:#}"),
@@ -140,7 +168,7 @@ pub fn write_session(dir: &Path, name: &str, session: &Session) -> Result<PathBu
     lc.queue_capacity = 1 << 16;
     let mut meta = BTreeMap::new();
     meta.insert("level".to_string(), c.controller.level.clone());
-    meta.insert("joints".to_string(), "6".to_string());
+    meta.insert("joints".to_string(), N.to_string());
     meta.insert(
         "urdf_path".to_string(),
         loaded.urdf_path().display().to_string(),
@@ -158,8 +186,8 @@ pub fn write_session(dir: &Path, name: &str, session: &Session) -> Result<PathBu
     let (logger, log) = Logger::start(lc, header)?;
 
     let params = *controller.params();
-    let mut q = SVector::<f64, 6>::from(session.start);
-    let mut qd = SVector::<f64, 6>::zeros();
+    let mut q = SVector::<f64, N>::from_column_slice(&session.start);
+    let mut qd = SVector::<f64, N>::zeros();
     let mut noise = Noise(0x9e37_79b9_7f4a_7c15);
     let mut pushed = 0u64;
     for tick in 1..=session.cycles {
@@ -203,7 +231,7 @@ pub fn write_session(dir: &Path, name: &str, session: &Session) -> Result<PathBu
                 request_seq = tick;
             }
         }
-        let input = CycleInput::<6> {
+        let input = CycleInput::<N> {
             tick,
             robot_time_ns: t,
             q,

@@ -295,3 +295,32 @@ fn config_and_model_overrides_take_the_place_of_the_logs_own() {
     assert!(text.contains("MISMATCH"), "{text}");
     assert!(text.contains("holderd.toml"), "{text}");
 }
+
+#[test]
+fn a_seven_joint_arm_replays_bit_exact() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let urdf = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../models/arm7.urdf"
+    ))
+    .expect("arm7 model");
+    let mut session = holder_replay::synthetic::Session::new(&urdf, 600);
+    // The scope-down start pose of models/README.md.
+    session.start = vec![0.0, 0.3, 0.0, -1.7, 0.0, std::f64::consts::PI - 2.0, 0.0];
+    let log = holder_replay::synthetic::write_session(dir.path(), "arm7", &session)
+        .expect("session logged");
+    let r = replay(&log, &ReplayOptions::default()).expect("replays");
+    assert_eq!(r.joints, 7);
+    assert_eq!(r.steps, 600);
+    assert!(r.all_matched(), "{}", r.render());
+    let to: Vec<&str> = r
+        .summary
+        .transitions
+        .iter()
+        .map(|t| t.to.as_str())
+        .collect();
+    assert_eq!(to[..2], ["holding", "co-working"], "{}", r.render());
+    // A 6-joint start pose for a 7-joint model is refused, not a panic.
+    session.start.pop();
+    assert!(holder_replay::synthetic::write_session(dir.path(), "bad", &session).is_err());
+}
