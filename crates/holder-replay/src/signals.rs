@@ -1,11 +1,17 @@
 //! The main signals of a replay, one row per step, and their CSV export.
 //!
-//! Columns (SI units): `time_s`; `state`; `q1..qN` (rad); `cmd_mode` and `cmd1..cmdN` (rad in
-//! position mode, N m in torque mode, empty for hold and brake); `fs_x..ts_z`: the raw sensor
-//! wrench in the sensor frame (N, N m); `fw_x..tw_z`: the external wrench in world axes (N, N m,
-//! moments about the trocar, or the tool origin in translate); `tool_x..tool_z`: the tool origin in world (m); `zxz_a..zxz_c`:
-//! the tool orientation as the paper's ZXZ angles A, B, C (rad); `rcm_error_m` (m);
-//! `trocar_force_n` (N); with a what-if, `whatif_mode` and `whatif1..whatifN`.
+//! Columns (SI units):
+//! - `time_s`: log time (s); `state`: the controller state after the step;
+//! - `q1..qN`: measured joint positions (rad);
+//! - `cmd_mode`, `cmd1..cmdN`: the command (rad in position mode, N m in torque mode, empty for
+//!   hold and brake);
+//! - `fs_x..ts_z`: the raw sensor wrench in the sensor frame (N, N m);
+//! - `fw_x..tw_z`: the external wrench in world axes (N, N m; moments about the trocar, or about
+//!   the tool origin in translate);
+//! - `tool_x..tool_z`: the tool origin in world (m);
+//! - `zxz_a..zxz_c`: the tool orientation as the paper's ZXZ angles A, B, C (rad);
+//! - `rcm_error_m` (m), `trocar_force_n` (N);
+//! - with a what-if, `whatif_mode` and `whatif1..whatifN`: the changed controller's command.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
