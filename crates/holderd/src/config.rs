@@ -235,7 +235,7 @@ impl Default for LimitsConfig {
             grasp_point: l.grasp_point.into(),
             depth_min: l.depth_min,
             depth_max: l.depth_max,
-            pivot_cone_deg: l.pivot_cone.to_degrees(),
+            pivot_cone_deg: 60.0,
             joint_speed_scale: l.joint_speed_scale,
             max_deviation: l.max_deviation,
             joint_margin: l.joint_margin,
@@ -283,7 +283,7 @@ impl Default for ProcedureConfig {
             deadman_latched: false,
             joint_state_timeout_ms: 50.0,
             registration_depth: s.registration_depth,
-            pivot_min_spread_deg: s.pivot_min_spread.to_degrees(),
+            pivot_min_spread_deg: 2.0,
             still_speed: s.still_speed,
             pairing: "latest".into(),
             pairing_wait_ms: 200.0,
@@ -461,7 +461,7 @@ impl Loaded {
         let config: Config = toml::from_str(text).map_err(|e| {
             let line = e
                 .span()
-                .map(|s| text[..s.start.min(text.len())].lines().count().max(1))
+                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
                 .unwrap_or(0);
             ConfigError::Parse {
                 path: path.to_path_buf(),

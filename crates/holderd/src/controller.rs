@@ -393,7 +393,7 @@ impl Default for Settings {
             deadman_timeout_cycles: 200,
             jump_factor: 3.0,
             registration_depth: 0.08,
-            pivot_min_spread: 0.03,
+            pivot_min_spread: 2.0f64.to_radians(),
             still_speed: 0.01,
             deadman_latched: false,
         }

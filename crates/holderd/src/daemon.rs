@@ -19,7 +19,7 @@ use anyhow::{Context, Result, bail};
 use hdrhistogram::Histogram;
 use holder_log::{
     Compression, JointArray, JointStateRecord, LogHeader, Logger, LoggerConfig, PoseRecord, Record,
-    SimTruthRecord, SnapshotRecord, WrenchFrame, WrenchRecord,
+    SNAPSHOT_BYTES, SimTruthRecord, SnapshotRecord, WrenchFrame, WrenchRecord,
 };
 use holder_model::{LoadOptions, Model, joint_count, load_str};
 use holder_msgs::{
@@ -228,7 +228,13 @@ fn run_n<const N: usize>(
             joint_names: model.joint_names.clone(),
             frame_names: vec!["world".into(), "tool".into()],
             metadata: vec![("holder.run".to_string(), meta)],
-            snapshot: SnapshotRecord::new(0, 0, b"start").expect("a short snapshot fits"),
+            snapshot: {
+                let mut buf = [0u8; SNAPSHOT_BYTES];
+                let n = controller
+                    .snapshot(&mut buf)
+                    .context("the controller's snapshot does not fit the log's record")?;
+                SnapshotRecord::new(0, 0, &buf[..n]).context("snapshot too large")?
+            },
         };
         let (logger, handle) = Logger::start(lc, header).context("cannot start the logger")?;
         (Some(logger), Some(handle))
@@ -238,6 +244,7 @@ fn run_n<const N: usize>(
 
     rt::apply(&c.realtime);
     let spin = c.realtime.wake == "spin";
+    let snapshot_every = (c.robot.rate_hz.round() as u64).max(1);
     let mut timing = Timing::new(period)?;
     let mut summary = RunSummary::default();
     let mut rcm_sq = 0.0;
@@ -559,6 +566,27 @@ fn run_n<const N: usize>(
                 }));
             }
             if (failed || log.health().failed)
+                && let Some(tr) = controller.raise(Fault::LogFailure)
+            {
+                eprintln!(
+                    "holderd: {} -> {}: {}",
+                    tr.from.name(),
+                    tr.to.name(),
+                    tr.reason
+                );
+                summary.faults.push(tr.reason.to_string());
+            }
+        }
+
+        // A snapshot every second of robot time: replay can start there, and the log rotates
+        // only at snapshots, so every file starts from one.
+        if let Some(log) = &log
+            && js.tick.is_multiple_of(snapshot_every)
+        {
+            let mut buf = [0u8; SNAPSHOT_BYTES];
+            if let Some(n) = controller.snapshot(&mut buf)
+                && let Some(snap) = SnapshotRecord::new(t, js.tick, &buf[..n])
+                && log.push(Record::Snapshot(snap)).is_err()
                 && let Some(tr) = controller.raise(Fault::LogFailure)
             {
                 eprintln!(

@@ -99,7 +99,7 @@ impl Default for Limits {
             grasp_point: Vector3::new(0.0, 0.0, 0.12),
             depth_min: 0.02,
             depth_max: 0.25,
-            pivot_cone: 1.0,
+            pivot_cone: core::f64::consts::FRAC_PI_3,
             joint_speed_scale: 1.0,
             max_deviation: 0.05,
             joint_margin: 0.02,

@@ -16,8 +16,8 @@ use sha2::{Digest, Sha256};
 /// Digests of the translate, command-level and servo-level runs.
 pub const EXPECTED: [&str; 3] = [
     "0b0694bc6178e0c9386cc27f61fdff04cebf371cbf35b8ecabbacb5249aa8566",
-    "b009a9bc5c82cec9d063273eaaf63e0dfae5372e60868686bdd16b5dd4944730",
-    "e62d6be1cb132ef5fb023087201824bd4db1a4613767251996ee7853de127848",
+    "584eabaf2d0c202e2fb0417743b97b1a9acfeedbc1a620c1923ca5fb7f08fc4b",
+    "11069b6f47e5a19ba907bd2d7448a3c19375df5d73950ba2b12f46669fa11a72",
 ];
 
 /// Steps per golden run.
