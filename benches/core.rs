@@ -1,21 +1,22 @@
 //! Timing of rcm-core's kernels and full control steps on the shipped models (RA605-710 with
 //! its endoscope, N = 6, and the 7-joint arm, N = 7): FK, frame Jacobian, `Jdot q_dot`, RNEA,
-//! CRBA, gravity, the projector (SVD, pseudoinverse, null space) and one step of each law.
+//! CRBA, gravity, the projectors (SVD, pseudoinverse, null space of 2 x N, 4 x N and 6 x N
+//! Jacobians) and one step of each law.
 //!
 //! Run with `cargo bench --bench core`; medians are reported in docs/performance.md.
 
 use std::hint::black_box;
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{Criterion, criterion_main};
 use holder_harness::model_path;
-use holder_model::{load_file, LoadOptions};
+use holder_model::{LoadOptions, load_file};
 use nalgebra::{SVector, Unit, Vector3};
 use rcm_core::dynamics;
 use rcm_core::kinematics::{self, forward};
 use rcm_core::laws::{self, CommandState, Input, Params, ServoState, TranslateState};
-use rcm_core::linalg::{pinv, PinvConfig};
+use rcm_core::linalg::{PinvConfig, pinv};
 use rcm_core::mass_damper::Admittance;
-use rcm_core::rcm::{rcm_kinematics, Shaft, Trocar};
+use rcm_core::rcm::{Shaft, Trocar, rcm_kinematics};
 use rcm_core::wrench::{self, Wrench};
 
 fn bench_arm<const N: usize>(c: &mut Criterion, file: &str, q: SVector<f64, N>) {
@@ -26,15 +27,25 @@ fn bench_arm<const N: usize>(c: &mut Criterion, file: &str, q: SVector<f64, N>) 
     let qdd = SVector::<f64, N>::from_fn(|i, _| 0.5 + 0.2 * i as f64);
     let fk = forward(chain, &q);
     let shaft = Shaft::new(&fk, &params.tool);
-    let trocar = Trocar { point: shaft.tip - shaft.z * 0.08, axis: Unit::new_normalize(shaft.z) };
+    let trocar = Trocar {
+        point: shaft.tip - shaft.z * 0.08,
+        axis: Unit::new_normalize(shaft.z),
+    };
     let tool_point = shaft.origin;
     let sensor = fk.frame(&params.tool.sensor);
     let reading = wrench::payload_wrench(&params.tool.payload, &sensor.rotation, &chain.gravity)
         + Wrench::new(Vector3::new(1.5, -0.5, 0.2), Vector3::new(0.05, 0.02, 0.0));
-    let input = Input { q, qd, wrench: reading, dt: 1e-3 };
+    let input = Input {
+        q,
+        qd,
+        wrench: reading,
+        dt: 1e-3,
+    };
 
     let mut g = c.benchmark_group(format!("n{N}"));
-    g.bench_function("fk", |b| b.iter(|| forward(black_box(chain), black_box(&q))));
+    g.bench_function("fk", |b| {
+        b.iter(|| forward(black_box(chain), black_box(&q)))
+    });
     g.bench_function("fk+jacobian", |b| {
         b.iter(|| {
             let fk = forward(black_box(chain), black_box(&q));
@@ -46,27 +57,73 @@ fn bench_arm<const N: usize>(c: &mut Criterion, file: &str, q: SVector<f64, N>) 
         b.iter(|| kinematics::jdot_qdot(black_box(&fk), black_box(&qd), black_box(&tool_point)))
     });
     g.bench_function("rnea", |b| {
-        b.iter(|| dynamics::rnea(black_box(chain), black_box(&q), black_box(&qd), black_box(&qdd)))
+        b.iter(|| {
+            dynamics::rnea(
+                black_box(chain),
+                black_box(&q),
+                black_box(&qd),
+                black_box(&qdd),
+            )
+        })
     });
-    g.bench_function("crba", |b| b.iter(|| dynamics::mass_matrix(black_box(chain), black_box(&q))));
-    g.bench_function("gravity", |b| b.iter(|| dynamics::gravity(black_box(chain), black_box(&q))));
+    g.bench_function("crba", |b| {
+        b.iter(|| dynamics::mass_matrix(black_box(chain), black_box(&q)))
+    });
+    g.bench_function("gravity", |b| {
+        b.iter(|| dynamics::gravity(black_box(chain), black_box(&q)))
+    });
     g.bench_function("rcm_kinematics", |b| {
-        b.iter(|| rcm_kinematics(black_box(&fk), &params.tool, black_box(&trocar.point), black_box(&qd)))
+        b.iter(|| {
+            rcm_kinematics(
+                black_box(&fk),
+                &params.tool,
+                black_box(&trocar.point),
+                black_box(&qd),
+            )
+        })
     });
     let rk = rcm_kinematics(&fk, &params.tool, &trocar.point, &qd);
     g.bench_function("projector_2xN", |b| {
         b.iter(|| pinv(black_box(&rk.jc), &PinvConfig::default()))
     });
+    // The servo law's task-priority decomposition: the task Jacobian restricted to the RCM
+    // constraint's null space, `J_t N_c` (4 x N).
+    let jtn = rk.jt * pinv(&rk.jc, &PinvConfig::default()).null;
+    g.bench_function("projector_4xN", |b| {
+        b.iter(|| {
+            pinv(
+                black_box(&jtn),
+                &PinvConfig {
+                    rank_tolerance: 1e-9,
+                    damping: 0.0,
+                },
+            )
+        })
+    });
     let j6 = fk.jacobian(&tool_point);
     g.bench_function("projector_6xN_damped", |b| {
-        b.iter(|| pinv(black_box(&j6), &PinvConfig { rank_tolerance: 1e-12, damping: 1e-3 }))
+        b.iter(|| {
+            pinv(
+                black_box(&j6),
+                &PinvConfig {
+                    rank_tolerance: 1e-12,
+                    damping: 1e-3,
+                },
+            )
+        })
     });
     // Pinocchio's reference figure: Jacobian + damped pseudoinverse + null space + gravity.
     g.bench_function("jacobian+dpinv+null+gravity", |b| {
         b.iter(|| {
             let fk = forward(black_box(chain), black_box(&q));
             let j = fk.jacobian(&fk.frame(&params.tool.tool).translation.vector);
-            let p = pinv(&j, &PinvConfig { rank_tolerance: 1e-12, damping: 1e-3 });
+            let p = pinv(
+                &j,
+                &PinvConfig {
+                    rank_tolerance: 1e-12,
+                    damping: 1e-3,
+                },
+            );
             (p, dynamics::gravity(chain, &q))
         })
     });
@@ -96,13 +153,31 @@ fn bench_arm<const N: usize>(c: &mut Criterion, file: &str, q: SVector<f64, N>) 
 }
 
 fn benches(c: &mut Criterion) {
-    bench_arm::<6>(c, "ra605_710.urdf", SVector::from([0.1, 0.35, 0.45, 0.15, -1.1, 0.2]));
-    bench_arm::<7>(c, "arm7.urdf", SVector::from([0.1, 0.5, 0.1, -1.2, 0.2, 0.8, 0.3]));
+    bench_arm::<6>(
+        c,
+        "ra605_710.urdf",
+        SVector::from([0.1, 0.35, 0.45, 0.15, -1.1, 0.2]),
+    );
+    bench_arm::<7>(
+        c,
+        "arm7.urdf",
+        SVector::from([0.1, 0.5, 0.1, -1.2, 0.2, 0.8, 0.3]),
+    );
 }
 
-criterion_group! {
-    name = core;
-    config = Criterion::default().warm_up_time(std::time::Duration::from_millis(500)).measurement_time(std::time::Duration::from_secs(2));
-    targets = benches
+/// The criterion group, in a private module so that the function the macro generates is not
+/// public API (and needs no documentation).
+mod group {
+    use super::benches;
+    use criterion::{Criterion, criterion_group};
+    use std::time::Duration;
+
+    criterion_group! {
+        name = core;
+        config = Criterion::default()
+            .warm_up_time(Duration::from_millis(500))
+            .measurement_time(Duration::from_secs(2));
+        targets = benches
+    }
 }
-criterion_main!(core);
+criterion_main!(group::core);

@@ -159,8 +159,8 @@ impl Turn {
 
 /// One-sided Jacobi SVD of an M x N matrix with M <= N.
 ///
-/// At most [`MAX_SWEEPS`] sweeps; each sweep visits every pair of rows once and rotates the
-/// pair unless it is already orthogonal to [`ORTHO_EPS`].
+/// At most 12 sweeps; each sweep visits every pair of rows once and rotates the pair unless its
+/// inner product is below `1e-15` times the product of the two row norms (dimensionless).
 pub fn svd<const M: usize, const N: usize>(a: &SMatrix<f64, M, N>) -> Svd<M, N> {
     // Rows as contiguous arrays: the rotations and inner products then run over adjacent memory.
     let mut b = [[0.0f64; N]; M];
