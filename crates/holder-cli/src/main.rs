@@ -115,6 +115,12 @@ enum Command {
         #[arg(long, default_value_t = 2.0)]
         timeout: f64,
     },
+    /// Replay an MCAP log through the controller and compare every command bit for bit;
+    /// what-if with --set; CSV, plots and a summary.
+    Replay(holder_replay::cli::ReplayArgs),
+    /// Publish a log's recorded sensor and robot samples onto the iceoryx2 services at recorded
+    /// pace, as a rosbag play does.
+    Play(holder_replay::cli::PlayArgs),
     /// The simulator process (as the `holder-sim` binary).
     #[command(hide = true)]
     Sim {
@@ -225,6 +231,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 ExitCode::FAILURE
             })
         }
+        Command::Replay(args) => holder_replay::cli::run_cli(args),
+        Command::Play(args) => holder_replay::cli::run_play_cli(args),
         Command::Sim { args } => Ok(holder_sim::cli::main_from(with_name("holder-sim", args))),
         Command::Ft { args } => Ok(holder_ft::cli::main_from(with_name("holder-ft", args))),
         Command::Daemon { args } => Ok(holderd::cli::main_from(with_name("holderd", args))),

@@ -6,7 +6,7 @@
 //! snapshot the file starts from (`/controller/snapshot`). The first file of a session starts
 //! from the marker snapshot [`START_SNAPSHOT`]: the controller as built, idle at the first
 //! logged input. A rotated part starts from a real snapshot, which replay restores through
-//! [`StartPoint::restore`] (refused with a clear message until the controller can restore one).
+//! [`StartPoint::restore`].
 
 use std::path::{Path, PathBuf};
 
@@ -37,26 +37,24 @@ pub enum StartPoint {
 }
 
 impl StartPoint {
-    /// Brings a freshly built controller to this start point.
-    ///
-    /// The controller does not serialise its state yet, so a snapshot other than the start
-    /// marker is refused: only a session's first file (or a log that was never rotated)
-    /// replays.
+    /// Brings a freshly built controller to this start point: nothing for the start marker,
+    /// [`Controller::restore`] for a snapshot (refused with the reason when it does not fit the
+    /// controller, e.g. another joint count or layout version).
     pub fn restore<const N: usize>(
         &self,
-        _controller: &mut Controller<N>,
+        controller: &mut Controller<N>,
         path: &Path,
     ) -> Result<(), ReplayError> {
         match self {
             StartPoint::Beginning => Ok(()),
-            StartPoint::Snapshot { tick, bytes, .. } => Err(ReplayError::Start {
-                path: path.to_path_buf(),
-                message: format!(
-                    "this log part starts from a controller snapshot after tick {tick} ({} bytes), \
-                     which this controller cannot restore; replay the session's first file",
-                    bytes.len()
-                ),
-            }),
+            StartPoint::Snapshot { tick, bytes, .. } => {
+                controller.restore(bytes).map_err(|e| ReplayError::Start {
+                    path: path.to_path_buf(),
+                    message: format!(
+                        "the controller snapshot after tick {tick} cannot be restored: {e}"
+                    ),
+                })
+            }
         }
     }
 }
