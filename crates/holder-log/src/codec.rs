@@ -185,6 +185,7 @@ pub fn encode_record(
                 operator_sequence: r.operator_sequence,
                 operator_argument: r.operator_argument,
                 joint_flags: r.joint_flags,
+                raised_fault: r.raised_fault,
             },
             out,
         ),
@@ -323,6 +324,7 @@ pub fn to_record(decoded: &Decoded, frame_names: &[String]) -> Option<Record> {
             operator_sequence: m.operator_sequence,
             operator_argument: m.operator_argument,
             joint_flags: m.joint_flags,
+            raised_fault: m.raised_fault,
         }),
         Decoded::SimTruth(m) => Record::SimTruth(SimTruthRecord {
             time_ns: ns(&m.header),

@@ -271,6 +271,8 @@ pub struct ControllerInput {
     pub operator_argument: [f64; 4],
     /// The robot's flags on the joint state.
     pub joint_flags: u32,
+    /// A fault the daemon's loop raised for this step (0 for none).
+    pub raised_fault: u32,
 }
 
 /// `holder_msgs/msg/SimTruth`.
@@ -433,7 +435,7 @@ pub fn schemas() -> Vec<(&'static str, SchemaDef)> {
              uint64 wrench_sequence\nuint64 wrench_stamp_ns\n\
              # Sensor-frame force (N) and moment (N m).\nfloat64[3] force\nfloat64[3] torque\n\
              uint32 wrench_flags\nuint32 operator_requests\nuint64 operator_sequence\n\
-             float64[4] operator_argument\nuint32 joint_flags\n",
+             float64[4] operator_argument\nuint32 joint_flags\nuint32 raised_fault\n",
             &[HEADER, TIME],
         ),
     };

@@ -247,6 +247,9 @@ pub struct ControllerInputRecord {
     pub operator_argument: [f64; 4],
     /// The robot's flags on the joint state (braked, command timeout, ...).
     pub joint_flags: u32,
+    /// A fault the daemon's loop detected since the previous step (silent robot, dead peer,
+    /// logger failure), applied by this step; 0 for none.
+    pub raised_fault: u32,
 }
 
 /// The simulator's ground truth.

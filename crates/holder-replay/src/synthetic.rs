@@ -248,6 +248,7 @@ fn run<const N: usize>(
             requests,
             request_seq,
             request_arg: [0.0; 4],
+            raised: 0,
         };
         let out = controller.step(&input);
 

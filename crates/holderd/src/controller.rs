@@ -277,6 +277,10 @@ pub struct CycleInput<const N: usize> {
     pub request_seq: u64,
     /// Its arguments.
     pub request_arg: [f64; 4],
+    /// A fault the daemon's loop detected since the previous step (a silent robot, a dead peer,
+    /// a logger failure), as a [`Fault`] code; 0 for none. Carrying it in the input keeps the
+    /// step the only place the state changes, so replay reproduces it.
+    pub raised: u32,
 }
 
 /// The joint command the cycle produced.
@@ -490,12 +494,6 @@ impl<const N: usize> Controller<N> {
     /// The daemon-side sensor bias.
     pub fn bias(&self) -> Wrench {
         self.bias
-    }
-
-    /// Raise a fault detected outside the step (silent robot, dead peer, logger failure). The
-    /// next cycle commands a hold.
-    pub fn raise(&mut self, fault: Fault) -> Option<Transition> {
-        self.enter_fault(fault)
     }
 
     fn enter_fault(&mut self, fault: Fault) -> Option<Transition> {
@@ -781,6 +779,11 @@ impl<const N: usize> Controller<N> {
                 *slot = t;
             }
         };
+        if let Some(fault) = Fault::from_code(input.raised)
+            && fault != Fault::None
+        {
+            note(self.enter_fault(fault), &mut transition);
+        }
 
         // The robot's time and order.
         let mut dt = self.settings.period;

@@ -263,6 +263,8 @@ fn run_n<const N: usize>(
     let mut last_joint_at = Instant::now();
     let mut last_peer_check = Instant::now();
     let mut robot_seen = false;
+    // A fault the loop detected, handed to the controller with the next cycle's input.
+    let mut pending: Option<Fault> = None;
     let mut sensor_seen = false;
     let joint_deadline = Duration::from_secs_f64(c.procedure.joint_state_timeout_ms * 1e-3);
     let pairing_wait = Duration::from_secs_f64(c.procedure.pairing_wait_ms * 1e-3);
@@ -327,15 +329,8 @@ fn run_n<const N: usize>(
             ];
             for (name, seen) in watch {
                 if seen && matches!(ipc.peer_state(name), Ok(PeerState::Dead)) {
-                    if let Some(t) = controller.raise(Fault::PeerDead) {
-                        eprintln!(
-                            "holderd: {} -> {}: {} ({name})",
-                            t.from.name(),
-                            t.to.name(),
-                            t.reason
-                        );
-                        summary.faults.push(format!("{} ({name})", t.reason));
-                    }
+                    eprintln!("holderd: peer {name} died");
+                    pending.get_or_insert(Fault::PeerDead);
                     let _ = ipc.cleanup_dead_nodes();
                 }
             }
@@ -344,18 +339,15 @@ fn run_n<const N: usize>(
             if robot_seen
                 && last_joint_at.elapsed() > joint_deadline
                 && controller.state() != State::Fault
+                && pending.is_none()
             {
-                if let Some(t) = controller.raise(Fault::RobotSilent) {
-                    eprintln!(
-                        "holderd: {} -> {}: {}",
-                        t.from.name(),
-                        t.to.name(),
-                        t.reason
-                    );
-                    summary.faults.push(t.reason.to_string());
-                }
-                status.state = controller.state().code();
-                status.fault = controller.fault().code();
+                // No command can reach a silent robot; the fault enters the controller with the
+                // next joint state (and so the log). The status says so at once.
+                eprintln!("holderd: the robot stopped sending joint states");
+                summary.faults.push(Fault::RobotSilent.text().to_string());
+                pending = Some(Fault::RobotSilent);
+                status.state = State::Fault.code();
+                status.fault = Fault::RobotSilent.code();
                 let _ = status_pub.send(&status);
             }
             continue;
@@ -460,6 +452,7 @@ fn run_n<const N: usize>(
             requests,
             request_seq,
             request_arg,
+            raised: pending.take().map_or(0, Fault::code),
         };
         let out = controller.step(&input);
 
@@ -565,16 +558,8 @@ fn run_n<const N: usize>(
                     tool_orientation: [p[3], p[4], p[5], p[6]],
                 }));
             }
-            if (failed || log.health().failed)
-                && let Some(tr) = controller.raise(Fault::LogFailure)
-            {
-                eprintln!(
-                    "holderd: {} -> {}: {}",
-                    tr.from.name(),
-                    tr.to.name(),
-                    tr.reason
-                );
-                summary.faults.push(tr.reason.to_string());
+            if (failed || log.health().failed) && controller.state() != State::Fault {
+                pending.get_or_insert(Fault::LogFailure);
             }
         }
 
@@ -587,15 +572,8 @@ fn run_n<const N: usize>(
             if let Some(n) = controller.snapshot(&mut buf)
                 && let Some(snap) = SnapshotRecord::new(t, js.tick, &buf[..n])
                 && log.push(Record::Snapshot(snap)).is_err()
-                && let Some(tr) = controller.raise(Fault::LogFailure)
             {
-                eprintln!(
-                    "holderd: {} -> {}: {}",
-                    tr.from.name(),
-                    tr.to.name(),
-                    tr.reason
-                );
-                summary.faults.push(tr.reason.to_string());
+                pending.get_or_insert(Fault::LogFailure);
             }
         }
 

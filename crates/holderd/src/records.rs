@@ -34,6 +34,7 @@ pub fn input_record<const N: usize>(i: &CycleInput<N>) -> ControllerInputRecord 
         operator_sequence: i.request_seq,
         operator_argument: i.request_arg,
         joint_flags: i.joint_flags,
+        raised_fault: i.raised,
     }
 }
 
@@ -84,6 +85,7 @@ pub fn cycle_input<const N: usize>(
         requests: r.operator_requests,
         request_seq: r.operator_sequence,
         request_arg: r.operator_argument,
+        raised: r.raised_fault,
     })
 }
 

@@ -131,6 +131,7 @@ impl Rig {
             requests,
             request_seq,
             request_arg,
+            raised: 0,
         }
     }
 

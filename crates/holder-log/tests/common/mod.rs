@@ -90,6 +90,7 @@ pub fn records_at(g: &mut Gen, tick: u64, t_ns: u64) -> Vec<Record> {
             operator_sequence: tick / 7,
             operator_argument: g.arr(),
             joint_flags: g.next_u64() as u32,
+            raised_fault: g.next_u64() as u32,
         }),
         Record::JointState(JointStateRecord {
             time_ns: t_ns,
@@ -246,6 +247,7 @@ pub fn bits(record: &Record) -> Vec<u64> {
             push_all(&mut o, &r.torque);
             push_all(&mut o, &r.operator_argument);
             o.push(r.joint_flags.into());
+            o.push(r.raised_fault.into());
         }
         Record::SimTruth(r) => {
             o.extend([8, r.time_ns]);
