@@ -280,3 +280,75 @@ fn push_x_holds_the_rcm_and_pivots_at_both_levels_and_repeats_bit_for_bit() {
         );
     }
 }
+
+#[test]
+fn rotated_parts_and_a_faulted_run_replay_bit_exact() {
+    let dir = tempfile::tempdir().unwrap();
+    // Rotation every 2 s of log time: each part starts from a controller snapshot.
+    let log = up(
+        dir.path(),
+        "rotated",
+        "servo",
+        "push-x",
+        &["--set", "log.rotate_s=2"],
+    );
+    let _ = log;
+    let mut parts: Vec<PathBuf> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("rotated_")
+        })
+        .collect();
+    parts.sort();
+    assert!(parts.len() >= 3, "rotated into parts: {parts:?}");
+    for part in &parts {
+        let report = holder_replay::replay(part, &holder_replay::ReplayOptions::default())
+            .expect("the part replays");
+        assert!(
+            report.all_matched(),
+            "{}: {}",
+            part.display(),
+            report.render()
+        );
+        assert!(
+            report.steps > 500,
+            "{}: {} steps",
+            part.display(),
+            report.steps
+        );
+    }
+    // A sensor that freezes mid-push: the daemon faults on the stale sensor, and the log
+    // replays through that fault exactly.
+    let out = Command::new(env!("CARGO_BIN_EXE_holder"))
+        .current_dir(root())
+        .args(["up", "--mode", "lockstep", "--scenario", "push-x", "--log"])
+        .arg(dir.path().join("frozen.mcap"))
+        .args(["--", "--rdt-frozen-after", "2.0"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("no new wrench sample"),
+        "the stale sensor is the fault: {stdout}"
+    );
+    let report = holder_replay::replay(
+        &dir.path().join("frozen.mcap"),
+        &holder_replay::ReplayOptions::default(),
+    )
+    .expect("replays");
+    assert!(report.all_matched(), "{}", report.render());
+    // After the fault the tool stays put: the robot holds.
+    let run = read(&dir.path().join("frozen.mcap"));
+    let fault_at = run.states.iter().find(|s| s.1 == 5).expect("faulted").0;
+    let after: Vec<_> = run.truth.iter().filter(|t| t.0 >= fault_at).collect();
+    let p0 = Vector3::from(after[0].4);
+    let moved = after
+        .iter()
+        .map(|t| (Vector3::from(t.4) - p0).norm())
+        .fold(0.0, f64::max);
+    assert!(moved < 5e-4, "the tool moved {moved} m after the fault");
+}

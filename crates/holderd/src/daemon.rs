@@ -263,6 +263,7 @@ fn run_n<const N: usize>(
     let mut last_joint_at = Instant::now();
     let mut last_peer_check = Instant::now();
     let mut robot_seen = false;
+    let mut sensor_missing = false;
     // A fault the loop detected, handed to the controller with the next cycle's input.
     let mut pending: Option<Fault> = None;
     let mut sensor_seen = false;
@@ -388,9 +389,17 @@ fn run_n<const N: usize>(
                 break;
             }
         }
+        // Wait the full bound only while the sensor keeps up: once a wait has timed out (a
+        // silent or frozen sensor, which the controller's watchdog turns into a fault), the
+        // loop waits only briefly, to catch the sensor when it returns.
         if lockstep && newest.is_none_or(|s| s.rdt_sequence < tick_seq) && pending_wrench.is_none()
         {
-            let until = Instant::now() + pairing_wait;
+            let bound = if sensor_missing {
+                Duration::from_millis(2)
+            } else {
+                pairing_wait
+            };
+            let until = Instant::now() + bound;
             while newest.is_none_or(|s| s.rdt_sequence < tick_seq) {
                 let left = until.saturating_duration_since(Instant::now());
                 if left.is_zero() {
@@ -407,6 +416,9 @@ fn run_n<const N: usize>(
                     Err(e) => eprintln!("holderd: refused wrench sample: {e}"),
                 }
             }
+        }
+        if lockstep {
+            sensor_missing = newest.is_none_or(|s| s.rdt_sequence < tick_seq);
         }
         if let Some(s) = newest {
             wrench = wrench_in(&s);
