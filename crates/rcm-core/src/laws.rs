@@ -869,9 +869,7 @@ pub fn servo_step<const N: usize>(
     // RCM constraint: e_ddot = -J_c q_ddot - Jdot_c q_dot shall equal -K_p e - K_d e_dot.
     let drift = if g.drift_correction { 1.0 } else { 0.0 };
     let pc = linalg::pinv(&rk.jc, &PinvConfig::default());
-    let tc = linalg::pinv(&rk.jt, &PinvConfig::default());
-    let mut condition = pc.condition.max(tc.condition);
-    if !(condition <= params.limits.cond_max) {
+    if !(pc.condition <= params.limits.cond_max) {
         return Err(CoreError::Singular);
     }
     let rhs_c = rk.e * g.kp_rcm + rk.e_dot * g.kd_rcm - rk.jc_dot_qd * drift;
@@ -885,7 +883,11 @@ pub fn servo_step<const N: usize>(
         + (reference.depth - rk.depth) * g.kp_depth;
     let a_t =
         nalgebra::Vector4::new(acc_rot.x, acc_rot.y, acc_rot.z, acc_depth) - rk.jt_dot_qd * drift;
-    let xi = if g.task_priority {
+    // The task's Jacobian that is inverted, guarded by its own conditioning: `J_t N_c` in the
+    // task-priority form, `J_t` in the plain one. In the task-priority form the projector of
+    // both tasks together is `N_c (I - (J_t N_c)+ (J_t N_c))`, because the rows of `J_t N_c` lie
+    // in the range of `N_c`: no further decomposition is needed for the self-motion below.
+    let (xi, task_condition, both_null) = if g.task_priority {
         let jtn = rk.jt * pc.null;
         let p = linalg::pinv(
             &jtn,
@@ -894,19 +896,30 @@ pub fn servo_step<const N: usize>(
                 damping: 0.0,
             },
         );
-        p.pinv * (a_t - rk.jt * qdd_c)
+        (
+            p.pinv * (a_t - rk.jt * qdd_c),
+            p.condition,
+            Some(pc.null * p.null),
+        )
     } else {
-        tc.pinv * a_t
+        let tc = linalg::pinv(&rk.jt, &PinvConfig::default());
+        (tc.pinv * a_t, tc.condition, None)
     };
+    let mut condition = pc.condition.max(task_condition);
+    if !(condition <= params.limits.cond_max) {
+        return Err(CoreError::Singular);
+    }
     let mut qdd = qdd_c + pc.null * xi;
 
     // A redundant arm keeps a self-motion: damp it in the null space of both tasks.
     if g.null_damping > 0.0 && N > 6 {
-        let mut stacked = nalgebra::SMatrix::<f64, 6, N>::zeros();
-        stacked.fixed_rows_mut::<2>(0).copy_from(&rk.jc);
-        stacked.fixed_rows_mut::<4>(2).copy_from(&rk.jt);
-        let p = linalg::pinv(&stacked, &PinvConfig::default());
-        qdd -= p.null * input.qd * g.null_damping;
+        let null = both_null.unwrap_or_else(|| {
+            let mut stacked = nalgebra::SMatrix::<f64, 6, N>::zeros();
+            stacked.fixed_rows_mut::<2>(0).copy_from(&rk.jc);
+            stacked.fixed_rows_mut::<4>(2).copy_from(&rk.jt);
+            linalg::pinv(&stacked, &PinvConfig::default()).null
+        });
+        qdd -= null * input.qd * g.null_damping;
     }
 
     // Joint acceleration bound, then the joint speed and position limits as acceleration bounds

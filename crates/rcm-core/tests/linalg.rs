@@ -126,3 +126,31 @@ proptest! {
         prop_assert!(p.pinv.iter().all(|x| x.is_finite()));
     }
 }
+
+#[test]
+fn the_task_priority_projector_is_the_projector_of_both_tasks() {
+    // N_c (I - (J_t N_c)+ (J_t N_c)) equals the null-space projector of [J_c; J_t]: the servo law
+    // uses the product for a redundant arm's self-motion instead of a third decomposition.
+    let mut rng = Rng(99);
+    for _ in 0..100 {
+        let jc = random::<2, 7>(&mut rng);
+        let jt = random::<4, 7>(&mut rng);
+        let nc = pinv(&jc, &PinvConfig::default()).null;
+        let p = pinv(
+            &(jt * nc),
+            &PinvConfig {
+                rank_tolerance: 1e-9,
+                damping: 0.0,
+            },
+        );
+        let mut stacked = SMatrix::<f64, 6, 7>::zeros();
+        stacked.fixed_rows_mut::<2>(0).copy_from(&jc);
+        stacked.fixed_rows_mut::<4>(2).copy_from(&jt);
+        let both = pinv(&stacked, &PinvConfig::default()).null;
+        assert!(
+            (nc * p.null - both).norm() < 1e-10,
+            "{}",
+            (nc * p.null - both).norm()
+        );
+    }
+}

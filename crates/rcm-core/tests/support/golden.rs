@@ -17,7 +17,7 @@ use sha2::{Digest, Sha256};
 pub const EXPECTED: [&str; 3] = [
     "0b0694bc6178e0c9386cc27f61fdff04cebf371cbf35b8ecabbacb5249aa8566",
     "584eabaf2d0c202e2fb0417743b97b1a9acfeedbc1a620c1923ca5fb7f08fc4b",
-    "11069b6f47e5a19ba907bd2d7448a3c19375df5d73950ba2b12f46669fa11a72",
+    "01bea93f6e31ea7dd474626d9535ab6191fa40d13927353edd1ef81301f0123e",
 ];
 
 /// Steps per golden run.
