@@ -531,7 +531,7 @@ impl<const N: usize> Controller<N> {
 
     /// Start the level's RCM law at the measured configuration, bumpless from the last command.
     fn start_rcm_law(&mut self, q: &SVector<f64, N>, trocar: Trocar) {
-        let start_q = self.last_command.unwrap_or(*q);
+        let start_q = self.bumpless_start(q);
         self.law = match self.settings.level {
             Level::Command => {
                 let mut s = CommandState::start(&self.params, q, trocar, self.bias);
@@ -540,6 +540,16 @@ impl<const N: usize> Controller<N> {
             }
             Level::Servo => LawState::Servo(ServoState::start(&self.params, q, trocar, self.bias)),
         };
+    }
+
+    /// Where a new law's position command starts: the last command, so the switch is bumpless,
+    /// unless the arm is no longer there (it was moved while idle, e.g. jogged), then the
+    /// measured position.
+    fn bumpless_start(&self, q: &SVector<f64, N>) -> SVector<f64, N> {
+        match self.last_command {
+            Some(c) if (c - q).amax() <= self.params.limits.max_deviation => c,
+            _ => *q,
+        }
     }
 
     fn set_bias(&mut self, bias: Wrench) {
@@ -599,8 +609,9 @@ impl<const N: usize> Controller<N> {
                 }
                 self.law =
                     LawState::Translate(TranslateState::start(&self.params, &input.q, self.bias));
+                let start_q = self.bumpless_start(&input.q);
                 if let LawState::Translate(s) = &mut self.law {
-                    s.q_cmd = self.last_command.unwrap_or(input.q);
+                    s.q_cmd = start_q;
                 }
                 self.trocar = None;
                 let t = self.go(State::Translate, "translate requested");

@@ -53,6 +53,10 @@ struct Rig {
     last_wrench: WrenchIn,
     next_request: Option<(Action, [f64; 4])>,
     request_seq: u64,
+    /// The tool the cell really carries (the model's unless a test changes it).
+    payload: Option<rcm_core::Inertia>,
+    /// Whether the robot follows position commands (false: it is being jogged by hand).
+    follow: bool,
 }
 
 impl Rig {
@@ -78,6 +82,8 @@ impl Rig {
             },
             next_request: None,
             request_seq: 0,
+            payload: None,
+            follow: true,
         }
     }
 
@@ -88,7 +94,8 @@ impl Rig {
         let fk = forward(&p.chain, &self.q);
         let sensor = fk.frame(&p.tool.sensor);
         let tool = fk.frame(&p.tool.tool);
-        let weight = wrench::payload_wrench(&p.tool.payload, &sensor.rotation, &p.chain.gravity);
+        let payload = self.payload.unwrap_or(p.tool.payload);
+        let weight = wrench::payload_wrench(&payload, &sensor.rotation, &p.chain.gravity);
         let hand = Wrench::new(self.hand, Vector3::zeros())
             .moved(&tool.translation.vector, &sensor.translation.vector)
             .rotated(&sensor.rotation.inverse());
@@ -136,7 +143,7 @@ impl Rig {
     }
 
     fn apply(&mut self, out: &CycleOutput<6>) {
-        if out.mode == CommandMode::Position {
+        if out.mode == CommandMode::Position && self.follow {
             self.q = out.values;
         }
     }
@@ -406,5 +413,63 @@ fn the_servo_level_runs_the_same_procedure_in_torque_mode() {
         "{:?} vs {:?}",
         out.values,
         g
+    );
+}
+
+#[test]
+fn tool_identification_recovers_the_real_load_and_zeroes_the_external_wrench() {
+    let mut rig = Rig::new(controller(""));
+    // The scope actually mounted is 80 g heavier than the model, its centre of mass 1 cm off.
+    let mut real = rig.c.params().tool.payload;
+    real.mass += 0.08;
+    real.com += Vector3::new(0.01, 0.0, 0.0);
+    rig.payload = Some(real);
+    rig.cycle();
+    // The arm is jogged through six orientations (the robot's own pendant), still at each.
+    rig.follow = false;
+    let poses: [[f64; 6]; 6] = [
+        [0.0, -0.2, -0.3, 0.0, -1.07, 0.0],
+        [0.0, -0.2, -0.3, 0.6, -1.07, 0.0],
+        [0.0, -0.2, -0.3, -0.6, -0.6, 0.8],
+        [0.0, -0.2, -0.3, 0.3, -1.5, -0.9],
+        [0.0, -0.2, -0.3, -0.9, -0.9, 1.5],
+        [0.0, -0.2, -0.3, 0.9, -0.4, -1.5],
+    ];
+    for target in poses {
+        // Walk there slowly (the arm moves only as fast as its limits allow), then sample.
+        let start = rig.q;
+        let goal = SVector::<f64, 6>::from(target);
+        for k in 1..=400 {
+            rig.q = start + (goal - start) * (k as f64 / 400.0);
+            rig.cycle();
+        }
+        let out = rig.request(Action::IdentifyTool, [0.0; 4]);
+        assert!(out.reply.unwrap().ok, "{:?}", out.reply);
+    }
+    let out = rig.request(Action::IdentifyTool, [1.0, 0.0, 0.0, 0.0]);
+    assert!(out.reply.unwrap().ok, "{:?}", out.reply);
+    let identified = rig.c.params().tool.payload;
+    assert!(
+        (identified.mass - real.mass).abs() < 1e-6,
+        "mass {} vs {}",
+        identified.mass,
+        real.mass
+    );
+    assert!(
+        (identified.com - real.com).norm() < 1e-6,
+        "com {:?} vs {:?}",
+        identified.com,
+        real.com
+    );
+    // Holding and co-working now see no phantom load at a new pose.
+    rig.follow = true;
+    rig.request(Action::Register, [0.08, 0.0, 0.0, 0.0]);
+    let out = rig.request(Action::Enable, [0.0; 4]);
+    assert_eq!(out.state, State::CoWorking, "{:?}", out.reply);
+    let out = rig.cycle();
+    assert!(
+        out.status.external.force.norm() < 1e-6,
+        "external {:?}",
+        out.status.external
     );
 }
