@@ -33,7 +33,7 @@ fn an_operator_drives_the_procedure_with_holder_ctl() {
     let iox = dir.path().join("iox");
     let mut up = Command::new(env!("CARGO_BIN_EXE_holder"))
         .current_dir(root())
-        // 250 Hz: a shared test machine keeps a 4 ms real-time cycle without timeouts.
+        // 250 Hz: a shared test machine keeps a 4 ms real-time cycle without command timeouts.
         .args([
             "up",
             "--mode",
@@ -68,10 +68,12 @@ fn an_operator_drives_the_procedure_with_holder_ctl() {
         !ok && text.contains("refused"),
         "enable from idle is refused: {text}"
     );
-    assert!(ctl(&iox, &["tare"]).0);
+    let (ok, text) = ctl(&iox, &["tare"]);
+    assert!(ok, "{text}");
     let (ok, text) = ctl(&iox, &["register", "0.08"]);
     assert!(ok, "{text}");
-    assert!(ctl(&iox, &["status"]).1.contains("state: holding"));
+    let status = ctl(&iox, &["status"]).1;
+    assert!(status.contains("state: holding"), "{status}");
     let (ok, text) = ctl(&iox, &["enable"]);
     assert!(!ok && text.contains("no enabling signal"), "{text}");
     // Hold the pedal in the background and enable.

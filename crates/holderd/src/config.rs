@@ -249,6 +249,32 @@ impl Default for LimitsConfig {
     }
 }
 
+/// Trocar force relief: the registered RCM yields to the body wall (off by default).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReliefConfig {
+    /// Rate toward the wall's rest point, 1/s (0 = off).
+    pub rate: f64,
+    /// Largest speed of the RCM, m/s.
+    pub speed: f64,
+    /// Largest distance from the registered point, m.
+    pub max_offset: f64,
+    /// Estimated lateral stiffness of the body wall, N/m.
+    pub wall_stiffness: f64,
+}
+
+impl Default for ReliefConfig {
+    fn default() -> Self {
+        let r = rcm_core::laws::Relief::default();
+        Self {
+            rate: r.rate,
+            speed: r.speed,
+            max_offset: r.max_offset,
+            wall_stiffness: r.wall_stiffness,
+        }
+    }
+}
+
 /// Watchdogs and the procedure.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -396,6 +422,8 @@ pub struct Config {
     pub admittance: AdmittanceConfig,
     /// Limits and guards.
     pub limits: LimitsConfig,
+    /// Trocar force relief.
+    pub relief: ReliefConfig,
     /// Watchdogs and the procedure.
     pub procedure: ProcedureConfig,
     /// Shared memory.
@@ -584,6 +612,10 @@ impl Loaded {
         if !(l.jump_factor.is_finite() && l.jump_factor >= 1.0) {
             return Err(self.invalid("limits.jump_factor", "must be at least 1"));
         }
+        non_negative("relief.rate", c.relief.rate)?;
+        positive("relief.speed", c.relief.speed)?;
+        positive("relief.max_offset", c.relief.max_offset)?;
+        positive("relief.wall_stiffness", c.relief.wall_stiffness)?;
         let p = &c.procedure;
         if p.wrench_timeout_cycles == 0 {
             return Err(self.invalid("procedure.wrench_timeout_cycles", "must be at least 1"));
@@ -725,6 +757,13 @@ impl Loaded {
             external_feedforward: k.external_feedforward,
             null_damping: k.null_damping,
             max_joint_accel: k.max_joint_accel,
+        };
+        let r = &c.relief;
+        params.relief = rcm_core::laws::Relief {
+            rate: r.rate,
+            speed: r.speed,
+            max_offset: r.max_offset,
+            wall_stiffness: r.wall_stiffness,
         };
         params
             .validate()

@@ -1157,6 +1157,7 @@ fn write_reference(w: &mut Writer<'_>, r: &laws::RcmReference) {
     w.f(r.depth_rate);
     w.fs(r.hold_rotation.coords.as_slice());
     w.f(r.hold_depth);
+    w.fs(r.registered.as_slice());
 }
 
 fn read_reference(r: &mut Reader<'_>) -> Option<laws::RcmReference> {
@@ -1171,6 +1172,7 @@ fn read_reference(r: &mut Reader<'_>) -> Option<laws::RcmReference> {
     let depth_rate = r.f()?;
     let hold_rotation = quat(r.fs::<4>()?);
     let hold_depth = r.f()?;
+    let registered = Vector3::from(r.fs::<3>()?);
     Some(laws::RcmReference {
         trocar: Trocar { point, axis },
         rotation,
@@ -1179,6 +1181,7 @@ fn read_reference(r: &mut Reader<'_>) -> Option<laws::RcmReference> {
         depth_rate,
         hold_rotation,
         hold_depth,
+        registered,
     })
 }
 

@@ -54,6 +54,8 @@ pub const FLAG_JOINT_LIMITED: u32 = 1 << 5;
 pub const FLAG_TORQUE_SATURATED: u32 = 1 << 6;
 /// Status flag: a measured joint speed exceeds its limit.
 pub const FLAG_JOINT_SPEED: u32 = 1 << 7;
+/// Status flag: trocar force relief moved the registered RCM this step.
+pub const FLAG_RELIEVING: u32 = 1 << 9;
 /// Status flag: the Jacobian's condition number is above half its guard.
 pub const FLAG_NEAR_SINGULAR: u32 = 1 << 8;
 
@@ -104,6 +106,41 @@ impl Default for Limits {
             max_deviation: 0.05,
             joint_margin: 0.02,
             cond_max: 1.0e4,
+        }
+    }
+}
+
+/// Trocar force relief: the registered RCM yields slowly toward where the body wall pushes the
+/// shaft, so a misregistered or shifting port does not keep loading the patient's tissue.
+///
+/// The wall pushes the shaft toward its rest point with a force `F` (the estimate of
+/// [`trocar_force_estimate`]); with a wall stiffness `k`, the rest point is `F / k` away. The
+/// RCM moves toward it at `rate` (1/s) times that offset, at most `speed` (m/s), and never more
+/// than `max_offset` (m) from where it was registered.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Relief {
+    /// First-order rate toward the wall's rest point, 1/s (0 switches relief off).
+    pub rate: f64,
+    /// Largest speed of the RCM, m/s.
+    pub speed: f64,
+    /// Largest distance from the registered point, m.
+    pub max_offset: f64,
+    /// Estimated lateral stiffness of the body wall, N/m.
+    pub wall_stiffness: f64,
+}
+
+impl Default for Relief {
+    /// Off (`rate` 0): the estimate of the wall's force relies on the hand being at the grasp
+    /// point, and a hand elsewhere would make the RCM wander (within its bound). Switched on with
+    /// `rate` = 8/s, a 9 N port force (18 mm at 0.5 N/mm) falls below 0.2 N in 0.7 s; 60 mm/s
+    /// keeps the RCM slower than a surgeon's hand; 20 mm bounds it (the misalignment above which
+    /// port forces become damaging).
+    fn default() -> Self {
+        Self {
+            rate: 0.0,
+            speed: 0.06,
+            max_offset: 0.02,
+            wall_stiffness: 500.0,
         }
     }
 }
@@ -186,6 +223,8 @@ pub struct Params<const N: usize> {
     pub ik: IkParams,
     /// Servo-level gains.
     pub servo: ServoGains,
+    /// Trocar force relief.
+    pub relief: Relief,
 }
 
 impl<const N: usize> Params<N> {
@@ -198,6 +237,7 @@ impl<const N: usize> Params<N> {
             limits: Limits::default(),
             ik: IkParams::default(),
             servo: ServoGains::default(),
+            relief: Relief::default(),
         }
     }
 
@@ -219,6 +259,15 @@ impl<const N: usize> Params<N> {
         }
         if !(l.joint_margin.is_finite() && l.joint_margin >= 0.0) {
             return Err(CoreError::InvalidParameter("joint_margin"));
+        }
+        let r = &self.relief;
+        if !(r.rate.is_finite()
+            && r.rate >= 0.0
+            && positive(r.speed)
+            && positive(r.max_offset)
+            && positive(r.wall_stiffness))
+        {
+            return Err(CoreError::InvalidParameter("relief"));
         }
         if !(positive(self.ik.gain) && self.ik.gain <= 1.0 && self.ik.damping >= 0.0) {
             return Err(CoreError::InvalidParameter("ik"));
@@ -593,6 +642,8 @@ pub struct RcmReference {
     pub hold_rotation: UnitQuaternion<f64>,
     /// Depth the weak hold spring pulls toward, m.
     pub hold_depth: f64,
+    /// The trocar point as registered, world, m (relief stays within its bound of it).
+    pub registered: Vector3<f64>,
 }
 
 impl RcmReference {
@@ -607,6 +658,7 @@ impl RcmReference {
             depth_rate: 0.0,
             hold_rotation: shaft.rotation,
             hold_depth: depth,
+            registered: trocar.point,
         }
     }
 
@@ -728,7 +780,7 @@ fn rcm_status<const N: usize>(
     input: &Input<N>,
     bias: &Wrench,
     trocar: &Trocar,
-) -> (Status, Wrench) {
+) -> (Status, Wrench, Vector3<f64>) {
     let shaft = Shaft::new(fk, &params.tool);
     let ext = external_wrench_world(params, fk, &input.wrench, bias, &trocar.point);
     let z = nalgebra::Unit::new_unchecked(shaft.z);
@@ -738,11 +790,35 @@ fn rcm_status<const N: usize>(
     status.depth = shaft.depth(&trocar.point);
     status.pivot_angle = shaft.pivot_angle(&trocar.axis);
     status.external = ext;
-    status.trocar_force = trocar_force_estimate(params, &shaft, trocar, &parts);
-    (status, ext)
+    let wall = trocar_force_estimate(params, &shaft, trocar, &parts);
+    status.trocar_force = wall.norm();
+    (status, ext, wall)
 }
 
-/// The body wall's lateral force at the trocar, N, estimated from the external wrench.
+/// Move the registered RCM toward the body wall's rest point (see [`Relief`]). Returns whether
+/// it moved.
+fn relieve(relief: &Relief, r: &mut RcmReference, wall: &Vector3<f64>, dt: f64) -> bool {
+    if relief.rate <= 0.0 {
+        return false;
+    }
+    let mut step = wall * (relief.rate * dt / relief.wall_stiffness);
+    let len = step.norm();
+    if len > relief.speed * dt {
+        step *= relief.speed * dt / len;
+    }
+    let mut point = r.trocar.point + step;
+    let off = point - r.registered;
+    let d = off.norm();
+    if d > relief.max_offset {
+        point = r.registered + off * (relief.max_offset / d);
+    }
+    let moved = point != r.trocar.point;
+    r.trocar.point = point;
+    moved
+}
+
+/// The body wall's lateral force on the shaft at the trocar, world, N, estimated from the
+/// external wrench.
 ///
 /// The sensor sees the hand and the body wall together. The wall pushes at the trocar, so it
 /// has no moment about it; a hand at the grasp point, a distance `l` above the trocar along the
@@ -754,14 +830,14 @@ pub fn trocar_force_estimate<const N: usize>(
     shaft: &Shaft,
     trocar: &Trocar,
     parts: &wrench::RcmWrench,
-) -> f64 {
+) -> Vector3<f64> {
     let grasp = shaft.origin + shaft.rotation * params.limits.grasp_point;
     let above = (trocar.point - grasp).dot(&shaft.z);
     if above > 0.01 {
         let hand = shaft.z.cross(&parts.pivot_moment) / above;
-        (parts.lateral_force - hand).norm()
+        parts.lateral_force - hand
     } else {
-        parts.lateral_force.norm()
+        parts.lateral_force
     }
 }
 
@@ -774,8 +850,10 @@ pub fn command_step<const N: usize>(
     check_input(&params.chain, input)?;
     let dt = input.dt;
     let fk = kinematics::forward(&params.chain, &input.q);
-    let (mut status, ext) = rcm_status(params, &fk, input, &state.bias, &state.reference.trocar);
+    let (mut status, ext, wall) =
+        rcm_status(params, &fk, input, &state.bias, &state.reference.trocar);
     let mut reference = state.reference;
+    let relieved = relieve(&params.relief, &mut reference, &wall, dt);
     let (mut flags, v_origin, v_tip) = advance_reference(
         &params.admittance,
         &params.limits,
@@ -784,6 +862,9 @@ pub fn command_step<const N: usize>(
         &ext,
         dt,
     );
+    if relieved {
+        flags |= FLAG_RELIEVING;
+    }
     let target = reference.tool_pose(params.tool.tip_offset);
     let previous = state.reference.tool_pose(params.tool.tip_offset);
     let (q_ik, cond) = ik_step(params, &state.q_cmd, &previous, &target)?;
@@ -848,11 +929,12 @@ pub fn servo_step<const N: usize>(
     let g = &params.servo;
     let fk = kinematics::forward(&params.chain, &input.q);
     let trocar = state.reference.trocar;
-    let (mut status, ext) = rcm_status(params, &fk, input, &state.bias, &trocar);
+    let (mut status, ext, wall) = rcm_status(params, &fk, input, &state.bias, &trocar);
     let rk = rcm::rcm_kinematics(&fk, &params.tool, &trocar.point, &input.qd);
 
     // The task reference from the same admittance as the command level.
     let mut reference = state.reference;
+    let relieved = relieve(&params.relief, &mut reference, &wall, dt);
     let omega_prev = reference.omega;
     let rate_prev = reference.depth_rate;
     let (mut flags, v_origin, v_tip) = advance_reference(
@@ -863,6 +945,9 @@ pub fn servo_step<const N: usize>(
         &ext,
         dt,
     );
+    if relieved {
+        flags |= FLAG_RELIEVING;
+    }
     let alpha_ref = (reference.omega - omega_prev) / dt;
     let depth_acc_ref = (reference.depth_rate - rate_prev) / dt;
 

@@ -9,8 +9,8 @@ use nalgebra::{Isometry3, SVector, Unit, UnitQuaternion, Vector3};
 use rcm_core::dynamics;
 use rcm_core::kinematics::forward;
 use rcm_core::laws::{
-    self, CommandMode, CommandState, Input, Params, ServoState, TranslateState, command_step,
-    servo_step, translate_step,
+    self, CommandMode, CommandState, Input, Params, Relief, ServoState, TranslateState,
+    command_step, servo_step, translate_step,
 };
 use rcm_core::rcm::{Shaft, Trocar};
 use rcm_core::wrench::{self, Wrench};
@@ -598,5 +598,64 @@ fn the_trocar_force_estimate_separates_the_hand_from_the_body_wall() {
         out.status.trocar_force < 1e-6,
         "estimate {}",
         out.status.trocar_force
+    );
+}
+
+/// The wall's force on the shaft when the true port is at `port` (a lateral spring, N/m).
+fn wall_force(shaft: &Shaft, port: &Vector3<f64>, k: f64) -> (Vector3<f64>, Vector3<f64>) {
+    let along = (port - shaft.origin).dot(&shaft.z);
+    let at = shaft.origin + shaft.z * along;
+    let off = port - at;
+    (off * k, at)
+}
+
+fn relief_run(rate: f64) -> (f64, f64, f64) {
+    let q0 = common::ra605_pose();
+    let (mut params, trocar) = setup(common::ra605(), q0);
+    params.relief.rate = rate;
+    // The port really is 18 mm to the side of where the RCM was registered: 9 N at 0.5 N/mm.
+    let shaft0 = Shaft::new(&forward(&params.chain, &q0), &params.tool);
+    let port = trocar.point + shaft0.x * 0.018;
+    let k = 500.0;
+    let mut state = CommandState::start(&params, &q0, trocar, Wrench::zero());
+    let mut q = q0;
+    let force_at = |t: f64, q: &SVector<f64, 6>| -> f64 {
+        let _ = t;
+        let s = Shaft::new(&forward(&params.chain, q), &params.tool);
+        wall_force(&s, &port, k).0.norm()
+    };
+    let f0 = force_at(0.0, &q);
+    for _ in 0..700 {
+        let s = Shaft::new(&forward(&params.chain, &q), &params.tool);
+        let (f, at) = wall_force(&s, &port, k);
+        let input = Input {
+            q,
+            qd: SVector::zeros(),
+            wrench: reading(&params, &q, f, at, Wrench::zero()),
+            dt: DT,
+        };
+        q = command_step(&params, &mut state, &input).unwrap().q;
+    }
+    let f_end = force_at(0.7, &q);
+    let moved = (state.reference.trocar.point - state.reference.registered).norm();
+    (f0, f_end, moved)
+}
+
+#[test]
+fn trocar_force_relief_lets_the_rcm_yield_to_the_body_wall() {
+    let (f0, with, moved) = relief_run(8.0);
+    assert!((f0 - 9.0).abs() < 0.01, "start {f0} N");
+    assert!(
+        with < 0.2,
+        "relieved to {with} N in 0.7 s (the literature: 9 N to 0.2 N in 0.7 s)"
+    );
+    assert!(
+        moved <= Relief::default().max_offset + 1e-12,
+        "bounded: {moved} m"
+    );
+    let (_, without, _) = relief_run(0.0);
+    assert!(
+        without > 8.0,
+        "without relief the wall keeps pushing: {without} N"
     );
 }
