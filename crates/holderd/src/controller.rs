@@ -871,8 +871,10 @@ impl<const N: usize> Controller<N> {
         } else {
             self.deadman_age = self.deadman_age.saturating_add(1);
         }
+        // Pivot calibration collects the shaft axes while the scope is pivoted in the port by
+        // any means: jogged while idle, or moved by hand in translate.
         if let Some(cal) = &mut self.pivot
-            && self.state == State::Translate
+            && matches!(self.state, State::Idle | State::Translate)
             && q_ok
         {
             cal.add(&Shaft::new(

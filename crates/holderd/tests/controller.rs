@@ -473,3 +473,72 @@ fn tool_identification_recovers_the_real_load_and_zeroes_the_external_wrench() {
         out.status.external
     );
 }
+
+#[test]
+fn pivot_calibration_registers_the_port_the_scope_was_pivoted_in() {
+    use rcm_core::laws::{CommandState, Input, command_step};
+    use rcm_core::rcm::Trocar;
+    let mut rig = Rig::new(controller(""));
+    rig.cycle();
+    let p = *rig.c.params();
+    // The port: 0.1 m before the tip of the starting shaft. A path that pivots about it, made
+    // with the command-level law, is what the robot is jogged along.
+    let s0 = rig.shaft();
+    let port = s0.tip - s0.z * 0.1;
+    let mut law = CommandState::start(
+        &p,
+        &rig.q,
+        Trocar {
+            point: port,
+            axis: nalgebra::Unit::new_normalize(s0.z),
+        },
+        Wrench::zero(),
+    );
+    let mut path = Vec::new();
+    let mut q = rig.q;
+    for k in 0..2400 {
+        let s = Shaft::new(&forward(&p.chain, &q), &p.tool);
+        let dir = if (k / 600) % 2 == 0 { s0.x } else { s0.y };
+        let sign = if (k / 300) % 2 == 0 { 1.0 } else { -1.0 };
+        let sensor = forward(&p.chain, &q).frame(&p.tool.sensor);
+        let w = wrench::payload_wrench(&p.tool.payload, &sensor.rotation, &p.chain.gravity)
+            + Wrench::new(dir * 4.0 * sign, Vector3::zeros())
+                .moved(&(port - s.z * 0.2), &sensor.translation.vector)
+                .rotated(&sensor.rotation.inverse());
+        q = command_step(
+            &p,
+            &mut law,
+            &Input {
+                q,
+                qd: SVector::zeros(),
+                wrench: w,
+                dt: 1e-3,
+            },
+        )
+        .unwrap()
+        .q;
+        path.push(q);
+    }
+    rig.follow = false;
+    assert!(
+        rig.request(Action::RegisterPivot, [0.0; 4])
+            .reply
+            .unwrap()
+            .ok
+    );
+    for q in path {
+        rig.q = q;
+        let out = rig.cycle();
+        assert_eq!(out.state, State::Idle);
+    }
+    let out = rig.request(Action::RegisterPivot, [1.0, 0.0, 0.0, 0.0]);
+    assert!(out.reply.unwrap().ok, "{:?}", out.reply);
+    assert_eq!(out.state, State::Holding);
+    let found = rig.c.trocar().unwrap().point;
+    assert!(
+        (found - port).norm() < 1e-3,
+        "registered {:?}, port {:?}",
+        found,
+        port
+    );
+}
