@@ -17,10 +17,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use holder_log::{
-    Compression, JointArray, JointStateRecord, LogHeader, Logger, LoggerConfig, PoseRecord, Record,
-    SnapshotRecord, WrenchFrame, WrenchRecord,
-};
+use holder_log::{Compression, LogHeader, Logger, LoggerConfig, SnapshotRecord};
 use holderd::config::Loaded;
 use holderd::controller::{Action, CommandMode, CycleInput, Level, WrenchIn};
 use holderd::records;
@@ -252,45 +249,15 @@ fn run<const N: usize>(
         };
         let out = controller.step(&input);
 
-        let w_world = out.status.external;
-        let batch = [
-            Record::ControllerInput(records::input_record(&input)),
-            Record::JointCommand(records::command_record(&out, t)),
-            Record::JointState(JointStateRecord {
-                time_ns: t,
-                position: JointArray::from_slice(input.q.as_slice()),
-                velocity: JointArray::from_slice(input.qd.as_slice()),
-                effort: JointArray::from_slice(input.tau.as_slice()),
-            }),
-            Record::Wrench(WrenchRecord {
-                time_ns: t,
-                frame: WrenchFrame::Sensor,
-                force: input.wrench.force,
-                torque: input.wrench.torque,
-            }),
-            Record::Wrench(WrenchRecord {
-                time_ns: t,
-                frame: WrenchFrame::World,
-                force: w_world.force.into(),
-                torque: w_world.torque.into(),
-            }),
-            Record::ToolPose(PoseRecord {
-                time_ns: t,
-                position: out.tool_pose.translation.vector.into(),
-                orientation: {
-                    let r = out.tool_pose.rotation.coords;
-                    [r.x, r.y, r.z, r.w]
-                },
-            }),
-            Record::ControllerState(records::state_record(
-                &out,
-                t,
-                if level == Level::Servo { 1 } else { 0 },
-                [20_000 + tick % 7 * 1000, 60_000 + tick % 13 * 2000, 30_000],
-                0,
-                0,
-            )),
-        ];
+        let batch = records::cycle_records(
+            &input,
+            &out,
+            t,
+            if level == Level::Servo { 1 } else { 0 },
+            [20_000 + tick % 7 * 1000, 60_000 + tick % 13 * 2000, 30_000],
+            0,
+            0,
+        );
         // Keep the hand-off queue from overflowing: droppable records would be lost.
         while pushed.saturating_sub(log.health().written + log.health().dropped) > 32_768 {
             std::thread::sleep(Duration::from_micros(200));

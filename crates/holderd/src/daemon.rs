@@ -18,8 +18,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use hdrhistogram::Histogram;
 use holder_log::{
-    Compression, JointArray, JointStateRecord, LogHeader, Logger, LoggerConfig, PoseRecord, Record,
-    SNAPSHOT_BYTES, SimTruthRecord, SnapshotRecord, WrenchFrame, WrenchRecord,
+    Compression, LogHeader, Logger, LoggerConfig, Record, SNAPSHOT_BYTES, SimTruthRecord,
+    SnapshotRecord,
 };
 use holder_model::{LoadOptions, Model, joint_count, load_str};
 use holder_msgs::{
@@ -506,53 +506,19 @@ fn run_n<const N: usize>(
         first_time.get_or_insert(t);
         last_time = t;
         if let Some(log) = &log {
-            let critical = [
-                Record::ControllerInput(records::input_record(&input)),
-                Record::JointCommand(records::command_record(&out, t)),
-            ];
+            let batch = records::cycle_records(
+                &input,
+                &out,
+                t,
+                if level == Level::Servo { 1 } else { 0 },
+                [wake, latency, compute],
+                timing.overruns_wall,
+                log.health().dropped,
+            );
             let mut failed = false;
-            for r in critical {
+            for r in batch {
+                // Only the critical records (the input and the command) report a full queue.
                 failed |= log.push(r).is_err();
-            }
-            let w_world = out.status.external;
-            let extra = [
-                Record::JointState(JointStateRecord {
-                    time_ns: t,
-                    position: JointArray::from_slice(input.q.as_slice()),
-                    velocity: JointArray::from_slice(input.qd.as_slice()),
-                    effort: JointArray::from_slice(input.tau.as_slice()),
-                }),
-                Record::Wrench(WrenchRecord {
-                    time_ns: t,
-                    frame: WrenchFrame::Sensor,
-                    force: wrench.force,
-                    torque: wrench.torque,
-                }),
-                Record::Wrench(WrenchRecord {
-                    time_ns: t,
-                    frame: WrenchFrame::World,
-                    force: w_world.force.into(),
-                    torque: w_world.torque.into(),
-                }),
-                Record::ToolPose(PoseRecord {
-                    time_ns: t,
-                    position: out.tool_pose.translation.vector.into(),
-                    orientation: {
-                        let q = out.tool_pose.rotation.coords;
-                        [q.x, q.y, q.z, q.w]
-                    },
-                }),
-                Record::ControllerState(records::state_record(
-                    &out,
-                    t,
-                    if level == Level::Servo { 1 } else { 0 },
-                    [wake, latency, compute],
-                    timing.overruns_wall,
-                    log.health().dropped,
-                )),
-            ];
-            for r in extra {
-                let _ = log.push(r);
             }
             while let Ok(Some(truth)) = truth_sub.recv() {
                 let p = truth.tool_pose;

@@ -4,7 +4,7 @@
 
 use holder_log::{
     CommandMode as LogMode, ControllerInputRecord, ControllerStateRecord, FixedText, JointArray,
-    JointCommandRecord,
+    JointCommandRecord, JointStateRecord, PoseRecord, Record, WrenchFrame, WrenchRecord,
 };
 use nalgebra::SVector;
 
@@ -150,4 +150,51 @@ pub fn state_record<const N: usize>(
         overruns,
         log_drops,
     }
+}
+
+/// Everything one cycle logs, at the robot's time `time_ns`: the controller's input and command
+/// first (critical: replay needs every one), then the joint state, the wrench in the sensor and
+/// world frames, the tool pose and the controller state (droppable). `timing` is the wake-up,
+/// sample-to-command and compute time, ns. The daemon and every tool that writes logs the
+/// daemon's way build them here.
+pub fn cycle_records<const N: usize>(
+    input: &CycleInput<N>,
+    out: &CycleOutput<N>,
+    time_ns: u64,
+    level: u8,
+    timing: [u64; 3],
+    overruns: u64,
+    log_drops: u64,
+) -> [Record; 7] {
+    let t = time_ns;
+    let w_world = out.status.external;
+    let q = out.tool_pose.rotation.coords;
+    [
+        Record::ControllerInput(input_record(input)),
+        Record::JointCommand(command_record(out, t)),
+        Record::JointState(JointStateRecord {
+            time_ns: t,
+            position: JointArray::from_slice(input.q.as_slice()),
+            velocity: JointArray::from_slice(input.qd.as_slice()),
+            effort: JointArray::from_slice(input.tau.as_slice()),
+        }),
+        Record::Wrench(WrenchRecord {
+            time_ns: t,
+            frame: WrenchFrame::Sensor,
+            force: input.wrench.force,
+            torque: input.wrench.torque,
+        }),
+        Record::Wrench(WrenchRecord {
+            time_ns: t,
+            frame: WrenchFrame::World,
+            force: w_world.force.into(),
+            torque: w_world.torque.into(),
+        }),
+        Record::ToolPose(PoseRecord {
+            time_ns: t,
+            position: out.tool_pose.translation.vector.into(),
+            orientation: [q.x, q.y, q.z, q.w],
+        }),
+        Record::ControllerState(state_record(out, t, level, timing, overruns, log_drops)),
+    ]
 }
