@@ -216,6 +216,8 @@ pub struct LimitsConfig {
     pub rcm_error_max: f64,
     /// Trocar force guard, N.
     pub trocar_force_max: f64,
+    /// Cycles the trocar force must stay above its limit before the guard trips.
+    pub trocar_force_cycles: u32,
     /// Enabling refused above this external force, N.
     pub enable_force_max: f64,
     /// Enabling refused above this external moment, N m.
@@ -242,6 +244,7 @@ impl Default for LimitsConfig {
             cond_max: l.cond_max,
             rcm_error_max: s.rcm_error_max,
             trocar_force_max: s.trocar_force_max,
+            trocar_force_cycles: s.trocar_force_cycles,
             enable_force_max: s.enable_force_max,
             enable_moment_max: s.enable_moment_max,
             jump_factor: s.jump_factor,
@@ -779,6 +782,7 @@ impl Loaded {
             period,
             rcm_error_max: l.rcm_error_max,
             trocar_force_max: l.trocar_force_max,
+            trocar_force_cycles: l.trocar_force_cycles,
             enable_force_max: l.enable_force_max,
             enable_moment_max: l.enable_moment_max,
             wrench_timeout_cycles: p.wrench_timeout_cycles,

@@ -364,6 +364,8 @@ pub struct Settings {
     pub rcm_error_max: f64,
     /// Trocar force guard, N.
     pub trocar_force_max: f64,
+    /// Cycles the trocar force must stay above its limit before the guard trips.
+    pub trocar_force_cycles: u32,
     /// Enabling is refused while the external force exceeds this, N.
     pub enable_force_max: f64,
     /// Enabling is refused while the external moment exceeds this, N m.
@@ -391,6 +393,7 @@ impl Default for Settings {
             period: 1e-3,
             rcm_error_max: 0.005,
             trocar_force_max: 8.0,
+            trocar_force_cycles: 20,
             enable_force_max: 2.0,
             enable_moment_max: 0.2,
             wrench_timeout_cycles: 10,
@@ -438,6 +441,7 @@ pub struct Controller<const N: usize> {
     sample_count: usize,
     last_command: Option<SVector<f64, N>>,
     last_mode: Option<CommandMode>,
+    trocar_over: u32,
 }
 
 impl<const N: usize> Controller<N> {
@@ -463,6 +467,7 @@ impl<const N: usize> Controller<N> {
             sample_count: 0,
             last_command: None,
             last_mode: None,
+            trocar_over: 0,
         }
     }
 
@@ -957,7 +962,14 @@ impl<const N: usize> Controller<N> {
                     if status.rcm_error_norm() > self.settings.rcm_error_max {
                         note(self.enter_fault(Fault::RcmError), &mut transition);
                     } else if status.trocar_force > self.settings.trocar_force_max {
-                        note(self.enter_fault(Fault::TrocarForce), &mut transition);
+                        // A port force that lasts, not one sample's spike (an impact, a late
+                        // robot cycle): the wall's load on tissue is what the guard is for.
+                        self.trocar_over = self.trocar_over.saturating_add(1);
+                        if self.trocar_over >= self.settings.trocar_force_cycles {
+                            note(self.enter_fault(Fault::TrocarForce), &mut transition);
+                        }
+                    } else {
+                        self.trocar_over = 0;
                     }
                 }
                 if status.flags & FLAG_JOINT_LIMITED != 0 {
@@ -1228,6 +1240,7 @@ impl<const N: usize> Controller<N> {
         w.u64(u64::from(self.wrench_age));
         w.u64(u64::from(self.deadman_age));
         w.u8(self.deadman_seen as u8);
+        w.u64(u64::from(self.trocar_over));
         match &self.last_command {
             Some(q) => {
                 w.u8(1);
@@ -1328,6 +1341,7 @@ impl<const N: usize> Controller<N> {
             self.wrench_age = r.u64()? as u32;
             self.deadman_age = r.u64()? as u32;
             self.deadman_seen = r.u8()? != 0;
+            self.trocar_over = r.u64()? as u32;
             self.last_command = if r.u8()? == 1 {
                 Some(r.vec::<N>()?)
             } else {

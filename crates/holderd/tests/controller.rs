@@ -57,6 +57,8 @@ struct Rig {
     payload: Option<rcm_core::Inertia>,
     /// Whether the robot follows position commands (false: it is being jogged by hand).
     follow: bool,
+    /// A body-wall force on the shaft at the registered trocar, world, N.
+    wall: Vector3<f64>,
 }
 
 impl Rig {
@@ -84,6 +86,7 @@ impl Rig {
             request_seq: 0,
             payload: None,
             follow: true,
+            wall: Vector3::zeros(),
         }
     }
 
@@ -99,7 +102,13 @@ impl Rig {
         let hand = Wrench::new(self.hand, Vector3::zeros())
             .moved(&tool.translation.vector, &sensor.translation.vector)
             .rotated(&sensor.rotation.inverse());
-        weight + hand + self.bias
+        let wall = match self.c.trocar() {
+            Some(t) => Wrench::new(self.wall, Vector3::zeros())
+                .moved(&t.point, &sensor.translation.vector)
+                .rotated(&sensor.rotation.inverse()),
+            None => Wrench::zero(),
+        };
+        weight + hand + wall + self.bias
     }
 
     fn input(&mut self) -> CycleInput<6> {
@@ -541,4 +550,35 @@ fn pivot_calibration_registers_the_port_the_scope_was_pivoted_in() {
         found,
         port
     );
+}
+
+#[test]
+fn the_trocar_force_guard_trips_on_a_lasting_force_not_a_spike() {
+    let mut rig = Rig::new(controller(""));
+    rig.enter_coworking();
+    let x = rig.shaft().x;
+    // One sample of 20 N (an impact): no fault.
+    rig.wall = x * 20.0;
+    let out = rig.cycle();
+    assert!(
+        out.status.trocar_force > 19.0,
+        "estimate {}",
+        out.status.trocar_force
+    );
+    rig.wall = Vector3::zeros();
+    for _ in 0..50 {
+        assert_eq!(rig.cycle().state, State::CoWorking);
+    }
+    // 10 N that lasts: a fault after the configured 20 cycles.
+    rig.wall = x * 10.0;
+    let mut tripped = None;
+    for k in 1..=40 {
+        let out = rig.cycle();
+        if out.state == State::Fault {
+            assert_eq!(out.fault, Fault::TrocarForce);
+            tripped = Some(k);
+            break;
+        }
+    }
+    assert_eq!(tripped, Some(20));
 }
