@@ -117,8 +117,9 @@ fn thread_cpu_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-/// Run the daemon until `shutdown` is set (or a Shutdown request arrives).
-pub fn run(loaded: &Loaded, shutdown: Arc<AtomicBool>) -> Result<RunSummary> {
+/// The robot model as the configuration names it: its URDF text, the loader's options and the
+/// number of moving joints (6 or 7, the arms holderd runs).
+fn robot_model(loaded: &Loaded) -> Result<(String, LoadOptions, usize)> {
     let urdf_path = loaded.urdf_path();
     let urdf = std::fs::read_to_string(&urdf_path)
         .with_context(|| format!("cannot read the robot model {}", urdf_path.display()))?;
@@ -130,13 +131,22 @@ pub fn run(loaded: &Loaded, shutdown: Arc<AtomicBool>) -> Result<RunSummary> {
         ..LoadOptions::default()
     };
     let n = joint_count(&urdf, &opts).with_context(|| urdf_path.display().to_string())?;
-    match n {
-        6 => run_n::<6>(loaded, &urdf, &opts, shutdown),
-        7 => run_n::<7>(loaded, &urdf, &opts, shutdown),
-        _ => bail!(
+    if !matches!(n, 6 | 7) {
+        bail!(
             "{}: {n} moving joints; holderd runs 6- and 7-joint arms",
             urdf_path.display()
-        ),
+        );
+    }
+    Ok((urdf, opts, n))
+}
+
+/// Run the daemon until `shutdown` is set (or a Shutdown request arrives).
+pub fn run(loaded: &Loaded, shutdown: Arc<AtomicBool>) -> Result<RunSummary> {
+    let (urdf, opts, n) = robot_model(loaded)?;
+    if n == 6 {
+        run_n::<6>(loaded, &urdf, &opts, shutdown)
+    } else {
+        run_n::<7>(loaded, &urdf, &opts, shutdown)
     }
 }
 
@@ -648,23 +658,11 @@ fn run_n<const N: usize>(
 
 /// Check a configuration and its robot model without touching any process.
 pub fn check(loaded: &Loaded) -> Result<()> {
-    let urdf_path = loaded.urdf_path();
-    let urdf = std::fs::read_to_string(&urdf_path)
-        .with_context(|| format!("cannot read the robot model {}", urdf_path.display()))?;
-    let c = &loaded.config;
-    let opts = LoadOptions {
-        base_link: c.robot.base_link.clone(),
-        tool_frame: c.robot.tool_frame.clone(),
-        view_angle: c.robot.view_angle_deg.map(f64::to_radians),
-        ..LoadOptions::default()
-    };
-    match joint_count(&urdf, &opts).with_context(|| urdf_path.display().to_string())? {
-        6 => build::<6>(loaded, &urdf, &opts).map(|_| ()),
-        7 => build::<7>(loaded, &urdf, &opts).map(|_| ()),
-        n => bail!(
-            "{}: {n} moving joints; holderd runs 6- and 7-joint arms",
-            urdf_path.display()
-        ),
+    let (urdf, opts, n) = robot_model(loaded)?;
+    if n == 6 {
+        build::<6>(loaded, &urdf, &opts).map(|_| ())
+    } else {
+        build::<7>(loaded, &urdf, &opts).map(|_| ())
     }
 }
 
