@@ -6,8 +6,13 @@
 //! sensor). Everything the hand touches is carried by the load cell, so the hand always acts on
 //! the payload body.
 
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
 use nalgebra::{Isometry3, Vector3};
 use serde::Deserialize;
+
+use crate::error::SimError;
 
 /// Time shape of a force profile, from 0 to 1.
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
@@ -87,6 +92,103 @@ pub enum HandAction {
         #[serde(default = "default_max_force")]
         max_force: f64,
     },
+    /// A recorded hand wrench played back against time (a logged session's surgeon): a CSV
+    /// file with the header `t,fx,fy,fz,mx,my,mz` (s, N, N m; world axes; the moment about the
+    /// tool origin), applied at the tool origin and interpolated linearly; zero outside its
+    /// time range.
+    Recorded {
+        /// The CSV file, relative to the scenario file's folder (or absolute).
+        file: PathBuf,
+        /// The samples, loaded by [`HandAction::load_files`].
+        #[serde(skip)]
+        samples: Arc<Vec<[f64; 7]>>,
+    },
+}
+
+impl HandAction {
+    /// Loads the samples of a [`HandAction::Recorded`] from its file, relative to `dir`.
+    pub fn load_files(&mut self, dir: &Path) -> Result<(), SimError> {
+        if let HandAction::Recorded { file, samples } = self {
+            let path = if file.is_absolute() {
+                file.clone()
+            } else {
+                dir.join(&*file)
+            };
+            let text = std::fs::read_to_string(&path).map_err(|source| SimError::Io {
+                path: path.display().to_string(),
+                source,
+            })?;
+            *samples = Arc::new(parse_recorded(&text, &path.display().to_string())?);
+        }
+        Ok(())
+    }
+}
+
+/// Parses a recorded hand wrench (CSV, header `t,fx,fy,fz,mx,my,mz`, times increasing).
+pub fn parse_recorded(text: &str, origin: &str) -> Result<Vec<[f64; 7]>, SimError> {
+    let bad = |line: usize, what: &str| SimError::Config(format!("{origin}:{line}: {what}"));
+    let mut lines = text.lines().enumerate();
+    match lines.next() {
+        Some((_, h)) if h.trim().replace(' ', "") == "t,fx,fy,fz,mx,my,mz" => {}
+        _ => return Err(bad(1, "the header must be t,fx,fy,fz,mx,my,mz")),
+    }
+    let mut out: Vec<[f64; 7]> = Vec::new();
+    for (i, line) in lines {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let mut row = [0.0; 7];
+        let mut n = 0;
+        for field in line.split(',') {
+            if n == 7 {
+                return Err(bad(i + 1, "more than 7 fields"));
+            }
+            row[n] = field
+                .trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| {
+                    bad(
+                        i + 1,
+                        &format!("\"{}\" is not a finite number", field.trim()),
+                    )
+                })?;
+            n += 1;
+        }
+        if n != 7 {
+            return Err(bad(i + 1, "fewer than 7 fields"));
+        }
+        if out.last().is_some_and(|prev| row[0] <= prev[0]) {
+            return Err(bad(i + 1, "times must increase"));
+        }
+        out.push(row);
+    }
+    if out.is_empty() {
+        return Err(bad(2, "no samples"));
+    }
+    Ok(out)
+}
+
+/// The recorded wrench `[fx, fy, fz, mx, my, mz]` at time `t`, linearly interpolated.
+pub fn recorded_at(samples: &[[f64; 7]], t: f64) -> Option<[f64; 6]> {
+    let first = samples.first()?;
+    let last = samples.last()?;
+    if t < first[0] || t > last[0] {
+        return None;
+    }
+    let i = samples.partition_point(|s| s[0] <= t);
+    if i == 0 || i >= samples.len() {
+        let s = if i == 0 { first } else { last };
+        return Some([s[1], s[2], s[3], s[4], s[5], s[6]]);
+    }
+    let (a, b) = (&samples[i - 1], &samples[i]);
+    let u = (t - a[0]) / (b[0] - a[0]);
+    let mut out = [0.0; 6];
+    for (k, o) in out.iter_mut().enumerate() {
+        *o = a[k + 1] + (b[k + 1] - a[k + 1]) * u;
+    }
+    Some(out)
 }
 
 fn default_max_force() -> f64 {
@@ -162,6 +264,16 @@ impl Hand {
         let z = tool.rotation * Vector3::z();
         let mut out = Vec::with_capacity(self.actions.len());
         for (action, anchor) in self.actions.iter().zip(self.anchors.iter_mut()) {
+            if let HandAction::Recorded { samples, .. } = action {
+                if let Some(w) = recorded_at(samples, t) {
+                    out.push(HandWrench {
+                        force: Vector3::new(w[0], w[1], w[2]),
+                        moment: Vector3::new(w[3], w[4], w[5]),
+                        point: tool.translation.vector,
+                    });
+                }
+                continue;
+            }
             let in_world = |axes: Axes, v: [f64; 3]| match axes {
                 Axes::World => Vector3::from(v),
                 Axes::Tool => tool.rotation * Vector3::from(v),
@@ -217,6 +329,7 @@ impl Hand {
                         point,
                     });
                 }
+                HandAction::Recorded { .. } => {}
             }
         }
         out

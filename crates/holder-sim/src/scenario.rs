@@ -96,9 +96,15 @@ fn default_depth() -> f64 {
 }
 
 impl Scenario {
-    /// Parses a scenario's text; `origin` names it in errors.
+    /// Parses a scenario's text; `origin` names it in errors. A recorded hand's CSV is read
+    /// relative to the working directory.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, SimError> {
-        let s: Self = toml::from_str(text).map_err(|source| SimError::Toml {
+        Self::from_toml_in(text, origin, Path::new("."))
+    }
+
+    /// Parses a scenario's text, reading a recorded hand's CSV relative to `dir`.
+    pub fn from_toml_in(text: &str, origin: &str, dir: &Path) -> Result<Self, SimError> {
+        let mut s: Self = toml::from_str(text).map_err(|source| SimError::Toml {
             path: origin.to_string(),
             source,
         })?;
@@ -125,16 +131,20 @@ impl Scenario {
                 )));
             }
         }
+        for action in &mut s.hand {
+            action.load_files(dir)?;
+        }
         Ok(s)
     }
 
-    /// Reads a scenario file.
+    /// Reads a scenario file; a recorded hand's CSV is read relative to the file's folder.
     pub fn from_file(path: &Path) -> Result<Self, SimError> {
         let text = std::fs::read_to_string(path).map_err(|source| SimError::Io {
             path: path.display().to_string(),
             source,
         })?;
-        Self::from_toml(&text, &path.display().to_string())
+        let dir = path.parent().unwrap_or(Path::new("."));
+        Self::from_toml_in(&text, &path.display().to_string(), dir)
     }
 
     /// Finds a scenario by file path, or by name in `dir` (`NAME.toml`).

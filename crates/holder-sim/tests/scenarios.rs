@@ -141,3 +141,100 @@ fn push_x_pushes_the_shaft_into_the_wall() {
     assert!((peak_hand - 5.0).abs() < 1e-9);
     assert!((peak_fx - 5.0).abs() < 0.2, "peak Fx {peak_fx}");
 }
+
+/// The load cell's readings of a stiffly held arm under `scenario`, and the hand's wrench about
+/// the tool origin at each step: `(t, force, moment)`.
+fn stiff_run(scenario: Scenario, steps: usize) -> (Vec<[f64; 6]>, Vec<[f64; 7]>) {
+    let mut sim = Sim::new(
+        &ra605_chain(),
+        &endoscope_tool(),
+        &SimConfig::default(),
+        scenario,
+    )
+    .unwrap();
+    let q0 = sim.start_pose();
+    let (mut readings, mut hand) = (Vec::new(), Vec::new());
+    for _ in 0..steps {
+        let t = sim.time();
+        sim.command(Command::Position {
+            q: q0,
+            qd: [0.0; 6],
+        });
+        let out = sim.step();
+        readings.push(out.reading.si);
+        let f = out.truth.hand_force;
+        let about = out.truth.hand_point - out.truth.tool_pose.translation.vector;
+        let m = out.truth.hand_moment + about.cross(&f);
+        hand.push([t, f.x, f.y, f.z, m.x, m.y, m.z]);
+    }
+    (readings, hand)
+}
+
+#[test]
+fn a_recorded_hand_pushes_as_the_hand_it_was_recorded_from() {
+    let dir = config_dir();
+    let push = Scenario::resolve("push-x", &dir.join("scenarios")).unwrap();
+    let (expected, hand) = stiff_run(push.clone(), 2500);
+    let tmp = tempfile::tempdir().unwrap();
+    let mut csv = String::from("t,fx,fy,fz,mx,my,mz\n");
+    for row in &hand {
+        let cells: Vec<String> = row.iter().map(|v| format!("{v:e}")).collect();
+        csv.push_str(&cells.join(","));
+        csv.push('\n');
+    }
+    std::fs::write(tmp.path().join("hand.csv"), csv).unwrap();
+    let scenario = tmp.path().join("recorded.toml");
+    std::fs::write(
+        &scenario,
+        "name = \"recorded\"\nduration = 3.0\n[[hand]]\nkind = \"recorded\"\nfile = \"hand.csv\"\n",
+    )
+    .unwrap();
+    let recorded = Scenario::from_file(&scenario).unwrap();
+    let (got, _) = stiff_run(recorded, 2500);
+    let mut worst: f64 = 0.0;
+    for (a, b) in expected.iter().zip(&got) {
+        for k in 0..6 {
+            worst = worst.max((a[k] - b[k]).abs());
+        }
+    }
+    let peak = expected.iter().map(|r| r[0]).fold(0.0, f64::max);
+    assert!(peak > 4.8, "the push reached the sensor: {peak} N");
+    assert!(worst < 1e-6, "readings differ by {worst}");
+}
+
+#[test]
+fn a_recorded_hand_interpolates_and_refuses_bad_files() {
+    use holder_sim::hand::{parse_recorded, recorded_at};
+    let rows = parse_recorded("t,fx,fy,fz,mx,my,mz\n0,0,0,0,0,0,0\n1,2,0,0,0,0,1\n", "h").unwrap();
+    let w = recorded_at(&rows, 0.25).unwrap();
+    assert_eq!(w, [0.5, 0.0, 0.0, 0.0, 0.0, 0.25]);
+    assert!(
+        recorded_at(&rows, 1.5).is_none(),
+        "zero after the recording"
+    );
+    for (text, says) in [
+        ("t,fx\n0,1\n", "header"),
+        ("t,fx,fy,fz,mx,my,mz\n0,1,2,3,4,5\n", "fewer than 7"),
+        (
+            "t,fx,fy,fz,mx,my,mz\n0,1,2,3,4,5,NaN\n",
+            "not a finite number",
+        ),
+        (
+            "t,fx,fy,fz,mx,my,mz\n1,0,0,0,0,0,0\n0.5,0,0,0,0,0,0\n",
+            "times must increase",
+        ),
+        ("t,fx,fy,fz,mx,my,mz\n", "no samples"),
+    ] {
+        let err = parse_recorded(text, "hand.csv").unwrap_err().to_string();
+        assert!(err.contains(says) && err.contains("hand.csv"), "{err}");
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let scenario = tmp.path().join("s.toml");
+    std::fs::write(
+        &scenario,
+        "name = \"s\"\nduration = 1.0\n[[hand]]\nkind = \"recorded\"\nfile = \"missing.csv\"\n",
+    )
+    .unwrap();
+    let err = Scenario::from_file(&scenario).unwrap_err().to_string();
+    assert!(err.contains("missing.csv"), "{err}");
+}
