@@ -214,8 +214,40 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
     if opts.mode == "lockstep" {
         sets.push("procedure.pairing=\"lockstep\"".into());
     }
+    // The log explains the run: the simulator's scenario, plant and seed as session notes, so
+    // `holder replay --resim` can rerun it.
+    let text_of = |name: &str, folder: &str| -> Result<String> {
+        let direct = PathBuf::from(name);
+        let path = if direct.is_file() {
+            direct
+        } else {
+            opts.root
+                .join("config")
+                .join(folder)
+                .join(format!("{name}.toml"))
+        };
+        std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))
+    };
+    let session = [
+        ("sim_scenario", opts.scenario.clone()),
+        ("sim_scenario_toml", text_of(&opts.scenario, "scenarios")?),
+        ("sim_plant", opts.plant.clone()),
+        ("sim_plant_toml", text_of(&opts.plant, "plants")?),
+        ("sim_seed", opts.seed.to_string()),
+        ("sim_mode", opts.mode.clone()),
+        ("sim_args", opts.sim_args.join(" ")),
+        (
+            "sim_duration_s",
+            opts.duration.map(|d| d.to_string()).unwrap_or_default(),
+        ),
+    ];
+    for (key, value) in session {
+        sets.push(format!("log.session.{key}={}", toml::Value::String(value)));
+    }
     sets.extend(opts.set.iter().cloned());
     let loaded = base.with_overrides(&sets)?;
+    // The simulator runs the daemon's own robot model.
+    let urdf = loaded.urdf_path();
     let config_path = run_dir.join("holderd.toml");
     std::fs::write(&config_path, loaded.effective_toml())?;
     holderd::daemon::check(&loaded).context("the daemon's configuration")?;

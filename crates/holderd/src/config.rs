@@ -367,6 +367,10 @@ pub struct LogConfig {
     pub queue: usize,
     /// Stop writing past this many bytes per file (0 = no limit); a full disk in tests.
     pub file_size_limit: u64,
+    /// Free-form notes on the session (procedure, theatre; `holder up` records the simulator's
+    /// scenario, plant and seed here), logged as the metadata record `holder.session` of every
+    /// file so the log explains itself.
+    pub session: std::collections::BTreeMap<String, String>,
 }
 
 impl Default for LogConfig {
@@ -381,6 +385,7 @@ impl Default for LogConfig {
             rotate_s: 0.0,
             queue: 16384,
             file_size_limit: 0,
+            session: Default::default(),
         }
     }
 }
@@ -810,23 +815,28 @@ impl Loaded {
             let (key, value) = s
                 .split_once('=')
                 .ok_or_else(|| self.invalid(s, "expected key=value"))?;
-            let (table, field) = key
-                .trim()
-                .split_once('.')
-                .ok_or_else(|| self.invalid(key, "expected table.field"))?;
+            let path: Vec<&str> = key.trim().split('.').collect();
+            if path.len() < 2 || path.iter().any(|p| p.is_empty()) {
+                return Err(self.invalid(key, "expected table.field"));
+            }
             let parsed: toml::Value =
                 toml::from_str::<toml::Table>(&format!("v = {}", value.trim()))
                     .map(|mut t| t.remove("v").unwrap_or(toml::Value::Boolean(false)))
                     .unwrap_or_else(|_| toml::Value::String(value.trim().to_string()));
-            let entry = doc
-                .entry(table.to_string())
-                .or_insert_with(|| toml::Value::Table(Default::default()));
-            match entry.as_table_mut() {
-                Some(t) => {
-                    t.insert(field.to_string(), parsed);
-                }
-                None => return Err(self.invalid(key, "is not a table")),
+            // Walk (and create) the tables down to the field: `log.session.scenario` sets the
+            // key `scenario` of the table `[log.session]`.
+            let (field, tables) = path.split_last().unwrap_or((&"", &[]));
+            let mut table = &mut doc;
+            for name in tables {
+                let entry = table
+                    .entry(name.to_string())
+                    .or_insert_with(|| toml::Value::Table(Default::default()));
+                table = match entry.as_table_mut() {
+                    Some(t) => t,
+                    None => return Err(self.invalid(key, "is not a table")),
+                };
             }
+            table.insert(field.to_string(), parsed);
         }
         let text = toml::to_string(&doc).unwrap_or_default();
         let mut out = Self::from_str(&text, Path::new("<overrides>"))?;

@@ -36,6 +36,9 @@ use crate::controller::{
 use crate::records;
 use crate::rt;
 
+/// The name of the log's metadata record with the `[log.session]` notes.
+pub const SESSION_METADATA: &str = "holder.session";
+
 /// Figures of a finished run, printed by the binary and the supervisor.
 #[derive(Clone, Debug, Default)]
 pub struct RunSummary {
@@ -237,7 +240,13 @@ fn run_n<const N: usize>(
             config_toml: loaded.effective_toml(),
             joint_names: model.joint_names.clone(),
             frame_names: vec!["world".into(), "tool".into()],
-            metadata: vec![("holder.run".to_string(), meta)],
+            metadata: {
+                let mut m = vec![("holder.run".to_string(), meta)];
+                if !c.log.session.is_empty() {
+                    m.push((SESSION_METADATA.to_string(), c.log.session.clone()));
+                }
+                m
+            },
             snapshot: {
                 let mut buf = [0u8; SNAPSHOT_BYTES];
                 let n = controller
