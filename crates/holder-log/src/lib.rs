@@ -19,6 +19,7 @@
 
 pub mod codec;
 mod error;
+pub mod merge;
 pub mod msg;
 pub mod reader;
 pub mod record;

@@ -451,11 +451,14 @@ impl LogReader {
 
     /// Every message that maps back to a [`Record`], decoded, in log-time order.
     ///
-    /// The URDF has no record and is left out; an undecodable message is an error item.
+    /// The URDF has no record and is left out, and so are topics this crate does not write
+    /// (another log's, merged in under a prefix); an undecodable message is an error item.
     pub fn records(&self) -> impl Iterator<Item = Result<(LogMessage<'_>, Record), LogError>> + '_ {
         let frames = self.frame_names();
+        let known = crate::msg::schemas();
         self.messages()
             .filter(|m| m.topic != topic::ROBOT_DESCRIPTION)
+            .filter(move |m| known.iter().any(|(t, _)| *t == m.topic))
             .filter_map(move |m| match m.decode() {
                 Ok(decoded) => to_record(&decoded, &frames).map(|r| Ok((m, r))),
                 Err(e) => Some(Err(e)),
