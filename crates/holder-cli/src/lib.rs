@@ -3,4 +3,5 @@
 
 pub mod ctl;
 pub mod model;
+pub mod resim;
 pub mod up;

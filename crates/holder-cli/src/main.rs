@@ -231,6 +231,22 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 ExitCode::FAILURE
             })
         }
+        Command::Replay(args) if args.resim => {
+            let opts = holder_cli::resim::ResimOptions {
+                out: args.out.clone().unwrap_or_else(|| {
+                    let stem = args.log.file_stem().unwrap_or_default().to_string_lossy();
+                    args.log.with_file_name(format!("{stem}-resim.mcap"))
+                }),
+                log: args.log,
+                sets: args.set,
+                scenario: args.scenario,
+                plant: args.plant,
+                root: holder_cli::up::find_root(),
+                verbose: false,
+            };
+            holder_cli::resim::run_cli(&opts, args.json, &mut std::io::stdout())
+                .map(|()| ExitCode::SUCCESS)
+        }
         Command::Replay(args) => holder_replay::cli::run_cli(args),
         Command::Play(args) => holder_replay::cli::run_play_cli(args),
         Command::Sim { args } => Ok(holder_sim::cli::main_from(with_name("holder-sim", args))),

@@ -15,7 +15,7 @@ use std::sync::atomic::AtomicBool;
 use crate::{PlayOptions, ReplayOptions};
 
 /// `holder replay LOG.mcap`: the log through the controller, compared bit for bit.
-#[derive(clap::Args, Clone, Debug)]
+#[derive(clap::Args, Clone, Debug, Default)]
 pub struct ReplayArgs {
     /// The log file (one file of a session; a rotated part replays on its own).
     pub log: PathBuf,
@@ -41,6 +41,20 @@ pub struct ReplayArgs {
     /// Never show a progress bar.
     #[arg(long)]
     pub no_progress: bool,
+    /// Closed-loop what-if: rerun the whole system (simulator, sensor driver, holderd) in
+    /// lockstep with the `--set` changes, the log's hand wrench pushing it, and compare the runs.
+    #[arg(long, requires = "set")]
+    pub resim: bool,
+    /// With `--resim`: the MCAP to write, the rerun on the usual topics and the recorded
+    /// session under `/recorded` (default: LOG's name with `-resim`).
+    #[arg(long, value_name = "FILE", requires = "resim")]
+    pub out: Option<PathBuf>,
+    /// With `--resim`: the scenario (patient, operator script) when the log does not name one.
+    #[arg(long, value_name = "NAME|FILE", requires = "resim")]
+    pub scenario: Option<String>,
+    /// With `--resim`: the simulator's plant when the log does not name one.
+    #[arg(long, value_name = "NAME|FILE", requires = "resim")]
+    pub plant: Option<String>,
 }
 
 /// `holder play LOG.mcap`: the recorded joint states and wrench samples onto the IPC services.
@@ -71,6 +85,14 @@ pub struct PlayArgs {
 /// Runs `holder replay`, writing the report to `out` and errors to `err`; returns the exit
 /// code (0 all matched, 1 mismatch or not comparable, 2 unusable input).
 pub fn replay_command(args: &ReplayArgs, out: &mut dyn Write, err: &mut dyn Write) -> u8 {
+    if args.resim {
+        // The closed loop needs the whole system, which the `holder` command runs.
+        let _ = writeln!(
+            err,
+            "holder replay: --resim reruns the whole system; run it with the holder command"
+        );
+        return 2;
+    }
     let options = ReplayOptions {
         config: args.config.clone(),
         urdf: args.urdf.clone(),

@@ -17,6 +17,7 @@ fn args(log: &std::path::Path) -> ReplayArgs {
         csv: None,
         plot: None,
         no_progress: true,
+        ..ReplayArgs::default()
     }
 }
 
