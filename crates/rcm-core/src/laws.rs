@@ -58,6 +58,8 @@ pub const FLAG_JOINT_SPEED: u32 = 1 << 7;
 pub const FLAG_RELIEVING: u32 = 1 << 9;
 /// Status flag: the Jacobian's condition number is above half its guard.
 pub const FLAG_NEAR_SINGULAR: u32 = 1 << 8;
+/// Status flag: a joint approaching its position limit (minus margin) slowed the whole motion.
+pub const FLAG_JOINT_APPROACH: u32 = 1 << 10;
 
 /// Rate (1/s) at which the reference may approach a patient-side limit, per unit of room left:
 /// the approach slows exponentially with a 0.2 s time constant.
@@ -494,6 +496,49 @@ fn bound_command<const N: usize>(
     (q, flags)
 }
 
+/// The factor (0 to 1) by which joint velocities `v` (rad/s or m/s) at positions `q` must be
+/// scaled so that no joint approaches its position limit (minus the margin) faster than
+/// `LIMIT_APPROACH_RATE` times the room it has left. Scaling every joint alike keeps the
+/// motion's direction, so an RCM-consistent motion stays RCM-consistent: the holder slows to a
+/// stop at the edge of its reach, as at the pivot cone, instead of running into the limit.
+/// Joints moving away from their limits never slow anything down.
+fn joint_approach_scale<const N: usize>(
+    params: &Params<N>,
+    q: &SVector<f64, N>,
+    v: &SVector<f64, N>,
+) -> f64 {
+    let l = &params.limits;
+    let mut scale: f64 = 1.0;
+    for i in 0..N {
+        let j = &params.chain.joints[i];
+        let room = if v[i] > 0.0 {
+            j.upper - l.joint_margin - q[i]
+        } else {
+            q[i] - (j.lower + l.joint_margin)
+        };
+        let allowed = LIMIT_APPROACH_RATE * room.max(0.0);
+        let speed = v[i].abs();
+        if speed > allowed {
+            scale = scale.min(allowed / speed);
+        }
+    }
+    scale
+}
+
+impl RcmReference {
+    /// The reference `s` (0 to 1) of the way from `self` to `next`: orientation and depth
+    /// interpolated, rates scaled by `s`; the rest (trocar, hold pose) is `next`'s.
+    fn part_way(&self, next: &RcmReference, s: f64) -> RcmReference {
+        RcmReference {
+            rotation: self.rotation.slerp(&next.rotation, s),
+            depth: self.depth + (next.depth - self.depth) * s,
+            omega: next.omega * s,
+            depth_rate: next.depth_rate * s,
+            ..*next
+        }
+    }
+}
+
 /// One closed-loop differential IK step from the previous command: the reference's motion over
 /// this step (from `previous` to `target`, as a pose error), plus the fraction `gain` of the
 /// residual between the previous reference and where the previous command put the tool.
@@ -597,7 +642,16 @@ pub fn translate_step<const N: usize>(
     }
     let mut reference = state.reference;
     reference.translation.vector += v * dt;
-    let (q_ik, cond) = ik_step(params, &state.q_cmd, &state.reference, &reference)?;
+    let (mut q_ik, mut cond) = ik_step(params, &state.q_cmd, &state.reference, &reference)?;
+    // Slow down at the edge of the joints' reach, as the RCM laws do.
+    let approach = joint_approach_scale(params, &state.q_cmd, &((q_ik - state.q_cmd) / dt));
+    if approach < 1.0 {
+        v *= approach;
+        reference = state.reference;
+        reference.translation.vector += v * dt;
+        (q_ik, cond) = ik_step(params, &state.q_cmd, &state.reference, &reference)?;
+        flags |= FLAG_JOINT_APPROACH;
+    }
     let (q_cmd, f) = bound_command(params, &state.q_cmd, &q_ik, &input.q, dt);
     flags |= f;
     if cond > 0.5 * l.cond_max {
@@ -867,7 +921,16 @@ pub fn command_step<const N: usize>(
     }
     let target = reference.tool_pose(params.tool.tip_offset);
     let previous = state.reference.tool_pose(params.tool.tip_offset);
-    let (q_ik, cond) = ik_step(params, &state.q_cmd, &previous, &target)?;
+    let (mut q_ik, mut cond) = ik_step(params, &state.q_cmd, &previous, &target)?;
+    let approach = joint_approach_scale(params, &state.q_cmd, &((q_ik - state.q_cmd) / dt));
+    if approach < 1.0 {
+        // Only part of the reference's motion, solved again so that the IK still corrects the
+        // whole residual (scaling the joint step would scale the RCM's correction too).
+        reference = state.reference.part_way(&reference, approach);
+        let target = reference.tool_pose(params.tool.tip_offset);
+        (q_ik, cond) = ik_step(params, &state.q_cmd, &previous, &target)?;
+        flags |= FLAG_JOINT_APPROACH;
+    }
     let (q_cmd, f) = bound_command(params, &state.q_cmd, &q_ik, &input.q, dt);
     flags |= f;
     if cond > 0.5 * params.limits.cond_max {
@@ -995,6 +1058,17 @@ pub fn servo_step<const N: usize>(
         return Err(CoreError::Singular);
     }
     let mut qdd = qdd_c + pc.null * xi;
+
+    // Near a joint's position limit the whole motion slows (see `joint_approach_scale`): the
+    // speed after this step is scaled, and so is the reference's motion, so it does not run on
+    // ahead of an arm that has stopped.
+    let qd_next = input.qd + qdd * dt;
+    let approach = joint_approach_scale(params, &input.q, &qd_next);
+    if approach < 1.0 {
+        qdd = (qd_next * approach - input.qd) / dt;
+        reference = state.reference.part_way(&reference, approach);
+        flags |= FLAG_JOINT_APPROACH;
+    }
 
     // A redundant arm keeps a self-motion: damp it in the null space of both tasks.
     if g.null_damping > 0.0 && N > 6 {

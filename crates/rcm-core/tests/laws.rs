@@ -659,3 +659,132 @@ fn trocar_force_relief_lets_the_rcm_yield_to_the_body_wall() {
         "without relief the wall keeps pushing: {without} N"
     );
 }
+
+/// The joint that a lateral push along the shaft's x moves most, with its direction, from a dry
+/// run of the command law on the real limits.
+fn joint_a_push_drives(params: &Params<6>, trocar: Trocar, push: Vector3<f64>) -> (usize, f64) {
+    let q0 = common::ra605_pose();
+    let mut state = CommandState::start(params, &q0, trocar, Wrench::zero());
+    let mut q = q0;
+    for _ in 0..300 {
+        let shaft = Shaft::new(&forward(&params.chain, &q), &params.tool);
+        let at = trocar.point - shaft.z * 0.24;
+        let input = Input {
+            q,
+            qd: SVector::zeros(),
+            wrench: reading(params, &q, push, at, Wrench::zero()),
+            dt: DT,
+        };
+        q = command_step(params, &mut state, &input).unwrap().q;
+    }
+    let d = q - q0;
+    let i = d.iamax();
+    (i, d[i].signum())
+}
+
+#[test]
+fn both_rcm_laws_stop_at_the_edge_of_a_joints_reach_without_a_fault() {
+    let q0 = common::ra605_pose();
+    let (mut params, trocar) = setup(common::ra605(), q0);
+    let shaft0 = Shaft::new(&forward(&params.chain, &q0), &params.tool);
+    let push = shaft0.x * 3.0;
+    let (i, dir) = joint_a_push_drives(&params, trocar, push);
+    // Put that joint's limit 0.05 rad (plus the margin) ahead of it.
+    let margin = params.limits.joint_margin;
+    let edge = q0[i] + dir * 0.05;
+    if dir > 0.0 {
+        params.chain.joints[i].upper = edge + margin;
+    } else {
+        params.chain.joints[i].lower = edge - margin;
+    }
+    let past = |q: f64| dir * (q - edge);
+
+    // Command level, ideal position servo.
+    let mut state = CommandState::start(&params, &q0, trocar, Wrench::zero());
+    let mut q = q0;
+    let (mut max_e, mut approached, mut closest) = (0.0f64, false, f64::MAX);
+    let mut last_step = f64::MAX;
+    for _ in 0..3000 {
+        let shaft = Shaft::new(&forward(&params.chain, &q), &params.tool);
+        let at = trocar.point - shaft.z * 0.24;
+        let input = Input {
+            q,
+            qd: SVector::zeros(),
+            wrench: reading(&params, &q, push, at, Wrench::zero()),
+            dt: DT,
+        };
+        let out = command_step(&params, &mut state, &input).unwrap();
+        assert_eq!(
+            out.status.flags & laws::FLAG_JOINT_LIMITED,
+            0,
+            "no limit hit"
+        );
+        approached |= out.status.flags & laws::FLAG_JOINT_APPROACH != 0;
+        last_step = (out.q[i] - q[i]).abs();
+        q = out.q;
+        closest = closest.min(-past(q[i]));
+        let e = Shaft::new(&forward(&params.chain, &q), &params.tool).rcm_error(&trocar.point);
+        max_e = max_e.max(e.norm());
+    }
+    assert!(approached, "the approach slowed the motion");
+    assert!(closest >= 0.0, "never past the margin: {closest} rad short");
+    assert!(
+        closest < 0.005,
+        "it came close to the edge: {closest} rad short"
+    );
+    assert!(
+        last_step < 1e-5,
+        "and stopped there: {last_step} rad per step"
+    );
+    assert!(max_e < 1e-5, "the RCM held: {max_e} m");
+    // Pushed the other way, it leaves the edge freely.
+    let mut left = false;
+    for _ in 0..500 {
+        let shaft = Shaft::new(&forward(&params.chain, &q), &params.tool);
+        let at = trocar.point - shaft.z * 0.24;
+        let input = Input {
+            q,
+            qd: SVector::zeros(),
+            wrench: reading(&params, &q, -push, at, Wrench::zero()),
+            dt: DT,
+        };
+        let out = command_step(&params, &mut state, &input).unwrap();
+        q = out.q;
+        left |= out.status.flags & laws::FLAG_JOINT_APPROACH == 0 && past(q[i]) < -0.01;
+    }
+    assert!(left, "pushed back, it moves away from the edge unhindered");
+
+    // Servo level on the rigid-body plant.
+    let mut state = ServoState::start(&params, &q0, trocar, Wrench::zero());
+    let (mut q, mut qd) = (q0, SVector::<f64, 6>::zeros());
+    let (mut max_e, mut approached, mut closest) = (0.0f64, false, f64::MAX);
+    for _ in 0..3000 {
+        let shaft = Shaft::new(&forward(&params.chain, &q), &params.tool);
+        let at = trocar.point - shaft.z * 0.24;
+        let input = Input {
+            q,
+            qd,
+            wrench: reading(&params, &q, push, at, Wrench::zero()),
+            dt: DT,
+        };
+        let out = servo_step(&params, &mut state, &input).unwrap();
+        assert_eq!(
+            out.status.flags & laws::FLAG_JOINT_LIMITED,
+            0,
+            "no limit hit"
+        );
+        approached |= out.status.flags & laws::FLAG_JOINT_APPROACH != 0;
+        plant_step(&params, &mut q, &mut qd, &out.tau, push, at);
+        closest = closest.min(-past(q[i]));
+        let e = Shaft::new(&forward(&params.chain, &q), &params.tool).rcm_error(&trocar.point);
+        max_e = max_e.max(e.norm());
+    }
+    assert!(approached, "the approach slowed the motion");
+    assert!(closest >= 0.0, "never past the margin: {closest} rad short");
+    assert!(
+        closest < 0.005,
+        "it came close to the edge: {closest} rad short"
+    );
+    assert!(qd[i].abs() < 1e-3, "and stopped there: {} rad/s", qd[i]);
+    assert!(max_e < 1e-4, "the RCM held: {max_e} m");
+}

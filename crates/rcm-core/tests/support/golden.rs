@@ -15,8 +15,8 @@ use sha2::{Digest, Sha256};
 
 /// Digests of the translate, command-level and servo-level runs.
 pub const EXPECTED: [&str; 3] = [
-    "0b0694bc6178e0c9386cc27f61fdff04cebf371cbf35b8ecabbacb5249aa8566",
-    "584eabaf2d0c202e2fb0417743b97b1a9acfeedbc1a620c1923ca5fb7f08fc4b",
+    "02e513b5b8a0cb8ee2217c6aef415b4f60d414675646c56f92ff560a895a3e59",
+    "a21926a6be5a2caf343a83e31991069dc7643b90021122359fbe7a6f0e44cbe2",
     "01bea93f6e31ea7dd474626d9535ab6191fa40d13927353edd1ef81301f0123e",
 ];
 
