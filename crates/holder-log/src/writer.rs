@@ -271,6 +271,31 @@ impl LoggerHandle {
         }
     }
 
+    /// As [`LoggerHandle::push`], but waits (sleeping in steps of 100 us, up to `timeout`) while
+    /// the queue is full, so nothing is dropped: for runs that do not keep time with the wall
+    /// clock (a lockstep simulation), which would otherwise outrun the logging thread. Sleeps:
+    /// never call it from a real-time loop.
+    pub fn push_waiting(&self, record: Record, timeout: Duration) -> Result<(), PushError> {
+        let shared = &*self.shared;
+        let critical = record.is_critical();
+        let until = Instant::now() + timeout;
+        loop {
+            if shared.failed.load(Ordering::Acquire) {
+                return self.refuse(critical, PushError::Failed);
+            }
+            if shared.stop.load(Ordering::Acquire) {
+                return self.refuse(critical, PushError::Closed);
+            }
+            if shared.queue.push(record).is_ok() {
+                return Ok(());
+            }
+            if Instant::now() >= until {
+                return self.refuse(critical, PushError::Full);
+            }
+            std::thread::sleep(Duration::from_micros(100));
+        }
+    }
+
     fn refuse(&self, critical: bool, error: PushError) -> Result<(), PushError> {
         if critical {
             self.shared.refused.fetch_add(1, Ordering::Relaxed);

@@ -187,6 +187,16 @@ fn run_n<const N: usize>(
     let level = controller.settings().level;
     let period = 1.0 / c.robot.rate_hz;
     let lockstep = c.procedure.pairing == "lockstep";
+    // In lockstep nothing keeps time with the wall clock, so the loop waits for the logger (up
+    // to a second per record) rather than outrunning it: a simulated session of any length is
+    // logged whole. In real time the control thread never waits on the log.
+    let push = |log: &holder_log::LoggerHandle, r: Record| {
+        if lockstep {
+            log.push_waiting(r, Duration::from_secs(1))
+        } else {
+            log.push(r)
+        }
+    };
 
     holder_msgs::quiet_ipc_logging();
     let ipc_config = match &c.ipc.root {
@@ -537,7 +547,7 @@ fn run_n<const N: usize>(
             let mut failed = false;
             for r in batch {
                 // Only the critical records (the input and the command) report a full queue.
-                failed |= log.push(r).is_err();
+                failed |= push(log, r).is_err();
             }
             while let Ok(Some(truth)) = truth_sub.recv() {
                 let p = truth.tool_pose;
@@ -546,14 +556,17 @@ fn run_n<const N: usize>(
                 let about = nalgebra::Vector3::from(truth.hand_point)
                     - nalgebra::Vector3::new(p[0], p[1], p[2]);
                 let m = nalgebra::Vector3::from(truth.hand_torque) + about.cross(&f);
-                let _ = log.push(Record::SimTruth(SimTruthRecord {
-                    time_ns: truth.sim_time_ns,
-                    hand_force: truth.hand_force,
-                    hand_torque: m.into(),
-                    body_wall_force: truth.body_wall_force,
-                    tool_position: [p[0], p[1], p[2]],
-                    tool_orientation: [p[3], p[4], p[5], p[6]],
-                }));
+                let _ = push(
+                    log,
+                    Record::SimTruth(SimTruthRecord {
+                        time_ns: truth.sim_time_ns,
+                        hand_force: truth.hand_force,
+                        hand_torque: m.into(),
+                        body_wall_force: truth.body_wall_force,
+                        tool_position: [p[0], p[1], p[2]],
+                        tool_orientation: [p[3], p[4], p[5], p[6]],
+                    }),
+                );
             }
             if (failed || log.health().failed) && controller.state() != State::Fault {
                 pending.get_or_insert(Fault::LogFailure);
@@ -568,7 +581,7 @@ fn run_n<const N: usize>(
             let mut buf = [0u8; SNAPSHOT_BYTES];
             if let Some(n) = controller.snapshot(&mut buf)
                 && let Some(snap) = SnapshotRecord::new(t, js.tick, &buf[..n])
-                && log.push(Record::Snapshot(snap)).is_err()
+                && push(log, Record::Snapshot(snap)).is_err()
             {
                 pending.get_or_insert(Fault::LogFailure);
             }
