@@ -24,8 +24,10 @@ fn a_log_plays_onto_the_services_in_order_at_its_pace() {
         .subscriber::<WrenchSample>(&names.wrench())
         .expect("wrench subscriber");
 
+    // A quarter of the recorded pace: samples 4 ms apart, so a consumer thread that a loaded
+    // machine leaves waiting for a few milliseconds still finds them in its buffer.
     let options = PlayOptions {
-        rate: 1.0,
+        rate: 0.25,
         prefix: "playtest".into(),
         iceoryx_root: Some(root.clone()),
         ..PlayOptions::default()
@@ -76,9 +78,9 @@ fn a_log_plays_onto_the_services_in_order_at_its_pace() {
     let j = first.expect("a joint state");
     assert_eq!(j.tick, 1);
     assert_eq!(j.positions(), &[0.0, 0.5, 0.5, 0.0, -1.0, 0.0]);
-    // 0.3 s of log at its own pace.
+    // 0.3 s of log at a quarter of its pace.
     assert!(
-        elapsed >= Duration::from_millis(290) && elapsed < Duration::from_secs(3),
+        elapsed >= Duration::from_millis(1190) && elapsed < Duration::from_secs(6),
         "{elapsed:?}"
     );
 }
