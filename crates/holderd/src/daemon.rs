@@ -587,6 +587,13 @@ fn run_n<const N: usize>(
             }
         }
 
+        // In lockstep the robot steps only once it has our command, so its silence counts from
+        // the end of our own cycle (which may have waited on the logger), not from the last
+        // joint state's arrival.
+        if lockstep {
+            last_joint_at = Instant::now();
+        }
+
         // Status, reply, transitions.
         status.tick = js.tick;
         status.state = out.state.code();
