@@ -206,6 +206,19 @@ fn resim_refuses_what_it_cannot_rerun() {
     let err = String::from_utf8_lossy(&run.stderr);
     assert!(err.contains("masss"), "{err}");
 
+    // Options that only the open-loop replay has are refused with it.
+    let run = holder(&[
+        "replay",
+        golden.to_str().unwrap(),
+        "--resim",
+        "--set",
+        "admittance.mass=1.0",
+        "--plot",
+        "x.png",
+    ]);
+    assert!(!run.status.success());
+    assert!(String::from_utf8_lossy(&run.stderr).contains("cannot be used with"));
+
     // --resim without a change is refused by the command line.
     let run = holder(&["replay", golden.to_str().unwrap(), "--resim"]);
     assert!(!run.status.success());

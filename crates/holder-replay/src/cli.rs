@@ -43,7 +43,7 @@ pub struct ReplayArgs {
     pub no_progress: bool,
     /// Closed-loop what-if: rerun the whole system (simulator, sensor driver, holderd) in
     /// lockstep with the `--set` changes, the log's hand wrench pushing it, and compare the runs.
-    #[arg(long, requires = "set")]
+    #[arg(long, requires = "set", conflicts_with_all = ["config", "urdf", "csv", "plot"])]
     pub resim: bool,
     /// With `--resim`: the MCAP to write, the rerun on the usual topics and the recorded
     /// session under `/recorded` (default: LOG's name with `-resim`).
