@@ -455,12 +455,11 @@ impl LogReader {
     /// (another log's, merged in under a prefix); an undecodable message is an error item.
     pub fn records(&self) -> impl Iterator<Item = Result<(LogMessage<'_>, Record), LogError>> + '_ {
         let frames = self.frame_names();
-        let known = crate::msg::schemas();
         self.messages()
             .filter(|m| m.topic != topic::ROBOT_DESCRIPTION)
-            .filter(move |m| known.iter().any(|(t, _)| *t == m.topic))
             .filter_map(move |m| match m.decode() {
                 Ok(decoded) => to_record(&decoded, &frames).map(|r| Ok((m, r))),
+                Err(LogError::UnknownTopic(_)) => None,
                 Err(e) => Some(Err(e)),
             })
     }
