@@ -208,7 +208,8 @@ pub struct LimitsConfig {
     pub joint_speed_scale: f64,
     /// Largest |q_cmd - q_meas|, rad.
     pub max_deviation: f64,
-    /// Margin kept from joint position limits, rad.
+    /// Margin kept from joint position limits, rad: every law slows a joint to a stop before it
+    /// (at most 5/s times the room left); a joint found inside it is a fault.
     pub joint_margin: f64,
     /// Condition-number guard.
     pub cond_max: f64,
