@@ -80,6 +80,9 @@ struct Cli {
     /// RDT fault: saturate the sensor from this simulated time on, s.
     #[arg(long)]
     rdt_saturated_after: Option<f64>,
+    /// Write each tick's start time (monotonic ns, little-endian u64) to this file at the end.
+    #[arg(long)]
+    pacing_log: Option<PathBuf>,
 }
 
 fn plant(cli: &Cli) -> Result<PlantConfig> {
@@ -150,6 +153,7 @@ fn setup(cli: &Cli) -> Result<(Sim, ProcessConfig, String)> {
             seed: cli.seed,
         },
         operator: !cli.no_operator,
+        pacing_log: cli.pacing_log.clone(),
     };
     Ok((sim, process, summary))
 }

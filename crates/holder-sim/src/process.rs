@@ -82,6 +82,10 @@ pub struct ProcessConfig {
     /// Play the scenario's operator requests and deadman pedal (off when a person drives the
     /// daemon with `holder ctl`).
     pub operator: bool,
+    /// Write the monotonic time (ns, the clock of every message stamp) at which each tick
+    /// started to this file, as little-endian u64, at the end of the run: the pacing's cycle
+    /// periods, for `holder bench loop`. The buffer is allocated before the first tick.
+    pub pacing_log: Option<PathBuf>,
 }
 
 /// What a run did.
@@ -288,9 +292,17 @@ pub fn run(
     let mut next = started;
     let mut summary = RunSummary::default();
     let mut out = sim.step_zero();
+    let mut tick_starts: Vec<u64> = Vec::with_capacity(if config.pacing_log.is_some() {
+        steps as usize
+    } else {
+        0
+    });
     for _ in 0..steps {
         if stop.load(Ordering::Relaxed) {
             break;
+        }
+        if config.pacing_log.is_some() {
+            tick_starts.push(holder_msgs::monotonic_ns());
         }
         let tick = out.state.tick;
         // The operator acts before this tick's joint state, one request per tick.
@@ -387,5 +399,10 @@ pub fn run(
     }
     summary.records_sent = device.server.records_sent();
     summary.wall_seconds = started.elapsed().as_secs_f64();
+    if let Some(path) = &config.pacing_log {
+        let bytes: Vec<u8> = tick_starts.iter().flat_map(|t| t.to_le_bytes()).collect();
+        std::fs::write(path, bytes)
+            .with_context(|| format!("writing the pacing log {}", path.display()))?;
+    }
     Ok(summary)
 }

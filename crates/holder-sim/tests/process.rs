@@ -62,6 +62,7 @@ fn lockstep_run(tag: &str, faults: RdtFaults) -> ([u8; 32], Vec<u32>) {
         lockstep_wait: 1.0,
         faults: faults.clone(),
         operator: true,
+        pacing_log: Some(root.path().join("pacing.bin")),
     };
     let (tx, rx) = mpsc::channel();
     let stop = Arc::new(AtomicBool::new(false));
@@ -134,6 +135,19 @@ fn lockstep_run(tag: &str, faults: RdtFaults) -> ([u8; 32], Vec<u32>) {
     assert_eq!(summary.steps, STEPS);
     assert_eq!(summary.missed_commands, 0);
     assert_eq!(summary.refused_commands, 0);
+    // The pacing log holds one start time per tick, in order, spanning the run's wall time.
+    let bytes = std::fs::read(root.path().join("pacing.bin")).unwrap();
+    assert_eq!(bytes.len() as u64, 8 * STEPS);
+    let starts: Vec<u64> = bytes
+        .chunks_exact(8)
+        .map(|b| u64::from_le_bytes(b.try_into().unwrap()))
+        .collect();
+    assert!(
+        starts.windows(2).all(|w| w[1] > w[0]),
+        "tick starts advance"
+    );
+    let span_s = (starts[starts.len() - 1] - starts[0]) as f64 * 1e-9;
+    assert!(span_s > 0.0 && span_s <= summary.wall_seconds, "{span_s} s");
     (hash.finalize().into(), sequences)
 }
 
