@@ -115,6 +115,13 @@ enum Command {
         #[arg(long, default_value_t = 2.0)]
         timeout: f64,
     },
+    /// Loop timing: `holder bench loop` runs the system in real time and reports the
+    /// simulator's cycle-period jitter, holderd's wake-up and sample-to-command latency, compute
+    /// time and overruns, next to a bare reference loop measured in the same run.
+    Bench {
+        #[command(subcommand)]
+        what: BenchCommand,
+    },
     /// Replay an MCAP log through the controller and compare every command bit for bit;
     /// what-if with --set; CSV, plots and a summary.
     Replay(holder_replay::cli::ReplayArgs),
@@ -138,6 +145,37 @@ enum Command {
     Daemon {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<OsString>,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// The running system's loop timing against a bare reference loop.
+    Loop {
+        /// The robot's cycle rate, Hz.
+        #[arg(long, default_value_t = 1000.0)]
+        rate: f64,
+        /// Seconds of the system run.
+        #[arg(long, default_value_t = 30.0)]
+        seconds: f64,
+        /// Seconds of the reference loop (default: --seconds).
+        #[arg(long)]
+        reference_seconds: Option<f64>,
+        /// holderd's wake-up: wait (iceoryx2 events) or spin (busy-poll).
+        #[arg(long, default_value = "wait")]
+        wake: String,
+        /// Draw the histograms into this file (.png or .svg).
+        #[arg(long)]
+        plot: Option<PathBuf>,
+        /// A holderd configuration to start from (its [realtime] section applies to both loops).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// A daemon setting, table.key=value (repeatable), e.g. realtime.cpu=1.
+        #[arg(long = "set")]
+        set: Vec<String>,
+        /// Print every line the three processes write.
+        #[arg(long, short)]
+        verbose: bool,
     },
 }
 
@@ -231,6 +269,29 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 ExitCode::FAILURE
             })
         }
+        Command::Bench {
+            what:
+                BenchCommand::Loop {
+                    rate,
+                    seconds,
+                    reference_seconds,
+                    wake,
+                    plot,
+                    config,
+                    set,
+                    verbose,
+                },
+        } => holder_cli::bench_loop::run_cli(&holder_cli::bench_loop::LoopOptions {
+            rate,
+            seconds,
+            reference_seconds,
+            wake,
+            config,
+            set,
+            plot,
+            root: holder_cli::up::find_root(),
+            verbose,
+        }),
         Command::Replay(args) => holder_replay::cli::run_cli(args),
         Command::Play(args) => holder_replay::cli::run_play_cli(args),
         Command::Sim { args } => Ok(holder_sim::cli::main_from(with_name("holder-sim", args))),

@@ -106,6 +106,15 @@ impl Timing {
     }
 }
 
+/// Whether a cycle overran its budget of one robot period (`period_ns`), counted two ways:
+/// `[by the wall clock, by its own CPU time]`. By the wall clock: the command left more than a
+/// period after the robot stamped the sample (`latency_ns`), whoever is to blame. By CPU time:
+/// the cycle's own thread CPU time (`compute_ns`) took more than half the period, the share our
+/// code may use.
+pub fn overran(latency_ns: u64, compute_ns: u64, period_ns: u64) -> [bool; 2] {
+    [latency_ns > period_ns, compute_ns > period_ns / 2]
+}
+
 /// Thread CPU time, ns (the part of a cycle our own code is responsible for).
 fn thread_cpu_ns() -> u64 {
     let mut ts = libc::timespec {
@@ -504,12 +513,9 @@ fn run_n<const N: usize>(
         let _ = timing.wake.record(wake.max(1));
         let _ = timing.latency.record(latency.max(1));
         let _ = timing.compute.record(compute.max(1));
-        if latency > timing.budget_ns {
-            timing.overruns_wall += 1;
-        }
-        if compute > timing.budget_ns / 2 {
-            timing.overruns_cpu += 1;
-        }
+        let [late, long] = overran(latency, compute, timing.budget_ns);
+        timing.overruns_wall += u64::from(late);
+        timing.overruns_cpu += u64::from(long);
 
         // Log: inputs and outputs are critical; losing one is a fault.
         let t = js.sim_time_ns;

@@ -1,0 +1,517 @@
+//! `holder bench loop`: the loop timing of the running system, next to a bare reference loop
+//! measured in the same run.
+//!
+//! The system part runs `holder up` in real time (the three processes, the push-x scenario for
+//! the given seconds) and takes its figures from what the processes record themselves:
+//!
+//! - the simulator's cycle-period jitter, from its pacing log (`holder-sim --pacing-log`: the
+//!   monotonic time at which each tick started; jitter is |period - 1/rate|);
+//! - holderd's wake-up latency (from the joint state's publish stamp to the loop holding the
+//!   sample), sample-to-command latency (from that stamp to the command's send) and compute time
+//!   (the cycle's own thread CPU time), from the `/controller/state` records of its MCAP log;
+//! - overruns both ways, per cycle, by the daemon's own rule ([`holderd::daemon::overran`]).
+//!
+//! The reference part then runs the bare loop for the same time: a pacer thread with the
+//! simulator's pacing (sleep to an absolute deadline on the monotonic clock, publish a joint
+//! state over iceoryx2) and a waiter thread with the daemon's wake-up (the same `wait` or `spin`
+//! on the same subscriber type, after the same real-time settings, `holderd::rt::apply` with
+//! the configuration's `[realtime]` section), doing nothing else. Its jitter and wake-up latency
+//! are what the machine allows; the system's figures are read against them.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use hdrhistogram::Histogram;
+use holder_log::{LogReader, Record};
+use holder_msgs::{Ipc, IpcConfig, JointCommandMode, JointState, monotonic_ns};
+use holderd::config::{Loaded, RealtimeConfig};
+use holderd::rt;
+
+use crate::up::{UpOptions, up};
+
+/// Options of `holder bench loop`.
+#[derive(Clone, Debug)]
+pub struct LoopOptions {
+    /// The robot's cycle rate, Hz.
+    pub rate: f64,
+    /// Seconds of the system run.
+    pub seconds: f64,
+    /// Seconds of the reference loop (default: `seconds`).
+    pub reference_seconds: Option<f64>,
+    /// The daemon's wake-up mode: "wait" or "spin" (`realtime.wake`).
+    pub wake: String,
+    /// A daemon configuration to start from (its `[realtime]` section applies to both loops).
+    pub config: Option<PathBuf>,
+    /// Further daemon settings, `table.key=value`.
+    pub set: Vec<String>,
+    /// The histogram plot to draw (.png or .svg).
+    pub plot: Option<PathBuf>,
+    /// The workspace folder holding models/ and config/.
+    pub root: PathBuf,
+    /// Print the children's output.
+    pub verbose: bool,
+}
+
+/// Percentiles of one histogram, ns.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Stats {
+    /// Values recorded.
+    pub n: u64,
+    /// Median.
+    pub p50: u64,
+    /// 99th percentile.
+    pub p99: u64,
+    /// 99.9th percentile.
+    pub p999: u64,
+    /// Largest value.
+    pub max: u64,
+    /// Mean.
+    pub mean: f64,
+}
+
+impl Stats {
+    /// The percentiles of `h` (all zero when it is empty).
+    pub fn of(h: &Histogram<u64>) -> Stats {
+        Stats {
+            n: h.len(),
+            p50: h.value_at_quantile(0.5),
+            p99: h.value_at_quantile(0.99),
+            p999: h.value_at_quantile(0.999),
+            max: h.max(),
+            mean: h.mean(),
+        }
+    }
+}
+
+/// One measured quantity: the system's histogram and, where the bare loop has the same
+/// quantity, the reference's.
+#[derive(Clone, Debug)]
+pub struct Metric {
+    /// What it is.
+    pub name: &'static str,
+    /// The system's values, ns.
+    pub system: Histogram<u64>,
+    /// The reference loop's values, ns.
+    pub reference: Option<Histogram<u64>>,
+}
+
+/// What `holder bench loop` measured.
+#[derive(Clone, Debug)]
+pub struct LoopReport {
+    /// The robot's cycle rate, Hz.
+    pub rate: f64,
+    /// Seconds of the system run and of the reference loop.
+    pub seconds: [f64; 2],
+    /// The wake-up mode.
+    pub wake: String,
+    /// The real-time settings the reference's waiter got (the daemon applies the same).
+    pub applied: rt::Applied,
+    /// Control cycles in the daemon's log.
+    pub cycles: u64,
+    /// Cycle-period jitter, wake-up latency, sample-to-command latency, compute time.
+    pub metrics: [Metric; 4],
+    /// Cycles late by the wall clock.
+    pub overruns_wall: u64,
+    /// Cycles whose own CPU time exceeded the budget.
+    pub overruns_cpu: u64,
+    /// The daemon's summary lines.
+    pub summary: String,
+}
+
+fn histogram() -> Result<Histogram<u64>> {
+    Ok(Histogram::new_with_bounds(1, 60_000_000_000, 3)?)
+}
+
+/// |period - nominal| of consecutive tick starts, ns, into `h`.
+fn record_jitter(starts: &[u64], nominal_ns: u64, h: &mut Histogram<u64>) -> Result<()> {
+    for w in starts.windows(2) {
+        let period = w[1].saturating_sub(w[0]);
+        h.record(period.abs_diff(nominal_ns).max(1))?;
+    }
+    Ok(())
+}
+
+/// The tick start times of a pacing log (little-endian u64, ns).
+fn read_pacing(path: &Path) -> Result<Vec<u64>> {
+    let bytes = std::fs::read(path)
+        .with_context(|| format!("the simulator's pacing log {}", path.display()))?;
+    if bytes.len() % 8 != 0 {
+        bail!(
+            "{}: {} bytes is not a whole number of u64 time stamps",
+            path.display(),
+            bytes.len()
+        );
+    }
+    Ok(bytes
+        .chunks_exact(8)
+        .map(|b| u64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]))
+        .collect())
+}
+
+/// The daemon's per-cycle timing from its log: (cycles, wake, latency, compute, overruns).
+fn read_log(path: &Path, period_ns: u64) -> Result<(u64, [Histogram<u64>; 3], u64, u64)> {
+    let reader = LogReader::open(path).with_context(|| format!("the log {}", path.display()))?;
+    let mut h = [histogram()?, histogram()?, histogram()?];
+    let (mut cycles, mut wall, mut cpu) = (0u64, 0u64, 0u64);
+    for item in reader.records() {
+        let (_, record) = item.with_context(|| format!("a record of {}", path.display()))?;
+        if let Record::ControllerState(s) = record {
+            cycles += 1;
+            let [w, l, c] = [
+                s.wakeup_latency_ns,
+                s.sample_to_command_ns,
+                s.compute_time_ns,
+            ];
+            h[0].record(w.max(1))?;
+            h[1].record(l.max(1))?;
+            h[2].record(c.max(1))?;
+            let [late, long] = holderd::daemon::overran(l, c, period_ns);
+            wall += u64::from(late);
+            cpu += u64::from(long);
+        }
+    }
+    Ok((cycles, h, wall, cpu))
+}
+
+/// A joint state with this tick ends the reference loop.
+const STOP_TICK: u64 = u64::MAX;
+
+/// The bare reference loop: the simulator's pacing in one thread, the daemon's wake-up in
+/// another, over iceoryx2, for `seconds`. Returns (jitter, wake-up latency, what was applied).
+fn reference(
+    rate: f64,
+    seconds: f64,
+    realtime: &RealtimeConfig,
+    stop: &Arc<AtomicBool>,
+) -> Result<(Histogram<u64>, Histogram<u64>, rt::Applied)> {
+    let dir = tempfile::tempdir().context("a folder for the reference loop's iceoryx2")?;
+    let root = dir.path().to_path_buf();
+    let period = Duration::from_secs_f64(1.0 / rate);
+    let nominal_ns = period.as_nanos() as u64;
+    let ticks = (seconds * rate).round().max(2.0) as u64;
+    let spin = realtime.wake == "spin";
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<()>();
+
+    let waiter_root = root.clone();
+    let rt_config = realtime.clone();
+    let waiter_stop = stop.clone();
+    let waiter = std::thread::spawn(move || -> Result<(Histogram<u64>, rt::Applied)> {
+        let ipc = Ipc::open(IpcConfig::isolated(&waiter_root, "reference", "ref-waiter"))?;
+        let mut sub = ipc.subscriber::<JointState>(&ipc.names().joint_state())?;
+        let applied = rt::apply(&rt_config);
+        let _ = ready_tx.send(());
+        let mut wake = histogram()?;
+        let mut idle = Instant::now();
+        while !waiter_stop.load(Ordering::Relaxed) {
+            // The daemon's wait for the robot, as in its loop.
+            let js = if spin {
+                let mut got = None;
+                let until = Instant::now() + Duration::from_millis(20);
+                while Instant::now() < until {
+                    if let Some(s) = sub.recv()? {
+                        got = Some(s);
+                        break;
+                    }
+                    std::hint::spin_loop();
+                }
+                got
+            } else {
+                sub.wait(Duration::from_millis(20))?
+            };
+            let Some(js) = js else {
+                if idle.elapsed() > Duration::from_secs(5) {
+                    break;
+                }
+                continue;
+            };
+            let woke = monotonic_ns();
+            if js.tick == STOP_TICK {
+                break;
+            }
+            idle = Instant::now();
+            wake.record(woke.saturating_sub(js.header.stamp_ns).max(1))?;
+        }
+        Ok((wake, applied))
+    });
+    ready_rx
+        .recv_timeout(Duration::from_secs(20))
+        .context("the reference loop's waiter did not start")?;
+
+    let ipc = Ipc::open(IpcConfig::isolated(&root, "reference", "ref-pacer"))?;
+    let mut states = ipc.publisher::<JointState>(&ipc.names().joint_state())?;
+    // Let the subscriber see the new publisher before the first sample.
+    std::thread::sleep(Duration::from_millis(200));
+    let mut starts = Vec::with_capacity(ticks as usize);
+    let mut msg = JointState::new(6, JointCommandMode::Position);
+    let mut next = Instant::now();
+    for tick in 0..ticks {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        starts.push(monotonic_ns());
+        msg.tick = tick;
+        states.send(&msg)?;
+        // The simulator's pacing, as in its loop.
+        next += period;
+        let now = Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        }
+    }
+    msg.tick = STOP_TICK;
+    states.send(&msg)?;
+    let (wake, applied) = waiter
+        .join()
+        .map_err(|_| anyhow::anyhow!("the reference loop's waiter panicked"))??;
+    let mut jitter = histogram()?;
+    record_jitter(&starts, nominal_ns, &mut jitter)?;
+    Ok((jitter, wake, applied))
+}
+
+/// Run the system in real time, then the reference loop, and gather the figures.
+pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopReport> {
+    if !(opts.rate.is_finite() && opts.rate > 0.0 && opts.rate <= 20_000.0) {
+        bail!("--rate must be in (0, 20000] Hz, not {}", opts.rate);
+    }
+    if !(opts.seconds.is_finite() && opts.seconds >= 1.0) {
+        bail!("--seconds must be at least 1, not {}", opts.seconds);
+    }
+    let ref_seconds = opts.reference_seconds.unwrap_or(opts.seconds);
+    if !(ref_seconds.is_finite() && ref_seconds > 0.0) {
+        bail!("--reference-seconds must be positive, not {ref_seconds}");
+    }
+    if !matches!(opts.wake.as_str(), "wait" | "spin") {
+        bail!("--wake must be wait or spin, not {}", opts.wake);
+    }
+    if let Some(p) = &opts.plot {
+        crate::loop_plot::check_path(p)?;
+    }
+    let period_ns = (1e9 / opts.rate).round() as u64;
+    let dir = tempfile::tempdir().context("a folder for the run's log")?;
+    let log = dir.path().join("bench-loop.mcap");
+    let pacing = dir.path().join("pacing.bin");
+    let mut set = vec![format!("realtime.wake={:?}", opts.wake)];
+    set.extend(opts.set.iter().cloned());
+    // One file, so every cycle is read back.
+    set.extend(["log.rotate_mb=0".to_string(), "log.rotate_s=0".to_string()]);
+
+    // The daemon's effective real-time settings, for the reference's waiter (refused here, as
+    // the daemon would refuse them, before anything starts).
+    let base = match &opts.config {
+        Some(p) => Loaded::from_file(p)?,
+        None => Loaded::defaults(),
+    };
+    let realtime = base.with_overrides(&set)?.config.realtime;
+
+    let up_opts = UpOptions {
+        scenario: "push-x".into(),
+        level: "command".into(),
+        mode: "realtime".into(),
+        log: log.clone(),
+        config: opts.config.clone(),
+        plant: "nominal".into(),
+        seed: 1,
+        duration: Some(opts.seconds),
+        rate: opts.rate,
+        set,
+        sim_args: vec!["--pacing-log".into(), pacing.display().to_string()],
+        root: opts.root.clone(),
+        verbose: opts.verbose,
+        iceoryx_root: None,
+    };
+    let run = up(&up_opts, stop.clone())?;
+    if !run.clean {
+        bail!("the system run did not end cleanly:\n{}", run.summary);
+    }
+    let starts = read_pacing(&pacing)?;
+    let mut jitter = histogram()?;
+    record_jitter(&starts, period_ns, &mut jitter)?;
+    let (cycles, [wake, latency, compute], overruns_wall, overruns_cpu) =
+        read_log(&run.log, period_ns)?;
+    if cycles == 0 || jitter.is_empty() {
+        bail!("the system run recorded no cycles");
+    }
+
+    let (ref_jitter, ref_wake, applied) = reference(opts.rate, ref_seconds, &realtime, &stop)?;
+    if ref_wake.is_empty() {
+        bail!("the reference loop recorded no wake-ups");
+    }
+    Ok(LoopReport {
+        rate: opts.rate,
+        seconds: [opts.seconds, ref_seconds],
+        wake: opts.wake.clone(),
+        applied,
+        cycles,
+        metrics: [
+            Metric {
+                name: "robot cycle-period jitter",
+                system: jitter,
+                reference: Some(ref_jitter),
+            },
+            Metric {
+                name: "holderd wake-up latency",
+                system: wake,
+                reference: Some(ref_wake),
+            },
+            Metric {
+                name: "sample-to-command",
+                system: latency,
+                reference: None,
+            },
+            Metric {
+                name: "compute (thread CPU time)",
+                system: compute,
+                reference: None,
+            },
+        ],
+        overruns_wall,
+        overruns_cpu,
+        summary: run.summary,
+    })
+}
+
+/// The report as the lines a person reads.
+pub fn render(r: &LoopReport) -> String {
+    let us = |ns: u64| ns as f64 * 1e-3;
+    let row = |label: &str, s: &Stats| {
+        format!(
+            "  {label:<30} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>8}\n",
+            us(s.p50),
+            us(s.p99),
+            us(s.p999),
+            us(s.max),
+            s.mean * 1e-3,
+            s.n
+        )
+    };
+    let a = &r.applied;
+    let mut out = format!(
+        "loop timing: {} Hz, system {:.1} s, reference {:.1} s, wake {}, SCHED_FIFO {}, CPU {}, mlockall {}\n",
+        r.rate,
+        r.seconds[0],
+        r.seconds[1],
+        r.wake,
+        if a.priority > 0 {
+            a.priority.to_string()
+        } else {
+            "off".into()
+        },
+        a.cpu.map_or("any".to_string(), |c| c.to_string()),
+        if a.mlockall { "on" } else { "off" },
+    );
+    out.push_str(&format!(
+        "  {:<30} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8}\n",
+        "(us)", "p50", "p99", "p99.9", "max", "mean", "n"
+    ));
+    let mut ratios = Vec::new();
+    for m in &r.metrics {
+        let s = Stats::of(&m.system);
+        out.push_str(&row(m.name, &s));
+        if let Some(h) = &m.reference {
+            let rs = Stats::of(h);
+            out.push_str(&row("  bare reference loop", &rs));
+            let ratio = |a: u64, b: u64| a as f64 / b.max(1) as f64;
+            ratios.push(format!(
+                "{} p50 x{:.2}, p99 x{:.2}",
+                m.name,
+                ratio(s.p50, rs.p50),
+                ratio(s.p99, rs.p99)
+            ));
+        }
+    }
+    out.push_str(&format!(
+        "  overruns: {} by the wall clock, {} by CPU time, of {} cycles\n",
+        r.overruns_wall, r.overruns_cpu, r.cycles
+    ));
+    out.push_str(&format!("  against the reference: {}\n", ratios.join("; ")));
+    out
+}
+
+/// `holder bench loop` as the binary runs it.
+pub fn run_cli(opts: &LoopOptions) -> Result<std::process::ExitCode> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))?;
+    }
+    eprintln!(
+        "holder bench loop: the system in real time at {} Hz for {} s (wake {}), then the bare reference loop",
+        opts.rate, opts.seconds, opts.wake
+    );
+    let report = bench_loop(opts, stop)?;
+    print!("{}", render(&report));
+    if let Some(p) = &opts.plot {
+        crate::loop_plot::draw(&report, p)?;
+        println!("  plot: {}", p.display());
+    }
+    Ok(std::process::ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn jitter_is_the_distance_of_each_period_from_the_nominal_one() {
+        let mut h = histogram().unwrap();
+        // Periods of 1000, 1200 and 900 us against 1000 us nominal.
+        record_jitter(&[0, 1_000_000, 2_200_000, 3_100_000], 1_000_000, &mut h).unwrap();
+        assert_eq!(h.len(), 3);
+        assert_eq!(h.min(), 1);
+        assert_eq!(h.max(), h.highest_equivalent(200_000));
+        assert!(h.equivalent(h.value_at_quantile(0.5), 100_000));
+    }
+
+    #[test]
+    fn a_torn_pacing_log_is_refused_with_its_size() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("pacing.bin");
+        std::fs::write(&p, [0u8; 12]).unwrap();
+        let e = read_pacing(&p).unwrap_err().to_string();
+        assert!(e.contains("12 bytes"), "{e}");
+        std::fs::write(&p, 7u64.to_le_bytes()).unwrap();
+        assert_eq!(read_pacing(&p).unwrap(), vec![7]);
+    }
+
+    #[test]
+    fn bad_options_are_refused_before_anything_starts() {
+        let opts = LoopOptions {
+            rate: 1000.0,
+            seconds: 3.0,
+            reference_seconds: None,
+            wake: "poll".into(),
+            config: None,
+            set: vec![],
+            plot: None,
+            root: crate::up::find_root(),
+            verbose: false,
+        };
+        let stop = Arc::new(AtomicBool::new(false));
+        let e = bench_loop(&opts, stop.clone()).unwrap_err().to_string();
+        assert!(e.contains("--wake"), "{e}");
+        let e = bench_loop(
+            &LoopOptions {
+                wake: "wait".into(),
+                seconds: 0.5,
+                ..opts.clone()
+            },
+            stop.clone(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("--seconds"), "{e}");
+        let e = bench_loop(
+            &LoopOptions {
+                wake: "wait".into(),
+                plot: Some("timing.pdf".into()),
+                ..opts.clone()
+            },
+            stop,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains(".png or .svg"), "{e}");
+    }
+}

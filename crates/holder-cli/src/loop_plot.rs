@@ -1,0 +1,197 @@
+//! The histogram plot of `holder bench loop`: one panel per quantity (cycle-period jitter,
+//! wake-up latency, sample-to-command, compute), the system's distribution in red and the bare
+//! reference loop's in blue, counts on a logarithmic axis, as PNG or SVG by the file's
+//! extension.
+//!
+//! As in holder-replay's plots, a machine without a usable font still gets its plot: the
+//! drawing is repeated without text when the text fails (red the system, blue the reference).
+
+use std::path::Path;
+
+use anyhow::{Result, bail};
+use hdrhistogram::Histogram;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::bench_loop::LoopReport;
+
+/// Bins per panel.
+const BINS: usize = 120;
+
+/// Image size, pixels.
+const SIZE: (u32, u32) = (1200, 1300);
+
+/// Refuses a plot file name that is neither .png nor .svg.
+pub fn check_path(path: &Path) -> Result<()> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    if !matches!(ext.as_deref(), Some("png" | "svg")) {
+        bail!(
+            "{}: the plot's file name must end in .png or .svg",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+/// Counts of `h` in `BINS` equal bins over [0, top) us; values at or above `top` go into the
+/// last bin. Returns the bins' left edges (us) and counts.
+fn bins(h: &Histogram<u64>, top_us: f64) -> Vec<(f64, u64)> {
+    let width = top_us / BINS as f64;
+    let mut counts = vec![0u64; BINS];
+    for v in h.iter_recorded() {
+        let us = h.median_equivalent(v.value_iterated_to()) as f64 * 1e-3;
+        let k = ((us / width) as usize).min(BINS - 1);
+        counts[k] += v.count_at_value();
+    }
+    counts
+        .into_iter()
+        .enumerate()
+        .map(|(k, c)| (k as f64 * width, c))
+        .collect()
+}
+
+struct Panel {
+    title: String,
+    top_us: f64,
+    curves: Vec<(RGBColor, Vec<(f64, u64)>)>,
+}
+
+fn panels(r: &LoopReport) -> Vec<Panel> {
+    r.metrics
+        .iter()
+        .map(|m| {
+            let hists: Vec<&Histogram<u64>> = std::iter::once(&m.system)
+                .chain(m.reference.as_ref())
+                .collect();
+            // The axis reaches a little past the largest p99.9, so the tail shows and a lone
+            // outlier does not squash the body into one bin.
+            let top = hists
+                .iter()
+                .map(|h| h.value_at_quantile(0.999))
+                .max()
+                .unwrap_or(1) as f64
+                * 1.25e-3;
+            let top_us = top.max(1.0);
+            let colors = [RED, BLUE];
+            Panel {
+                title: format!(
+                    "{} (us){}",
+                    m.name,
+                    if m.reference.is_some() {
+                        "; red system, blue bare reference"
+                    } else {
+                        ""
+                    }
+                ),
+                top_us,
+                curves: hists
+                    .iter()
+                    .zip(colors)
+                    .map(|(h, c)| (c, bins(h, top_us)))
+                    .collect(),
+            }
+        })
+        .collect()
+}
+
+fn draw_on<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    panels: &[Panel],
+    text: bool,
+) -> Result<(), String> {
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let areas = root.split_evenly((panels.len(), 1));
+    for (panel, area) in panels.iter().zip(areas) {
+        let peak = panel
+            .curves
+            .iter()
+            .flat_map(|c| c.1.iter().map(|b| b.1))
+            .max()
+            .unwrap_or(1)
+            .max(1);
+        let mut builder = ChartBuilder::on(&area);
+        builder.margin(8);
+        if text {
+            builder
+                .caption(&panel.title, ("sans-serif", 18))
+                .x_label_area_size(28)
+                .y_label_area_size(64);
+        }
+        let mut chart = builder
+            .build_cartesian_2d(0.0..panel.top_us, (0.5..(peak as f64 * 2.0)).log_scale())
+            .map_err(|e| e.to_string())?;
+        let mut mesh = chart.configure_mesh();
+        if text {
+            mesh.x_desc("us").y_desc("cycles");
+        } else {
+            mesh.x_labels(0).y_labels(0);
+        }
+        mesh.draw().map_err(|e| e.to_string())?;
+        let width = panel.top_us / BINS as f64;
+        for (color, bins) in &panel.curves {
+            // A step outline: each bin's count across its width.
+            let points = bins.iter().flat_map(|&(x, c)| {
+                let y = (c as f64).max(0.5);
+                [(x, y), (x + width, y)]
+            });
+            chart
+                .draw_series(LineSeries::new(points, color.stroke_width(2)))
+                .map_err(|e| e.to_string())?;
+        }
+    }
+    root.present().map_err(|e| e.to_string())
+}
+
+fn draw_file(path: &Path, panels: &[Panel], text: bool) -> Result<(), String> {
+    let svg = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("svg"));
+    if svg {
+        draw_on(
+            &SVGBackend::new(path, SIZE).into_drawing_area(),
+            panels,
+            text,
+        )
+    } else {
+        draw_on(
+            &BitMapBackend::new(path, SIZE).into_drawing_area(),
+            panels,
+            text,
+        )
+    }
+}
+
+/// Draws the report's histograms into `path` (.png or .svg).
+pub fn draw(r: &LoopReport, path: &Path) -> Result<()> {
+    check_path(path)?;
+    let panels = panels(r);
+    draw_file(path, &panels, true)
+        .or_else(|_| draw_file(path, &panels, false))
+        .map_err(|e| anyhow::anyhow!("{}: cannot draw the plot: {e}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bins_count_every_value_and_clamp_the_tail_into_the_last_bin() {
+        let mut h = Histogram::<u64>::new_with_bounds(1, 1_000_000_000, 3).unwrap();
+        for v in [1_000u64, 1_000, 2_000, 50_000, 900_000] {
+            h.record(v).unwrap();
+        }
+        // 120 bins over [0, 120) us: 1 us bins.
+        let b = bins(&h, 120.0);
+        assert_eq!(b.len(), BINS);
+        assert_eq!(b.iter().map(|x| x.1).sum::<u64>(), 5);
+        assert_eq!(b[1].1, 2);
+        assert_eq!(b[2].1, 1);
+        assert_eq!(b[50].1, 1);
+        // 900 us lies past the axis: counted in the last bin.
+        assert_eq!(b[BINS - 1].1, 1);
+    }
+}

@@ -1,0 +1,119 @@
+//! `holder bench loop` end to end: the smoke run CI makes (30 s of the three real processes in
+//! real time, then the bare reference loop), checking that the report and the plot are produced
+//! and that every figure is sane (finite, positive, percentiles in order). No timing threshold:
+//! the machine's load decides the figures.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// The figures of one report row: p50, p99, p99.9, max, mean (us) and the count.
+fn row(report: &str, label: &str) -> ([f64; 5], u64) {
+    let line = report
+        .lines()
+        .find(|l| l.trim_start().starts_with(label))
+        .unwrap_or_else(|| panic!("no row {label:?} in\n{report}"));
+    let fields: Vec<&str> = line.trim_start()[label.len()..]
+        .split_whitespace()
+        .collect();
+    assert_eq!(fields.len(), 6, "row {label:?}: {line}");
+    let v: Vec<f64> = fields[..5]
+        .iter()
+        .map(|f| f.parse().unwrap_or_else(|_| panic!("{f:?} in {line}")))
+        .collect();
+    let n = fields[5]
+        .parse()
+        .unwrap_or_else(|_| panic!("count in {line}"));
+    ([v[0], v[1], v[2], v[3], v[4]], n)
+}
+
+#[test]
+fn a_30_second_run_reports_every_figure_and_draws_the_histograms() {
+    let dir = tempfile::tempdir().unwrap();
+    let plot = dir.path().join("loop.png");
+    let out = Command::new(env!("CARGO_BIN_EXE_holder"))
+        .current_dir(root())
+        .args([
+            "bench",
+            "loop",
+            "--rate",
+            "1000",
+            "--seconds",
+            "30",
+            "--reference-seconds",
+            "5",
+            "--plot",
+        ])
+        .arg(&plot)
+        .output()
+        .expect("holder bench loop runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "holder bench loop failed\nstdout:\n{stdout}\nstderr:\n{stderr}"
+    );
+    println!("{stdout}");
+
+    // The rows in report order; a reference row follows each of the first two.
+    let labels = [
+        "robot cycle-period jitter",
+        "bare reference loop",
+        "holderd wake-up latency",
+        "sample-to-command",
+        "compute (thread CPU time)",
+    ];
+    for label in labels {
+        let (v, n) = row(&stdout, label);
+        assert!(n > 0, "{label}: no values");
+        assert!(
+            v.iter().all(|x| x.is_finite() && *x > 0.0),
+            "{label}: {v:?}"
+        );
+        assert!(
+            v[0] <= v[1] && v[1] <= v[2] && v[2] <= v[3],
+            "{label}: percentiles out of order: {v:?}"
+        );
+        assert!(v[4] <= v[3], "{label}: mean above max: {v:?}");
+    }
+    // The simulator paced every tick of the 30 s: 30000 starts, 29999 periods.
+    assert_eq!(row(&stdout, "robot cycle-period jitter").1, 29_999);
+    // Both reference rows measured the 5 s reference loop.
+    let refs: Vec<u64> = stdout
+        .lines()
+        .filter(|l| l.trim_start().starts_with("bare reference loop"))
+        .map(|l| row(l, "bare reference loop").1)
+        .collect();
+    assert_eq!(refs.len(), 2, "{stdout}");
+    assert_eq!(refs[0], 4_999, "the reference pacer's periods");
+    assert!(
+        refs[1] > 4_000 && refs[1] <= 5_000,
+        "reference wake-ups: {}",
+        refs[1]
+    );
+    // Every logged cycle is counted, and overruns are whole counts no larger than the cycles.
+    let over = stdout
+        .lines()
+        .find(|l| l.contains("overruns:"))
+        .expect("overruns line");
+    let nums: Vec<u64> = over
+        .split(|c: char| !c.is_ascii_digit())
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse().unwrap())
+        .collect();
+    assert_eq!(nums.len(), 3, "{over}");
+    assert!(nums[2] > 29_000 && nums[2] <= 30_000, "{over}");
+    assert!(nums[0] <= nums[2] && nums[1] <= nums[2], "{over}");
+    assert!(stdout.contains("against the reference:"), "{stdout}");
+
+    let png = std::fs::read(&plot).expect("the plot is written");
+    assert_eq!(&png[..4], b"\x89PNG");
+    assert!(
+        png.len() > 10_000,
+        "a plot with curves: {} bytes",
+        png.len()
+    );
+}
