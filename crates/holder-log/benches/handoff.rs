@@ -2,11 +2,13 @@
 //! logging thread compresses and writes chunks, and how many records per second the logging
 //! thread sustains.
 //!
-//! Besides criterion's figures, a paced run (a 5 kHz loop pushing nine records per cycle for
-//! 2 s, every push timed) prints push-latency percentiles (p50, p99, p99.9, max).
+//! Besides criterion's figures, paced runs (1 kHz and 4 kHz loops handing nine records per
+//! cycle to the logger while it compresses and writes chunks) print the hand-off's percentiles
+//! from an HDR histogram (p50, p99, p99.9, max), per cycle and per push.
 //! Run with `cargo bench -p holder-log --bench handoff`.
 
 use criterion::{BatchSize, Criterion, Throughput};
+use hdrhistogram::Histogram;
 use holder_log::*;
 use std::hint::black_box;
 use std::time::{Duration, Instant};
@@ -25,7 +27,12 @@ fn header() -> LogHeader {
 /// One control cycle's records: input, joint state, two wrenches, pose, tf, command, state,
 /// truth.
 fn cycle(tick: u64) -> [Record; 9] {
-    let t = tick * 1_000_000;
+    cycle_at(tick, 1_000_000)
+}
+
+/// The same, for a loop whose period is `period_ns` (the records' log time advances by it).
+fn cycle_at(tick: u64, period_ns: u64) -> [Record; 9] {
+    let t = tick * period_ns;
     let x = tick as f64 * 1e-3;
     let joints = JointArray::from_slice(&[x.sin(), x.cos(), 0.3 * x, -x, 0.5, x * x]);
     let input = ControllerInputRecord {
@@ -155,21 +162,36 @@ fn throughput(c: &mut Criterion) {
     group.finish();
 }
 
-/// Push latency percentiles of a paced loop.
-fn paced_percentiles() {
+/// The hand-off of a paced control loop: at `rate_hz`, each cycle hands its nine records to
+/// the logger and the time from the first push's start to the last push's end is recorded in an
+/// HDR histogram, while the logging thread compresses and writes a chunk every 500 ms of log
+/// time (the daemon's default `log.chunk_ms`). `HOLDER_HANDOFF_SECONDS` sets the run's length
+/// (default 4 s per rate).
+fn paced_handoff(rate_hz: u64, seconds: u64) {
     let dir = tempfile::tempdir().expect("temp dir");
     let (logger, handle) =
         Logger::start(config(dir.path(), Compression::Zstd, 1 << 15), header()).expect("starts");
-    let rate_hz = 5000u64;
-    let seconds = 2u64;
     let period = Duration::from_nanos(1_000_000_000 / rate_hz);
-    let mut samples = Vec::with_capacity((rate_hz * seconds * 9) as usize);
+    let mut per_cycle = Histogram::<u64>::new_with_bounds(1, 1_000_000_000, 3).expect("bounds");
+    let mut per_record = per_cycle.clone();
+    let cycles = rate_hz * seconds;
     let start = Instant::now();
-    for tick in 1..=rate_hz * seconds {
-        for r in cycle(tick) {
+    for tick in 1..=cycles {
+        let records = cycle_at(tick, period.as_nanos() as u64);
+        // Even cycles time the whole hand-off, odd ones each push (so the per-push clock reads
+        // do not inflate the per-cycle figure).
+        if tick % 2 == 0 {
             let t0 = Instant::now();
-            let _ = black_box(handle.push(r));
-            samples.push(t0.elapsed().as_nanos() as u64);
+            for r in records {
+                let _ = black_box(handle.push(r));
+            }
+            let _ = per_cycle.record((t0.elapsed().as_nanos() as u64).max(1));
+        } else {
+            for r in records {
+                let r0 = Instant::now();
+                let _ = black_box(handle.push(r));
+                let _ = per_record.record((r0.elapsed().as_nanos() as u64).max(1));
+            }
         }
         let next = start + period * tick as u32;
         while Instant::now() < next {
@@ -178,20 +200,24 @@ fn paced_percentiles() {
     }
     let health = handle.health();
     let summary = logger.finish().expect("finishes");
-    samples.sort_unstable();
-    let pct = |p: f64| samples[((samples.len() - 1) as f64 * p) as usize];
+    let chunks = (cycles * period.as_nanos() as u64).div_ceil(500_000_000);
+    let row = |what: &str, h: &Histogram<u64>| {
+        println!(
+            "  {what:<22} p50 {:>6} ns, p99 {:>6} ns, p99.9 {:>6} ns, max {:>8} ns ({} values)",
+            h.value_at_quantile(0.5),
+            h.value_at_quantile(0.99),
+            h.value_at_quantile(0.999),
+            h.max(),
+            h.len()
+        );
+    };
     println!(
-        "paced push latency ({rate_hz} Hz x 9 records, {seconds} s, zstd, {} pushes): \
-         p50 {} ns, p99 {} ns, p99.9 {} ns, max {} ns; dropped {}, refused {}, written {}",
-        samples.len(),
-        pct(0.5),
-        pct(0.99),
-        pct(0.999),
-        samples[samples.len() - 1],
-        health.dropped,
-        health.refused,
-        summary.written
+        "paced hand-off, {rate_hz} Hz x 9 records for {seconds} s, zstd, {chunks} chunks of 500 ms \
+         compressed and written meanwhile; dropped {}, refused {}, written {}:",
+        health.dropped, health.refused, summary.written
     );
+    row("one cycle (9 pushes)", &per_cycle);
+    row("one push", &per_record);
 }
 
 fn main() {
@@ -199,5 +225,12 @@ fn main() {
     push_cost(&mut c);
     throughput(&mut c);
     c.final_summary();
-    paced_percentiles();
+    let seconds = std::env::var("HOLDER_HANDOFF_SECONDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .filter(|&s| s > 0)
+        .unwrap_or(4);
+    for rate in [1000, 4000] {
+        paced_handoff(rate, seconds);
+    }
 }
