@@ -11,8 +11,9 @@
 //!   with a joint command, and this process takes the time from the state's stamp to the
 //!   moment it holds the command;
 //! - `event`: iceoryx2's own event wake-up latency (notifier to a listener blocked in
-//!   `timed_wait`), measured as half of a ping-pong round trip between the two processes, which
-//!   is how iceoryx2's own event benchmark measures it. This is the reference for wait mode.
+//!   `timed_wait`), one way (the notify's time against the listener's wake-up time, which the
+//!   peer reports after the run) and as half of a ping-pong round trip, which is how iceoryx2's
+//!   own event benchmark measures it. The one-way figure is the reference for wait mode.
 //!
 //! Each publish-subscribe case runs in both wake-up modes of the daemon: `wait` (block on the
 //! service's event) and `spin` (busy-poll the subscriber). Samples are paced at
@@ -129,15 +130,19 @@ fn peer(role: &str) {
         "event" => {
             let ping = ipc.listener(PING).expect("listener");
             let pong = ipc.notifier(PONG).expect("notifier");
-            let mut answered = 0;
-            while answered < samples + 100 {
+            // Wake-up times, printed at the end: the one-way latency is taken against the
+            // notifier's times after the run, so nothing but the event crosses during it.
+            let mut woke = Vec::with_capacity(samples as usize + 100);
+            while woke.len() < samples as usize + 100 {
                 if ping.wait(Duration::from_secs(5)).expect("wait") {
+                    woke.push(monotonic_ns());
                     pong.notify().expect("notify");
-                    answered += 1;
                 } else {
                     break;
                 }
             }
+            let text: String = woke.iter().map(|t| format!("{t}\n")).collect();
+            std::io::Write::write_all(&mut std::io::stdout(), text.as_bytes()).expect("stdout");
         }
         other => panic!("unknown peer role {other}"),
     }
@@ -148,6 +153,7 @@ fn spawn_peer(root: &std::path::Path, role: &str, samples: u64) -> Child {
         .env(PEER_ENV, role)
         .env(ROOT_ENV, root)
         .env(SAMPLES_ENV, samples.to_string())
+        .stdout(std::process::Stdio::piped())
         .spawn()
         .expect("peer starts")
 }
@@ -250,27 +256,48 @@ fn state_to_command(root: &std::path::Path, spin: bool, samples: u64, rate: u64)
     h
 }
 
-/// iceoryx2's own event wake-up: half a notifier-to-listener ping-pong round trip.
-fn event(root: &std::path::Path, samples: u64, rate: u64) -> Histogram<u64> {
+/// iceoryx2's own event wake-up, notifier to a listener asleep in `timed_wait`: one way (the
+/// notify's time against the listener's wake-up time, which the peer reports after the run)
+/// and as half the ping-pong round trip.
+fn event(root: &std::path::Path, samples: u64, rate: u64) -> [Histogram<u64>; 2] {
     let ipc = open(root, "bench-main");
     let ping = ipc.notifier(PING).expect("notifier");
     let pong = ipc.listener(PONG).expect("listener");
     let child = spawn_peer(root, "event", samples);
     wait_alive(&ipc);
     let period = Duration::from_nanos(1_000_000_000 / rate);
-    let mut h = histogram();
+    let mut half = histogram();
+    let mut sent = Vec::with_capacity(samples as usize);
     let start = Instant::now();
     for k in 1..=samples {
         sleep_until(start + period * k as u32);
         let t0 = monotonic_ns();
         ping.notify().expect("notify");
-        if pong.wait(Duration::from_secs(1)).expect("wait") {
-            let rtt = monotonic_ns().saturating_sub(t0);
-            h.record((rtt / 2).max(1)).expect("in range");
+        if !pong.wait(Duration::from_secs(1)).expect("wait") {
+            // Without its answer the wake-ups can no longer be matched to the notifies.
+            break;
         }
+        let rtt = monotonic_ns().saturating_sub(t0);
+        half.record((rtt / 2).max(1)).expect("in range");
+        sent.push(t0);
     }
-    finish(child);
-    h
+    let out = child.wait_with_output().expect("peer ends");
+    assert!(
+        out.status.success(),
+        "the peer process failed: {}",
+        out.status
+    );
+    let woke: Vec<u64> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| l.parse().expect("a wake-up time"))
+        .collect();
+    let mut one_way = histogram();
+    for (t0, t1) in sent.iter().zip(&woke) {
+        one_way
+            .record(t1.saturating_sub(*t0).max(1))
+            .expect("in range");
+    }
+    [one_way, half]
 }
 
 /// One measured case: runs on an iceoryx2 root of its own.
@@ -295,10 +322,24 @@ fn main() {
         "{:<34} {:>8} {:>8} {:>8} {:>8} {:>8} {:>6}",
         "case", "p50", "p99", "p99.9", "max", "mean", "n"
     );
-    let cases: [(&str, &Case<'_>); 5] = [
-        ("event wake-up (half round trip)", &|r| {
-            event(r, samples, rate)
-        }),
+    let row = |name: &str, h: &Histogram<u64>| {
+        println!(
+            "{name:<34} {:>8} {:>8} {:>8} {:>8} {:>8.0} {:>6}",
+            h.value_at_quantile(0.5),
+            h.value_at_quantile(0.99),
+            h.value_at_quantile(0.999),
+            h.max(),
+            h.mean(),
+            h.len()
+        );
+    };
+    {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let [one_way, half] = event(dir.path(), samples, rate);
+        row("event wake-up, one way", &one_way);
+        row("event wake-up, half round trip", &half);
+    }
+    let cases: [(&str, &Case<'_>); 4] = [
         ("wrench, wait", &|r| wrench(r, false, samples)),
         ("wrench, spin", &|r| wrench(r, true, samples)),
         ("state->command, wait", &|r| {
@@ -310,15 +351,6 @@ fn main() {
     ];
     for (name, run) in cases {
         let dir = tempfile::tempdir().expect("temp dir");
-        let h = run(dir.path());
-        println!(
-            "{name:<34} {:>8} {:>8} {:>8} {:>8} {:>8.0} {:>6}",
-            h.value_at_quantile(0.5),
-            h.value_at_quantile(0.99),
-            h.value_at_quantile(0.999),
-            h.max(),
-            h.mean(),
-            h.len()
-        );
+        row(name, &run(dir.path()));
     }
 }
