@@ -109,6 +109,9 @@ pub struct LoopReport {
     pub wake: String,
     /// The real-time settings the reference's waiter got (the daemon applies the same).
     pub applied: rt::Applied,
+    /// The reference waiter's own CPU time over its run, as a share of one core (the cost of
+    /// the wake-up mode: near 0 waiting, near 1 spinning).
+    pub waiter_cpu_share: f64,
     /// Control cycles in the daemon's log.
     pub cycles: u64,
     /// Cycle-period jitter, wake-up latency, sample-to-command latency, compute time.
@@ -176,17 +179,36 @@ fn read_log(path: &Path, period_ns: u64) -> Result<(u64, [Histogram<u64>; 3], u6
     Ok((cycles, h, wall, cpu))
 }
 
+/// The calling thread's CPU time, ns.
+fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec into the valid, exclusively borrowed `ts`.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// What the bare reference loop measured.
+struct Reference {
+    jitter: Histogram<u64>,
+    wake: Histogram<u64>,
+    applied: rt::Applied,
+    waiter_cpu_share: f64,
+}
+
 /// A joint state with this tick ends the reference loop.
 const STOP_TICK: u64 = u64::MAX;
 
 /// The bare reference loop: the simulator's pacing in one thread, the daemon's wake-up in
-/// another, over iceoryx2, for `seconds`. Returns (jitter, wake-up latency, what was applied).
+/// another, over iceoryx2, for `seconds`.
 fn reference(
     rate: f64,
     seconds: f64,
     realtime: &RealtimeConfig,
     stop: &Arc<AtomicBool>,
-) -> Result<(Histogram<u64>, Histogram<u64>, rt::Applied)> {
+) -> Result<Reference> {
     let dir = tempfile::tempdir().context("a folder for the reference loop's iceoryx2")?;
     let root = dir.path().to_path_buf();
     let period = Duration::from_secs_f64(1.0 / rate);
@@ -198,13 +220,15 @@ fn reference(
     let waiter_root = root.clone();
     let rt_config = realtime.clone();
     let waiter_stop = stop.clone();
-    let waiter = std::thread::spawn(move || -> Result<(Histogram<u64>, rt::Applied)> {
+    let waiter = std::thread::spawn(move || -> Result<(Histogram<u64>, rt::Applied, f64)> {
         let ipc = Ipc::open(IpcConfig::isolated(&waiter_root, "reference", "ref-waiter"))?;
         let mut sub = ipc.subscriber::<JointState>(&ipc.names().joint_state())?;
         let applied = rt::apply(&rt_config);
         let _ = ready_tx.send(());
         let mut wake = histogram()?;
         let mut idle = Instant::now();
+        let mut first: Option<(Instant, u64)> = None;
+        let mut last = (Instant::now(), thread_cpu_ns());
         while !waiter_stop.load(Ordering::Relaxed) {
             // The daemon's wait for the robot, as in its loop.
             let js = if spin {
@@ -233,8 +257,19 @@ fn reference(
             }
             idle = Instant::now();
             wake.record(woke.saturating_sub(js.header.stamp_ns).max(1))?;
+            last = (idle, thread_cpu_ns());
+            first.get_or_insert(last);
         }
-        Ok((wake, applied))
+        // CPU time from the first wake-up to the last, over that wall time.
+        let share = first.map_or(0.0, |(t0, c0)| {
+            let wall = last.0.duration_since(t0).as_nanos() as f64;
+            if wall > 0.0 {
+                last.1.saturating_sub(c0) as f64 / wall
+            } else {
+                0.0
+            }
+        });
+        Ok((wake, applied, share))
     });
     ready_rx
         .recv_timeout(Duration::from_secs(20))
@@ -263,12 +298,17 @@ fn reference(
     }
     msg.tick = STOP_TICK;
     states.send(&msg)?;
-    let (wake, applied) = waiter
+    let (wake, applied, waiter_cpu_share) = waiter
         .join()
         .map_err(|_| anyhow::anyhow!("the reference loop's waiter panicked"))??;
     let mut jitter = histogram()?;
     record_jitter(&starts, nominal_ns, &mut jitter)?;
-    Ok((jitter, wake, applied))
+    Ok(Reference {
+        jitter,
+        wake,
+        applied,
+        waiter_cpu_share,
+    })
 }
 
 /// Run the system in real time, then the reference loop, and gather the figures.
@@ -335,26 +375,27 @@ pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopRepor
         bail!("the system run recorded no cycles");
     }
 
-    let (ref_jitter, ref_wake, applied) = reference(opts.rate, ref_seconds, &realtime, &stop)?;
-    if ref_wake.is_empty() {
+    let bare = reference(opts.rate, ref_seconds, &realtime, &stop)?;
+    if bare.wake.is_empty() {
         bail!("the reference loop recorded no wake-ups");
     }
     Ok(LoopReport {
         rate: opts.rate,
         seconds: [opts.seconds, ref_seconds],
         wake: opts.wake.clone(),
-        applied,
+        applied: bare.applied,
+        waiter_cpu_share: bare.waiter_cpu_share,
         cycles,
         metrics: [
             Metric {
                 name: "robot cycle-period jitter",
                 system: jitter,
-                reference: Some(ref_jitter),
+                reference: Some(bare.jitter),
             },
             Metric {
                 name: "holderd wake-up latency",
                 system: wake,
-                reference: Some(ref_wake),
+                reference: Some(bare.wake),
             },
             Metric {
                 name: "sample-to-command",
@@ -426,7 +467,21 @@ pub fn render(r: &LoopReport) -> String {
         "  overruns: {} by the wall clock, {} by CPU time, of {} cycles\n",
         r.overruns_wall, r.overruns_cpu, r.cycles
     ));
+    out.push_str(&format!(
+        "  reference waiter CPU: {:.1} % of one core ({})\n",
+        r.waiter_cpu_share * 100.0,
+        r.wake
+    ));
     out.push_str(&format!("  against the reference: {}\n", ratios.join("; ")));
+    // A late command can make the robot hold (its command timeout): the daemon's faults say
+    // whether the loop kept up.
+    if let Some(f) = r
+        .summary
+        .lines()
+        .find(|l| l.trim_start().starts_with("faults:"))
+    {
+        out.push_str(&format!("  daemon {}\n", f.trim_start()));
+    }
     out
 }
 

@@ -1,7 +1,7 @@
 //! The histogram plot of `holder bench loop`: one panel per quantity (cycle-period jitter,
 //! wake-up latency, sample-to-command, compute), the system's distribution in red and the bare
-//! reference loop's in blue, counts on a logarithmic axis, as PNG or SVG by the file's
-//! extension.
+//! reference loop's in blue, each as the share of its own cycles per bin (so runs of different
+//! lengths compare) on a logarithmic axis, as PNG or SVG by the file's extension.
 //!
 //! As in holder-replay's plots, a machine without a usable font still gets its plot: the
 //! drawing is repeated without text when the text fails (red the system, blue the reference).
@@ -105,13 +105,10 @@ fn draw_on<DB: DrawingBackend>(
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let areas = root.split_evenly((panels.len(), 1));
     for (panel, area) in panels.iter().zip(areas) {
-        let peak = panel
-            .curves
-            .iter()
-            .flat_map(|c| c.1.iter().map(|b| b.1))
-            .max()
-            .unwrap_or(1)
-            .max(1);
+        let total = |bins: &[(f64, u64)]| bins.iter().map(|b| b.1).sum::<u64>().max(1) as f64;
+        // The axis starts at half of one cycle's share in the longest run: an empty bin sits
+        // on the floor, a single cycle just above it.
+        let floor = 0.5 / panel.curves.iter().map(|c| total(&c.1)).fold(1.0, f64::max);
         let mut builder = ChartBuilder::on(&area);
         builder.margin(8);
         if text {
@@ -121,20 +118,21 @@ fn draw_on<DB: DrawingBackend>(
                 .y_label_area_size(64);
         }
         let mut chart = builder
-            .build_cartesian_2d(0.0..panel.top_us, (0.5..(peak as f64 * 2.0)).log_scale())
+            .build_cartesian_2d(0.0..panel.top_us, (floor..1.5).log_scale())
             .map_err(|e| e.to_string())?;
         let mut mesh = chart.configure_mesh();
         if text {
-            mesh.x_desc("us").y_desc("cycles");
+            mesh.x_desc("us").y_desc("share of cycles");
         } else {
             mesh.x_labels(0).y_labels(0);
         }
         mesh.draw().map_err(|e| e.to_string())?;
         let width = panel.top_us / BINS as f64;
         for (color, bins) in &panel.curves {
-            // A step outline: each bin's count across its width.
+            let n = total(bins);
+            // A step outline: each bin's share across its width.
             let points = bins.iter().flat_map(|&(x, c)| {
-                let y = (c as f64).max(0.5);
+                let y = (c as f64 / n).max(floor);
                 [(x, y), (x + width, y)]
             });
             chart

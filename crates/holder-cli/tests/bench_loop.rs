@@ -108,6 +108,15 @@ fn a_30_second_run_reports_every_figure_and_draws_the_histograms() {
     assert!(nums[2] > 29_000 && nums[2] <= 30_000, "{over}");
     assert!(nums[0] <= nums[2] && nums[1] <= nums[2], "{over}");
     assert!(stdout.contains("against the reference:"), "{stdout}");
+    // The waiting reference loop sleeps between samples: well under a whole core.
+    let cpu = stdout
+        .lines()
+        .find_map(|l| l.trim_start().strip_prefix("reference waiter CPU: "))
+        .and_then(|l| l.split_whitespace().next())
+        .and_then(|v| v.parse::<f64>().ok())
+        .expect("the waiter's CPU share");
+    assert!(cpu > 0.0 && cpu < 90.0, "waiter CPU {cpu} %");
+    assert!(stdout.contains("daemon faults: "), "{stdout}");
 
     let png = std::fs::read(&plot).expect("the plot is written");
     assert_eq!(&png[..4], b"\x89PNG");
