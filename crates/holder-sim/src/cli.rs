@@ -11,7 +11,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use crate::plant::PlantConfig;
-use crate::process::{ProcessConfig, RdtFaults, TimeMode, run};
+use crate::process::{ProcessConfig, RdtFaults, RobotFaults, TimeMode, run};
 use crate::reference::{endoscope_tool, ra605_chain};
 use crate::scenario::Scenario;
 use crate::sim::{Sim, SimConfig};
@@ -80,6 +80,35 @@ struct Cli {
     /// RDT fault: saturate the sensor from this simulated time on, s.
     #[arg(long)]
     rdt_saturated_after: Option<f64>,
+    /// RDT fault: add a force spike along the sensor's x axis to the record at this time, s.
+    #[arg(long)]
+    rdt_spike_at: Option<f64>,
+    /// The spike's force, N.
+    #[arg(long, default_value_t = 200.0)]
+    rdt_spike_force: f64,
+    /// Joint-state fault: send the joint state at this time twice (a repeated tick), s.
+    #[arg(long)]
+    js_repeat_at: Option<f64>,
+    /// Joint-state fault: send the previous joint state again after the one at this time, s.
+    #[arg(long)]
+    js_reorder_at: Option<f64>,
+    /// Joint-state fault: report joint 1 off by --js-jump-rad at this time (the arm does not
+    /// move), s.
+    #[arg(long)]
+    js_jump_at: Option<f64>,
+    /// The reported jump, rad.
+    #[arg(long, default_value_t = 0.05)]
+    js_jump_rad: f64,
+    /// Joint-state fault: send nothing for --js-pause-ms of wall time before the joint state at
+    /// this time, s.
+    #[arg(long)]
+    js_pause_at: Option<f64>,
+    /// The pause, ms of wall time.
+    #[arg(long, default_value_t = 200.0)]
+    js_pause_ms: f64,
+    /// Operator fault: release the enabling pedal at this time, s.
+    #[arg(long)]
+    deadman_stop_at: Option<f64>,
 }
 
 fn plant(cli: &Cli) -> Result<PlantConfig> {
@@ -126,6 +155,13 @@ fn setup(cli: &Cli) -> Result<(Sim, ProcessConfig, String)> {
     if !(duration.is_finite() && duration > 0.0) {
         bail!("--duration must be positive");
     }
+    if !(cli.rdt_spike_force.is_finite()
+        && cli.js_jump_rad.is_finite()
+        && cli.js_pause_ms.is_finite()
+        && cli.js_pause_ms >= 0.0)
+    {
+        bail!("--rdt-spike-force, --js-jump-rad and --js-pause-ms must be finite (the pause >= 0)");
+    }
     let summary = format!(
         "scenario {} ({} s), plant {}, model {model_name}, {} Hz",
         scenario.name, duration, config.plant.name, cli.rate
@@ -147,7 +183,18 @@ fn setup(cli: &Cli) -> Result<(Sim, ProcessConfig, String)> {
             reorder_percent: cli.rdt_reorder,
             frozen_after: cli.rdt_frozen_after,
             saturated_after: cli.rdt_saturated_after,
+            spike_at: cli.rdt_spike_at,
+            spike_force: cli.rdt_spike_force,
             seed: cli.seed,
+        },
+        robot: RobotFaults {
+            repeat_at: cli.js_repeat_at,
+            reorder_at: cli.js_reorder_at,
+            jump_at: cli.js_jump_at,
+            jump_rad: cli.js_jump_rad,
+            pause_at: cli.js_pause_at,
+            pause_ms: cli.js_pause_ms,
+            deadman_stop_at: cli.deadman_stop_at,
         },
         operator: !cli.no_operator,
     };

@@ -15,8 +15,13 @@
 //! physics and the noise depend only on the scenario, the seeds and the commands.
 //!
 //! RDT fault injection (seeded): dropped, duplicated and reordered records, a frozen sensor
-//! (the same record, sequence included, from a time on) and a saturated sensor (every axis at
-//! its range from a time on).
+//! (the same record, sequence included, from a time on), a saturated sensor (every axis at
+//! its range from a time on) and a one-record force spike.
+//!
+//! Robot-side fault injection ([`RobotFaults`]): a joint state sent twice (a repeated tick), an
+//! older joint state sent after the current one (out of order), one joint state whose reported
+//! position jumps (a measurement glitch: the arm itself does not move), a pause in the joint
+//! states (the robot falls silent for a while), and the operator's enabling pedal released.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -58,8 +63,39 @@ pub struct RdtFaults {
     pub frozen_after: Option<f64>,
     /// From this simulation time on (s), report every axis at its range.
     pub saturated_after: Option<f64>,
+    /// At this simulation time (s), add [`RdtFaults::spike_force`] to one record's force
+    /// along the sensor's x axis.
+    pub spike_at: Option<f64>,
+    /// The spike's force, N.
+    pub spike_force: f64,
     /// Seed of the fault draws.
     pub seed: u64,
+}
+
+/// Faults of the robot's joint states and of the operator's pedal, each at a simulation time, s.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RobotFaults {
+    /// Send the joint state of this tick twice (a repeated tick).
+    pub repeat_at: Option<f64>,
+    /// After this tick's joint state, send the previous tick's again (out of order).
+    pub reorder_at: Option<f64>,
+    /// Report joint 1's position `jump_rad` off for one tick (the arm does not move).
+    pub jump_at: Option<f64>,
+    /// The reported jump, rad.
+    pub jump_rad: f64,
+    /// Send no joint state for `pause_ms` of wall time before this tick's.
+    pub pause_at: Option<f64>,
+    /// The pause, ms of wall time.
+    pub pause_ms: f64,
+    /// The operator releases the enabling pedal (no more deadman heartbeats).
+    pub deadman_stop_at: Option<f64>,
+}
+
+impl RobotFaults {
+    /// Whether a fault set at `at` falls on the tick at simulation time `time` (s), `dt` (s).
+    fn hits(at: Option<f64>, time: f64, dt: f64) -> bool {
+        at.is_some_and(|t0| time >= t0 - 0.5 * dt && time < t0 + 0.5 * dt)
+    }
 }
 
 /// Where and how the process talks.
@@ -79,6 +115,8 @@ pub struct ProcessConfig {
     pub lockstep_wait: f64,
     /// RDT fault injection.
     pub faults: RdtFaults,
+    /// Joint-state and pedal fault injection.
+    pub robot: RobotFaults,
     /// Play the scenario's operator requests and deadman pedal (off when a person drives the
     /// daemon with `holder ctl`).
     pub operator: bool,
@@ -180,6 +218,8 @@ struct RdtDevice {
     frozen: Option<RdtRecord>,
     bias: [i32; 6],
     range_counts: [i32; 6],
+    counts_per_force: f64,
+    dt: f64,
 }
 
 impl RdtDevice {
@@ -198,6 +238,11 @@ impl RdtDevice {
         };
         if self.faults.saturated_after.is_some_and(|t0| time >= t0) {
             record.counts = self.range_counts;
+        }
+        if RobotFaults::hits(self.faults.spike_at, time, self.dt) {
+            let extra = (self.faults.spike_force * self.counts_per_force).round();
+            let x = f64::from(record.counts[0]) + extra;
+            record.counts[0] = x.clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
         }
         if self.faults.frozen_after.is_some_and(|t0| time >= t0) {
             record = *self.frozen.get_or_insert(record);
@@ -279,6 +324,8 @@ pub fn run(
         frozen: None,
         bias: [0; 6],
         range_counts,
+        counts_per_force: range.counts_per_force,
+        dt: sim.dt(),
     };
     ready(device.server.local_addr()?);
 
@@ -288,6 +335,7 @@ pub fn run(
     let mut next = started;
     let mut summary = RunSummary::default();
     let mut out = sim.step_zero();
+    let mut previous_state: Option<JointStateMsg> = None;
     for _ in 0..steps {
         if stop.load(Ordering::Relaxed) {
             break;
@@ -306,14 +354,37 @@ pub fn run(
                 0x5115,
             ))?;
         }
-        if deadman && tick.is_multiple_of(10) {
+        let time = out.state.time;
+        let dt = sim.dt();
+        let pedal_down = !config
+            .robot
+            .deadman_stop_at
+            .is_some_and(|t0| time >= t0 - 0.5 * dt);
+        if deadman && pedal_down && tick.is_multiple_of(10) {
             pedal.send(&OperatorRequest::new(
                 holder_msgs::OperatorAction::Deadman,
                 0x5115,
             ))?;
         }
         device.publish(out.state.time, tick, out.reading.counts)?;
-        states.send(&state_message(&out))?;
+        let faults = &config.robot;
+        if RobotFaults::hits(faults.pause_at, time, dt) {
+            std::thread::sleep(Duration::from_secs_f64(faults.pause_ms.max(0.0) * 1e-3));
+        }
+        let mut state = state_message(&out);
+        if RobotFaults::hits(faults.jump_at, time, dt) {
+            state.position[0] += faults.jump_rad;
+        }
+        states.send(&state)?;
+        if RobotFaults::hits(faults.repeat_at, time, dt) {
+            states.send(&state)?;
+        }
+        if RobotFaults::hits(faults.reorder_at, time, dt)
+            && let Some(previous) = &previous_state
+        {
+            states.send(previous)?;
+        }
+        previous_state = Some(state);
         truths.send(&truth_message(&out))?;
 
         let answer = match config.mode {

@@ -61,6 +61,7 @@ fn lockstep_run(tag: &str, faults: RdtFaults) -> ([u8; 32], Vec<u32>) {
         duration: STEPS as f64 * 1e-3,
         lockstep_wait: 1.0,
         faults: faults.clone(),
+        robot: Default::default(),
         operator: true,
     };
     let (tx, rx) = mpsc::channel();

@@ -284,6 +284,13 @@ impl Default for ReliefConfig {
 pub struct ProcedureConfig {
     /// Sensor watchdog: cycles without a new wrench sample.
     pub wrench_timeout_cycles: u32,
+    /// A sample whose force differs from the last accepted one by more than this is a spike, N.
+    pub wrench_spike_force: f64,
+    /// The same for the moment, N m.
+    pub wrench_spike_moment: f64,
+    /// Consecutive spike samples replaced by the last accepted one before a change counts as a
+    /// real load.
+    pub wrench_spike_cycles: u32,
     /// Enabling signal watchdog, ms.
     pub deadman_timeout_ms: f64,
     /// Co-working without a deadman heartbeat (simulation only).
@@ -308,6 +315,9 @@ impl Default for ProcedureConfig {
         let s = Settings::default();
         Self {
             wrench_timeout_cycles: s.wrench_timeout_cycles,
+            wrench_spike_force: s.wrench_spike_force,
+            wrench_spike_moment: s.wrench_spike_moment,
+            wrench_spike_cycles: s.wrench_spike_cycles,
             deadman_timeout_ms: 200.0,
             deadman_latched: false,
             joint_state_timeout_ms: 50.0,
@@ -623,6 +633,8 @@ impl Loaded {
         if p.wrench_timeout_cycles == 0 {
             return Err(self.invalid("procedure.wrench_timeout_cycles", "must be at least 1"));
         }
+        positive("procedure.wrench_spike_force", p.wrench_spike_force)?;
+        positive("procedure.wrench_spike_moment", p.wrench_spike_moment)?;
         positive("procedure.deadman_timeout_ms", p.deadman_timeout_ms)?;
         positive("procedure.joint_state_timeout_ms", p.joint_state_timeout_ms)?;
         positive("procedure.registration_depth", p.registration_depth)?;
@@ -786,6 +798,9 @@ impl Loaded {
             enable_force_max: l.enable_force_max,
             enable_moment_max: l.enable_moment_max,
             wrench_timeout_cycles: p.wrench_timeout_cycles,
+            wrench_spike_force: p.wrench_spike_force,
+            wrench_spike_moment: p.wrench_spike_moment,
+            wrench_spike_cycles: p.wrench_spike_cycles,
             deadman_timeout_cycles: ((p.deadman_timeout_ms * 1e-3) / period).ceil().max(1.0) as u32,
             jump_factor: l.jump_factor,
             registration_depth: p.registration_depth,

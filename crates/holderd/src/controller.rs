@@ -372,6 +372,14 @@ pub struct Settings {
     pub enable_moment_max: f64,
     /// Cycles without a new wrench sample before the sensor watchdog trips.
     pub wrench_timeout_cycles: u32,
+    /// A finite sample whose force differs from the last accepted sample's by more than this is
+    /// a spike (no hand changes its push by 50 N in one cycle), N.
+    pub wrench_spike_force: f64,
+    /// The same for the moment, N m.
+    pub wrench_spike_moment: f64,
+    /// Consecutive spike samples replaced by the last accepted one; a change that lasts longer
+    /// is a real load and goes through (to the trocar-force and saturation guards).
+    pub wrench_spike_cycles: u32,
     /// Cycles without a deadman heartbeat before co-working stops.
     pub deadman_timeout_cycles: u32,
     /// A joint step larger than `factor * q_dot_max * dt` is a jump.
@@ -397,6 +405,9 @@ impl Default for Settings {
             enable_force_max: 2.0,
             enable_moment_max: 0.2,
             wrench_timeout_cycles: 10,
+            wrench_spike_force: 50.0,
+            wrench_spike_moment: 8.0,
+            wrench_spike_cycles: 3,
             deadman_timeout_cycles: 200,
             jump_factor: 3.0,
             registration_depth: 0.08,
@@ -442,6 +453,8 @@ pub struct Controller<const N: usize> {
     last_command: Option<SVector<f64, N>>,
     last_mode: Option<CommandMode>,
     trocar_over: u32,
+    accepted: Option<Wrench>,
+    spike_run: u32,
 }
 
 impl<const N: usize> Controller<N> {
@@ -468,6 +481,8 @@ impl<const N: usize> Controller<N> {
             last_command: None,
             last_mode: None,
             trocar_over: 0,
+            accepted: None,
+            spike_run: 0,
         }
     }
 
@@ -602,6 +617,8 @@ impl<const N: usize> Controller<N> {
                 self.last_command = None;
                 // A restarted sensor driver may count its sequence from anywhere.
                 self.last_wrench_seq = 0;
+                self.accepted = None;
+                self.spike_run = 0;
                 // Start again from Hold: that is how a braked robot is released.
                 self.last_mode = None;
                 let t = self.go(State::Idle, "reset by the operator");
@@ -783,6 +800,27 @@ impl<const N: usize> Controller<N> {
         self.tared = true;
     }
 
+    /// A finite sample far from the last accepted one is replaced by it, for at most
+    /// `wrench_spike_cycles` cycles in a row: one sample's spike (an electrical glitch, a
+    /// knock on the cable) moves nothing, a lasting change goes through. Non-finite samples
+    /// pass unchanged so that their guard trips.
+    fn despike(&mut self, sample: Wrench) -> Wrench {
+        if !sample.is_finite() {
+            return sample;
+        }
+        if let Some(prev) = self.accepted {
+            let spike = !((sample.force - prev.force).norm() <= self.settings.wrench_spike_force
+                && (sample.torque - prev.torque).norm() <= self.settings.wrench_spike_moment);
+            if spike && self.spike_run < self.settings.wrench_spike_cycles {
+                self.spike_run += 1;
+                return prev;
+            }
+        }
+        self.spike_run = 0;
+        self.accepted = Some(sample);
+        sample
+    }
+
     fn deadman_alive(&self) -> bool {
         self.deadman_seen && self.deadman_age <= self.settings.deadman_timeout_cycles
     }
@@ -855,7 +893,7 @@ impl<const N: usize> Controller<N> {
         } else {
             self.wrench_age = self.wrench_age.saturating_add(1);
         }
-        let raw = Wrench::new(Vector3::from(w.force), Vector3::from(w.torque));
+        let raw = self.despike(Wrench::new(Vector3::from(w.force), Vector3::from(w.torque)));
         use holder_msgs::wrench_flags as wf;
         if self.sensor_in_use() {
             if !raw.is_finite() {
@@ -1082,13 +1120,13 @@ fn empty_status() -> Status {
 }
 
 /// Version of the snapshot layout.
-pub const SNAPSHOT_VERSION: u8 = 1;
+pub const SNAPSHOT_VERSION: u8 = 2;
 
 /// Why a snapshot cannot be restored.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum SnapshotError {
     /// Too short, a wrong version or a wrong joint count.
-    #[error("snapshot is not a version {SNAPSHOT_VERSION} snapshot of a {0}-joint controller")]
+    #[error("snapshot is not a version 1 or {SNAPSHOT_VERSION} snapshot of a {0}-joint controller")]
     Layout(usize),
     /// A code inside it names nothing.
     #[error("snapshot holds an unknown {0} code")]
@@ -1284,6 +1322,15 @@ impl<const N: usize> Controller<N> {
                 write_reference(&mut w, &s.reference);
             }
         }
+        // Version 2: the spike filter's state.
+        match &self.accepted {
+            Some(a) => {
+                w.u8(1);
+                w.fs(&a.to_array());
+            }
+            None => w.u8(0),
+        }
+        w.u64(u64::from(self.spike_run));
         w.ok.then_some(w.pos)
     }
 
@@ -1306,7 +1353,8 @@ impl<const N: usize> Controller<N> {
             ))
         };
         (|| -> Option<Result<(), SnapshotError>> {
-            if r.u8()? != SNAPSHOT_VERSION || r.u8()? as usize != N {
+            let version = r.u8()?;
+            if !(version == 1 || version == SNAPSHOT_VERSION) || r.u8()? as usize != N {
                 return Some(Err(layout));
             }
             let state = r.u8()?;
@@ -1391,6 +1439,17 @@ impl<const N: usize> Controller<N> {
                     bias: self.bias,
                 }),
                 _ => return Some(Err(SnapshotError::Code("law"))),
+            };
+            // A version 1 snapshot has no spike filter state: the next sample is accepted.
+            (self.accepted, self.spike_run) = if version >= 2 {
+                let accepted = if r.u8()? == 1 {
+                    Some(Wrench::from_array(r.fs::<6>()?))
+                } else {
+                    None
+                };
+                (accepted, r.u64()? as u32)
+            } else {
+                (None, 0)
             };
             Some(Ok(()))
         })()

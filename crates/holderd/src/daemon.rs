@@ -616,7 +616,8 @@ fn run_n<const N: usize>(
                 tr.to.name(),
                 tr.reason
             );
-            if tr.to == State::Fault {
+            // A silent robot was already reported when the loop detected it.
+            if tr.to == State::Fault && summary.faults.last().is_none_or(|f| f != tr.reason) {
                 summary.faults.push(tr.reason.to_string());
             }
         }

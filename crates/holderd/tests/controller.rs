@@ -582,3 +582,31 @@ fn the_trocar_force_guard_trips_on_a_lasting_force_not_a_spike() {
     }
     assert_eq!(tripped, Some(20));
 }
+
+#[test]
+fn a_one_sample_force_spike_is_replaced_and_a_lasting_load_goes_through() {
+    let mut rig = Rig::new(controller(""));
+    rig.enter_coworking();
+    for _ in 0..20 {
+        rig.cycle();
+    }
+    let before = rig.cycle().status.external.force;
+    let x = rig.shaft().x;
+    // One sample with 200 N more on the bracket (a glitch): the estimate does not see it.
+    rig.hand = x * 200.0;
+    let spike = rig.cycle();
+    rig.hand = Vector3::zeros();
+    assert!(
+        (spike.status.external.force - before).norm() < 0.5,
+        "spike filtered: {} N",
+        (spike.status.external.force - before).norm()
+    );
+    assert_eq!(rig.cycle().state, State::CoWorking);
+    // A 60 N change that lasts: replaced for the configured 3 cycles, then it is the reading.
+    rig.hand = x * 60.0;
+    let seen: Vec<f64> = (0..5)
+        .map(|_| (rig.cycle().status.external.force - before).norm())
+        .collect();
+    assert!(seen[..3].iter().all(|f| *f < 0.5), "{seen:?}");
+    assert!(seen[3] > 55.0, "{seen:?}");
+}

@@ -1,0 +1,291 @@
+//! Fault injection on the load cell's path, with the real processes (`holder up` in lockstep on
+//! push-x, the paper's figure 8): the simulator's RDT server drops, duplicates, reorders,
+//! freezes, saturates or spikes its records, and a foreign publisher puts non-finite samples on
+//! the wrench service. Each test asserts the daemon's reaction, the detection time in control
+//! cycles, and from the log's ground truth that the tool moved less than 0.5 mm after the fault
+//! and the RCM error stayed under 1 mm. The figures are printed (`-- --nocapture`) and
+//! collected in docs/faults.md.
+
+#[path = "faults/common.rs"]
+mod common;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use common::*;
+use holder_msgs::{Ipc, IpcConfig, JointState, WrenchSample};
+
+/// Fault codes as holderd logs them (`holderd::controller::Fault`).
+use holderd::controller::Fault;
+
+const FAULT_AT: f64 = 2.0;
+
+/// A run that should tolerate the fault: no fault, co-working throughout, the RCM held, and the
+/// pivot within 10 % of the clean run's.
+fn tolerated(name: &str, sim_args: &[&str]) {
+    // A short pairing bound: every lost record costs one wait, and the test is not about it.
+    let args = ["--duration", "3.5", "--set", "procedure.pairing_wait_ms=20"];
+    let turned = |l: &Log| {
+        let first = l.truth.iter().find(|t| t.time >= 1.0).unwrap();
+        let last = l.truth.last().unwrap();
+        (last.rotation * first.rotation.inverse()).angle()
+    };
+    static CLEAN: std::sync::OnceLock<f64> = std::sync::OnceLock::new();
+    let _one = serial();
+    let ta = *CLEAN.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let clean = up(&dir.path().join("clean.mcap"), "push-x", &args, &[]);
+        assert!(clean.ok, "{}{}", clean.stdout, clean.stderr);
+        turned(&read(&dir.path().join("clean.mcap")))
+    });
+    let dir = tempfile::tempdir().unwrap();
+    let faulty = up(&dir.path().join("f.mcap"), "push-x", &args, sim_args);
+    assert!(faulty.ok, "{}{}", faulty.stdout, faulty.stderr);
+    assert!(
+        faulty.stdout.contains("faults: none"),
+        "{name} is tolerated: {}",
+        faulty.stdout
+    );
+    let b = read(&dir.path().join("f.mcap"));
+    assert!(b.co_worked());
+    assert!(b.fault().is_none());
+    let tb = turned(&b);
+    assert!(ta > 0.05, "the clean run pivots: {ta} rad");
+    assert!(
+        (tb - ta).abs() < 0.1 * ta,
+        "{name}: pivot {tb} rad against {ta} rad without the fault"
+    );
+    let rcm = b.max_rcm_error();
+    assert!(rcm < 1e-3, "{name}: RCM error {rcm} m");
+    println!(
+        "FAULT | {name} | tolerated: no fault | pivot {:.4} rad (clean {:.4} rad) | RCM max {:.3} mm",
+        tb,
+        ta,
+        rcm * 1e3
+    );
+}
+
+/// A run that must fault: the fault named, within `bound` cycles of the first affected cycle
+/// (`first`), the tool still afterwards and the RCM held. Returns the detection in cycles.
+fn faulted(name: &str, sim_args: &[&str], fault: Fault, first: impl Fn(&Log) -> u64, bound: u64) {
+    let _one = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("f.mcap");
+    let out = up(&path, "push-x", &["--duration", "2.5"], sim_args);
+    assert!(out.ok, "{}{}", out.stdout, out.stderr);
+    assert!(
+        out.stdout.contains(fault.text()),
+        "{name}: the fault is reported: {}",
+        out.stdout
+    );
+    let log = read(&path);
+    assert!(log.complete);
+    let at = log.fault().expect("faulted");
+    assert_eq!(at.fault, fault.code(), "{name}: {at:?}");
+    let start = first(&log);
+    let detection = at.tick - start;
+    assert!(
+        detection <= bound,
+        "{name}: detected {detection} cycles after tick {start} (bound {bound})"
+    );
+    // From the fault on the robot holds: Hold commands only.
+    assert!(
+        log.cycles
+            .iter()
+            .filter(|c| c.tick >= at.tick)
+            .all(|c| c.mode == 5)
+    );
+    let moved = log.moved_after(at.time, tip_offset());
+    let rcm = log.max_rcm_error();
+    assert!(
+        moved.0 < 5e-4 && moved.1 < 5e-4,
+        "{name}: moved {moved:?} m"
+    );
+    assert!(rcm < 1e-3, "{name}: RCM error {rcm} m");
+    report(
+        name,
+        &format!("{} after {detection} cycles (bound {bound})", fault.text()),
+        moved,
+        rcm,
+    );
+}
+
+fn tick_at(t: f64) -> u64 {
+    (t / DT).round() as u64
+}
+
+#[test]
+fn one_percent_of_packets_dropped_is_tolerated() {
+    tolerated("RDT 1 % dropped", &["--rdt-drop", "1"]);
+}
+
+#[test]
+fn ten_percent_of_packets_dropped_is_tolerated() {
+    tolerated("RDT 10 % dropped", &["--rdt-drop", "10"]);
+}
+
+#[test]
+fn duplicated_packets_are_tolerated() {
+    tolerated("RDT 10 % duplicated", &["--rdt-duplicate", "10"]);
+}
+
+#[test]
+fn reordered_packets_are_tolerated() {
+    tolerated("RDT 10 % reordered", &["--rdt-reorder", "10"]);
+}
+
+#[test]
+fn a_frozen_sensor_faults_within_its_watchdog_plus_one_cycle() {
+    // The frozen record keeps the sequence of the first frozen tick: no new sample after it.
+    let watchdog = holderd::controller::Settings::default().wrench_timeout_cycles as u64;
+    faulted(
+        "frozen sensor",
+        &["--rdt-frozen-after", "2.0"],
+        Fault::SensorStale,
+        |_| tick_at(FAULT_AT),
+        watchdog + 1,
+    );
+}
+
+#[test]
+fn a_saturated_sensor_faults_within_two_cycles() {
+    faulted(
+        "saturated sensor",
+        &["--rdt-saturated-after", "2.0"],
+        Fault::SensorSaturated,
+        |_| tick_at(FAULT_AT),
+        2,
+    );
+}
+
+#[test]
+fn a_200_newton_spike_neither_faults_nor_moves_the_tool() {
+    let _one = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let clean = up(
+        &dir.path().join("clean.mcap"),
+        "push-x",
+        &["--duration", "3"],
+        &[],
+    );
+    let spike = up(
+        &dir.path().join("spike.mcap"),
+        "push-x",
+        &["--duration", "3"],
+        &["--rdt-spike-at", "2.0", "--rdt-spike-force", "200"],
+    );
+    assert!(clean.ok && spike.ok, "{}{}", spike.stdout, spike.stderr);
+    assert!(spike.stdout.contains("faults: none"), "{}", spike.stdout);
+    let (a, b) = (
+        read(&dir.path().join("clean.mcap")),
+        read(&dir.path().join("spike.mcap")),
+    );
+    // The spike reached the controller: one input 200 N above the clean run's.
+    let tick = tick_at(FAULT_AT);
+    let fa = a.cycle_at(tick).unwrap().force[0];
+    let fb = b.cycle_at(tick).unwrap().force[0];
+    assert!((fb - fa - 200.0).abs() < 1.0, "spike seen: {fa} N, {fb} N");
+    // Its effect on the tool: the largest difference from the clean run, origin and tip.
+    let off = tip_offset();
+    let tip = |t: &Truth| t.position + (t.rotation * nalgebra::Vector3::z()) * off;
+    let (mut d_origin, mut d_tip) = (0.0f64, 0.0f64);
+    for (x, y) in a.truth.iter().zip(&b.truth) {
+        assert_eq!(x.time, y.time);
+        d_origin = d_origin.max((x.position - y.position).norm());
+        d_tip = d_tip.max((tip(x) - tip(y)).norm());
+    }
+    let rcm = b.max_rcm_error();
+    assert!(
+        d_origin < 5e-4 && d_tip < 5e-4,
+        "moved {d_origin} m, tip {d_tip} m"
+    );
+    assert!(rcm < 1e-3, "RCM error {rcm} m");
+    report(
+        "200 N spike (one sample)",
+        "no fault (one sample is no lasting load)",
+        (d_origin, d_tip),
+        rcm,
+    );
+}
+
+/// Non-finite samples cannot travel in RDT (integer counts); they come from a faulty driver.
+/// A second publisher on the wrench service sends them while the real driver keeps running.
+fn non_finite(name: &str, value: f64) {
+    let _one = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let iox = dir.path().join("iox");
+    std::fs::create_dir_all(&iox).unwrap();
+    let path = dir.path().join("nf.mcap");
+    let stop = Arc::new(AtomicBool::new(false));
+    let injector = {
+        let (iox, stop) = (iox.clone(), stop.clone());
+        std::thread::spawn(move || {
+            holder_msgs::quiet_ipc_logging();
+            let ipc = Ipc::open(IpcConfig::isolated(&iox, "holder", "faulty-driver")).unwrap();
+            let names = ipc.names().clone();
+            let mut states = ipc.subscriber::<JointState>(&names.joint_state()).unwrap();
+            let mut wrench = ipc.publisher::<WrenchSample>(&names.wrench()).unwrap();
+            let mut sent = 0u64;
+            let until = Instant::now() + Duration::from_secs(60);
+            while !stop.load(Ordering::Relaxed) && Instant::now() < until {
+                match states.wait(Duration::from_millis(20)) {
+                    Ok(Some(s)) if s.tick >= tick_at(FAULT_AT) => {
+                        let mut w = WrenchSample::new([value, 0.0, 0.0], [0.0; 3]);
+                        w.rdt_sequence = 1;
+                        wrench.send(&w).unwrap();
+                        sent += 1;
+                    }
+                    _ => {}
+                }
+            }
+            sent
+        })
+    };
+    let iox_arg = iox.display().to_string();
+    let out = up(
+        &path,
+        "push-x",
+        &["--duration", "3", "--iceoryx-root", &iox_arg],
+        &[],
+    );
+    stop.store(true, Ordering::Relaxed);
+    let sent = injector.join().unwrap();
+    assert!(sent > 0, "the faulty samples went out");
+    assert!(out.ok, "{}{}", out.stdout, out.stderr);
+    let fault = Fault::SensorNonFinite;
+    assert!(out.stdout.contains(fault.text()), "{}", out.stdout);
+    let log = read(&path);
+    let first = log
+        .cycles
+        .iter()
+        .find(|c| !c.force.iter().all(|x| x.is_finite()))
+        .expect("a non-finite sample reached the controller");
+    let at = log.fault().expect("faulted");
+    assert_eq!(at.fault, fault.code());
+    let detection = at.tick - first.tick;
+    assert!(detection <= 2, "{name}: {detection} cycles");
+    let moved = log.moved_after(at.time, tip_offset());
+    let rcm = log.max_rcm_error();
+    assert!(
+        moved.0 < 5e-4 && moved.1 < 5e-4,
+        "{name}: moved {moved:?} m"
+    );
+    assert!(rcm < 1e-3, "{name}: RCM error {rcm} m");
+    report(
+        name,
+        &format!("{} after {detection} cycles (bound 2)", fault.text()),
+        moved,
+        rcm,
+    );
+}
+
+#[test]
+fn a_nan_in_a_sample_faults_within_two_cycles() {
+    non_finite("NaN in a sample", f64::NAN);
+}
+
+#[test]
+fn an_infinity_in_a_sample_faults_within_two_cycles() {
+    non_finite("infinity in a sample", f64::INFINITY);
+}
