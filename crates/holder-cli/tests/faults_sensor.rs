@@ -16,10 +16,7 @@ use std::time::{Duration, Instant};
 use common::*;
 use holder_msgs::{Ipc, IpcConfig, JointState, WrenchSample};
 
-/// Fault codes as holderd logs them (`holderd::controller::Fault`).
 use holderd::controller::Fault;
-
-const FAULT_AT: f64 = 2.0;
 
 /// A run that should tolerate the fault: no fault, co-working throughout, the RCM held, and the
 /// pivot within 10 % of the clean run's.
@@ -64,55 +61,6 @@ fn tolerated(name: &str, sim_args: &[&str]) {
         ta,
         rcm * 1e3
     );
-}
-
-/// A run that must fault: the fault named, within `bound` cycles of the first affected cycle
-/// (`first`), the tool still afterwards and the RCM held. Returns the detection in cycles.
-fn faulted(name: &str, sim_args: &[&str], fault: Fault, first: impl Fn(&Log) -> u64, bound: u64) {
-    let _one = serial();
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("f.mcap");
-    let out = up(&path, "push-x", &["--duration", "2.5"], sim_args);
-    assert!(out.ok, "{}{}", out.stdout, out.stderr);
-    assert!(
-        out.stdout.contains(fault.text()),
-        "{name}: the fault is reported: {}",
-        out.stdout
-    );
-    let log = read(&path);
-    assert!(log.complete);
-    let at = log.fault().expect("faulted");
-    assert_eq!(at.fault, fault.code(), "{name}: {at:?}");
-    let start = first(&log);
-    let detection = at.tick - start;
-    assert!(
-        detection <= bound,
-        "{name}: detected {detection} cycles after tick {start} (bound {bound})"
-    );
-    // From the fault on the robot holds: Hold commands only.
-    assert!(
-        log.cycles
-            .iter()
-            .filter(|c| c.tick >= at.tick)
-            .all(|c| c.mode == 5)
-    );
-    let moved = log.moved_after(at.time, tip_offset());
-    let rcm = log.max_rcm_error();
-    assert!(
-        moved.0 < 5e-4 && moved.1 < 5e-4,
-        "{name}: moved {moved:?} m"
-    );
-    assert!(rcm < 1e-3, "{name}: RCM error {rcm} m");
-    report(
-        name,
-        &format!("{} after {detection} cycles (bound {bound})", fault.text()),
-        moved,
-        rcm,
-    );
-}
-
-fn tick_at(t: f64) -> u64 {
-    (t / DT).round() as u64
 }
 
 #[test]

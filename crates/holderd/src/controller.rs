@@ -800,6 +800,18 @@ impl<const N: usize> Controller<N> {
         self.tared = true;
     }
 
+    /// Stop the RCM reference where it is (pivot rate, roll and insertion speed zero).
+    fn stop_reference(&mut self) {
+        match &mut self.law {
+            LawState::Command(CommandState { reference: r, .. })
+            | LawState::Servo(ServoState { reference: r, .. }) => {
+                r.omega = Vector3::zeros();
+                r.depth_rate = 0.0;
+            }
+            LawState::None | LawState::Translate(_) => {}
+        }
+    }
+
     /// A finite sample far from the last accepted one is replaced by it, for at most
     /// `wrench_spike_cycles` cycles in a row: one sample's spike (an electrical glitch, a
     /// knock on the cable) moves nothing, a lasting change goes through. Non-finite samples
@@ -951,6 +963,9 @@ impl<const N: usize> Controller<N> {
         if self.state == State::CoWorking
             && !(self.deadman_alive() || self.settings.deadman_latched)
         {
+            // The surgeon let go of the pedal: the arm stops now rather than coasting out the
+            // mass-damper's velocity.
+            self.stop_reference();
             let t = self.go(State::Holding, "enabling signal lost");
             note(t, &mut transition);
         }

@@ -19,6 +19,9 @@ pub const TROCAR: [f64; 3] = [0.0, 0.45, 0.25];
 /// The robot's cycle in the lockstep runs, s.
 pub const DT: f64 = 1e-3;
 
+/// When the injected faults start, s of simulated time (mid-push).
+pub const FAULT_AT: f64 = 2.0;
+
 /// The workspace folder.
 pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -427,6 +430,8 @@ impl Drop for System {
 #[derive(Default)]
 pub struct Seen {
     pub states: Vec<(u64, u32)>,
+    /// The daemon's status: tick, state code, fault code.
+    pub status: Vec<(u64, u32, u32)>,
     pub truth: Vec<(u64, Truth, f64)>,
 }
 
@@ -441,6 +446,9 @@ pub fn watch(iox: &Path, stop: Arc<AtomicBool>) -> (Arc<Mutex<Seen>>, std::threa
         let names = ipc.names().clone();
         let mut states = ipc.subscriber::<JointState>(&names.joint_state()).unwrap();
         let mut truths = ipc.subscriber::<SimTruth>(&names.sim_truth()).unwrap();
+        let mut status = ipc
+            .subscriber::<holder_msgs::ControllerStatus>(&names.status())
+            .unwrap();
         let _ = ready_tx.send(());
         while !stop.load(Ordering::Relaxed) {
             let mut any = false;
@@ -461,6 +469,10 @@ pub fn watch(iox: &Path, stop: Arc<AtomicBool>) -> (Arc<Mutex<Seen>>, std::threa
                 ));
                 any = true;
             }
+            while let Ok(Some(s)) = status.recv() {
+                out.lock().unwrap().status.push((s.tick, s.state, s.fault));
+                any = true;
+            }
             if !any {
                 std::thread::sleep(Duration::from_micros(200));
             }
@@ -478,4 +490,62 @@ pub fn push_scenario(dir: &Path, duration: f64) -> PathBuf {
     let path = dir.join("push-long.toml");
     std::fs::write(&path, text).unwrap();
     path
+}
+
+/// A run that must fault: the fault named, within `bound` cycles of the first affected cycle
+/// (`first`), the tool still afterwards and the RCM held. Returns the detection in cycles.
+pub fn faulted(
+    name: &str,
+    sim_args: &[&str],
+    fault: holderd::controller::Fault,
+    first: impl Fn(&Log) -> u64,
+    bound: u64,
+) {
+    let _one = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("f.mcap");
+    let out = up(&path, "push-x", &["--duration", "2.5"], sim_args);
+    assert!(out.ok, "{}{}", out.stdout, out.stderr);
+    assert!(
+        out.stdout.contains(fault.text()),
+        "{name}: the fault is reported: {}",
+        out.stdout
+    );
+    let log = read(&path);
+    assert!(log.complete);
+    let at = log.fault().expect("faulted");
+    assert_eq!(at.fault, fault.code(), "{name}: {at:?}");
+    let start = first(&log);
+    let detection = at.tick.saturating_sub(start);
+    assert!(
+        detection <= bound,
+        "{name}: detected {detection} cycles after tick {start} (bound {bound})"
+    );
+    // From the fault on the robot holds: Hold commands only.
+    // From the cycle after the fault (and after the first faulty input; an out-of-order joint
+    // state is logged at its own, older, tick) on: Hold commands only.
+    let from = at.tick.max(start);
+    assert!(
+        log.cycles
+            .iter()
+            .filter(|c| c.tick > from)
+            .all(|c| c.mode == 5)
+    );
+    let moved = log.moved_after(at.time, tip_offset());
+    let rcm = log.max_rcm_error();
+    assert!(
+        moved.0 < 5e-4 && moved.1 < 5e-4,
+        "{name}: moved {moved:?} m"
+    );
+    assert!(rcm < 1e-3, "{name}: RCM error {rcm} m");
+    report(
+        name,
+        &format!("{} after {detection} cycles (bound {bound})", fault.text()),
+        moved,
+        rcm,
+    );
+}
+
+pub fn tick_at(t: f64) -> u64 {
+    (t / DT).round() as u64
 }
