@@ -67,6 +67,8 @@ pub struct Cycle {
     pub fault: u32,
     pub force: [f64; 3],
     pub raised: u32,
+    /// The wrench sample's sequence.
+    pub wseq: u64,
 }
 
 /// The simulator's ground truth at one tick: tool origin (m) and orientation.
@@ -113,12 +115,13 @@ pub fn read(path: &Path) -> Log {
         let Ok((_, record)) = item else { continue };
         match record {
             Record::ControllerInput(r) => {
-                inputs.insert(r.tick, (r.force, r.raised_fault));
+                inputs.insert(r.tick, (r.force, r.raised_fault, r.wrench_sequence));
             }
             Record::ControllerState(s) => {
                 let t = s.time_ns as f64 * 1e-9;
                 log.last_time = log.last_time.max(t);
-                let (force, raised) = inputs.get(&s.tick).copied().unwrap_or(([0.0; 3], 0));
+                let (force, raised, wseq) =
+                    inputs.get(&s.tick).copied().unwrap_or(([0.0; 3], 0, 0));
                 log.cycles.push(Cycle {
                     tick: s.tick,
                     time: t,
@@ -126,6 +129,7 @@ pub fn read(path: &Path) -> Log {
                     fault: s.fault_code,
                     force,
                     raised,
+                    wseq,
                 });
             }
             Record::SimTruth(t) => log.truth.push(Truth {
