@@ -25,7 +25,7 @@ pub mod record;
 pub mod writer;
 
 pub use error::LogError;
-pub use reader::{ChannelInfo, ChunkWarning, LogMessage, LogReader, Recovery};
+pub use reader::{ChannelInfo, ChunkWarning, LogMessage, LogReader, MAX_CHUNK_BYTES, Recovery};
 pub use record::{
     CommandMode, ControllerInputRecord, ControllerStateRecord, FixedText, JointArray,
     JointCommandRecord, JointStateRecord, MAX_JOINTS, PoseRecord, Record, SNAPSHOT_BYTES,

@@ -17,6 +17,10 @@ use mcap::records::{self, Record as McapRecord, op};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
+/// The largest uncompressed chunk the reader accepts, bytes (the writer's chunks hold at most a
+/// second or so of records, well under a megabyte).
+pub const MAX_CHUNK_BYTES: u64 = 64 << 20;
+
 /// What the scan of a file found.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Recovery {
@@ -160,39 +164,76 @@ impl Scan {
         }
     }
 
-    /// Reads a chunk whole; on any error nothing of it is kept.
-    fn take_chunk(&mut self, offset: u64, header: records::ChunkHeader, data: &[u8]) {
+    /// Reads a chunk whole; on any error nothing of it is kept. A chunk that claims more than
+    /// [`MAX_CHUNK_BYTES`] uncompressed is refused before anything is allocated for it.
+    fn take_chunk(&mut self, offset: u64, header: records::ChunkHeader, data: &[u8], raw: &[u8]) {
         let (start_time_ns, end_time_ns) = (header.message_start_time, header.message_end_time);
-        let reader = match mcap::read::ChunkReader::new(header, data) {
-            Ok(r) => r,
-            Err(e) => {
-                self.warnings.push(ChunkWarning {
-                    offset,
-                    start_time_ns,
-                    end_time_ns,
-                    reason: e.to_string(),
-                });
-                return;
-            }
+        // A damaged header can claim any size; the decompressor would reserve it up front.
+        let claimed = header.uncompressed_size;
+        let plausible = if header.compression.is_empty() {
+            claimed == data.len() as u64
+        } else {
+            claimed <= MAX_CHUNK_BYTES
         };
-        let mut inner = Vec::new();
-        for record in reader {
-            match record {
-                Ok(r) => inner.push(r),
-                Err(e) => {
-                    self.warnings.push(ChunkWarning {
-                        offset,
-                        start_time_ns,
-                        end_time_ns,
-                        reason: e.to_string(),
-                    });
-                    return;
+        if !plausible {
+            self.warnings.push(ChunkWarning {
+                offset,
+                start_time_ns,
+                end_time_ns,
+                reason: format!(
+                    "chunk claims {claimed} bytes uncompressed from {} stored ({:?})",
+                    data.len(),
+                    header.compression
+                ),
+            });
+            return;
+        }
+        // The chunk's records, read by mcap's sans-io reader from the chunk record alone, with
+        // no record inside it allowed to be longer than the chunk claims to hold: a damaged
+        // record length inside a chunk cannot make it reserve more either.
+        let limit = usize::try_from(claimed).unwrap_or(usize::MAX).max(1);
+        let mut reader = mcap::sans_io::LinearReader::new_with_options(
+            mcap::sans_io::LinearReaderOptions::default()
+                .with_skip_start_magic(true)
+                .with_skip_end_magic(true)
+                .with_validate_chunk_crcs(true)
+                .with_record_length_limit(limit),
+        );
+        let mut input = raw;
+        let mut inner: Vec<(u8, Vec<u8>)> = Vec::new();
+        let fail = |reason: String, warnings: &mut Vec<ChunkWarning>| {
+            warnings.push(ChunkWarning {
+                offset,
+                start_time_ns,
+                end_time_ns,
+                reason,
+            });
+        };
+        loop {
+            match reader.next_event() {
+                None => break,
+                Some(Err(e)) => return fail(e.to_string(), &mut self.warnings),
+                Some(Ok(mcap::sans_io::LinearReadEvent::ReadRequest(n))) => {
+                    let n = n.min(input.len());
+                    reader.insert(n).copy_from_slice(&input[..n]);
+                    reader.notify_read(n);
+                    input = &input[n..];
                 }
+                Some(Ok(mcap::sans_io::LinearReadEvent::Record { data, opcode })) => {
+                    inner.push((opcode, data.to_vec()));
+                }
+            }
+        }
+        let mut records = Vec::with_capacity(inner.len());
+        for (opcode, data) in &inner {
+            match mcap::parse_record(*opcode, data) {
+                Ok(r) => records.push(r),
+                Err(e) => return fail(e.to_string(), &mut self.warnings),
             }
         }
         let index = self.buffers.len();
         let mut buffer = Vec::new();
-        for record in inner {
+        for record in records {
             self.take(record, &mut buffer, index);
         }
         self.buffers.push(buffer);
@@ -251,7 +292,8 @@ impl LogReader {
             let body = &bytes[body_start..body_start + len as usize];
             match mcap::parse_record(opcode, body) {
                 Ok(McapRecord::Chunk { header, data }) => {
-                    scan.take_chunk(pos as u64, header, &data);
+                    let raw = &bytes[pos..body_start + len as usize];
+                    scan.take_chunk(pos as u64, header, &data, raw);
                 }
                 Ok(McapRecord::Footer(_)) => {
                     let end = body_start + len as usize;
