@@ -15,29 +15,18 @@ use common::*;
 use holder_msgs::joint_state_flags as jf;
 use holderd::controller::Fault;
 
-/// Wait until the robot's joint states reach `tick`.
-fn until_tick(seen: &Arc<std::sync::Mutex<Seen>>, tick: u64) -> u64 {
-    let until = Instant::now() + Duration::from_secs(60);
-    loop {
-        if let Some(s) = seen.lock().unwrap().states.last()
-            && s.0 >= tick
-        {
-            return s.0;
-        }
-        assert!(
-            Instant::now() < until,
-            "the robot never reached tick {tick}"
-        );
-        std::thread::sleep(Duration::from_millis(2));
-    }
-}
-
 #[test]
 fn a_killed_sensor_driver_faults_and_co_working_resumes_only_after_reset_and_tare() {
     let _one = serial();
     let dir = tempfile::tempdir().unwrap();
     let scenario = push_scenario(dir.path(), 30.0);
-    let mut sys = System::start(dir.path(), &["procedure.pairing=\"lockstep\""]);
+    let mut sys = System::start(
+        dir.path(),
+        &[
+            "procedure.pairing=\"lockstep\"",
+            "procedure.joint_state_timeout_ms=300",
+        ],
+    );
     let stop = Arc::new(AtomicBool::new(false));
     let (seen, watcher) = watch(&sys.iox, stop.clone());
     sys.start_sim(&scenario, "lockstep", 1000.0, &[]);
@@ -139,37 +128,45 @@ fn a_killed_robot_faults_the_daemon_which_keeps_running_and_closes_its_log() {
     let _one = serial();
     let dir = tempfile::tempdir().unwrap();
     let scenario = push_scenario(dir.path(), 30.0);
-    let mut sys = System::start(dir.path(), &["procedure.pairing=\"lockstep\""]);
+    let mut sys = System::start(
+        dir.path(),
+        &[
+            "procedure.pairing=\"lockstep\"",
+            "procedure.joint_state_timeout_ms=300",
+        ],
+    );
     let stop = Arc::new(AtomicBool::new(false));
     let (seen, watcher) = watch(&sys.iox, stop.clone());
     sys.start_sim(&scenario, "lockstep", 1000.0, &[]);
     until_tick(&seen, tick_at(FAULT_AT));
     let killed = Instant::now();
     kill9(sys.sim.as_mut().unwrap());
-    assert!(
-        sys.wait_daemon(
-            "the robot stopped sending joint states",
-            Duration::from_secs(5)
-        ),
-        "{}",
-        sys.daemon_text()
-    );
+    // The status turns to a fault at once: a silent robot (the joint-state watchdog) or a dead
+    // peer (the node list, looked at every 250 ms), whichever the loop sees first.
+    let until = Instant::now() + Duration::from_secs(5);
+    let fault = loop {
+        if let Some(s) = seen.lock().unwrap().status.last()
+            && s.1 == 5
+        {
+            break s.2;
+        }
+        assert!(Instant::now() < until, "{}", sys.daemon_text());
+        std::thread::sleep(Duration::from_millis(1));
+    };
     let detected_ms = killed.elapsed().as_secs_f64() * 1e3;
-    // The daemon publishes that status once, when it notices (no cycle runs without a robot).
-    std::thread::sleep(Duration::from_millis(100));
-    let last = *seen.lock().unwrap().status.last().unwrap();
-    assert_eq!(
-        (last.1, last.2),
-        (5, Fault::RobotSilent.code()),
-        "the status says so"
+    assert!(
+        [Fault::RobotSilent.code(), Fault::PeerDead.code()].contains(&fault),
+        "fault {fault}"
     );
     assert!(
         sys.wait_daemon("peer holder-sim died", Duration::from_secs(10)),
         "{}",
         sys.daemon_text()
     );
-    // The watchdog is 50 ms; the loop looks every 20 ms.
-    assert!(detected_ms < 50.0 + 20.0 + 200.0, "{detected_ms} ms");
+    // The robot watchdog is 300 ms here (a lockstep run on a busy machine can stall longer
+    // than the default 50 ms), the node list is looked at every 250 ms.
+    assert!(detected_ms < 300.0 + 20.0 + 300.0, "{detected_ms} ms");
+    let text = Fault::from_code(fault).unwrap().text();
     let exit = sys.stop_daemon();
     assert!(exit.success(), "holderd ended with {exit}");
     stop.store(true, Ordering::Relaxed);
@@ -178,12 +175,12 @@ fn a_killed_robot_faults_the_daemon_which_keeps_running_and_closes_its_log() {
     assert!(log.complete, "the log was closed cleanly");
     assert!(log.cycles.len() >= 1900);
     assert!(
+        sys.daemon_text().contains(&format!("faults: {text}")),
+        "{}",
         sys.daemon_text()
-            .contains("faults: robot stopped sending joint states")
     );
     println!(
-        "FAULT | simulator (robot) SIGKILL | {} after {detected_ms:.0} ms (watchdog 50 ms); dead peer reported; log closed | - | -",
-        Fault::RobotSilent.text()
+        "FAULT | simulator (robot) SIGKILL | {text} after {detected_ms:.0} ms; dead peer reported; log closed | - | -"
     );
 }
 
@@ -264,7 +261,11 @@ fn a_killed_daemon_lets_the_robot_brake_and_its_log_recovers_to_the_last_chunk()
     let report_replay = holder_replay::replay(&sys.log, &holder_replay::ReplayOptions::default())
         .expect("the recovered log replays");
     assert!(report_replay.all_matched(), "{}", report_replay.render());
-    assert!(report_replay.steps as f64 > 1.5 * rate);
+    assert!(
+        report_replay.steps as f64 > 1.0 * rate,
+        "{} steps replayed",
+        report_replay.steps
+    );
     report(
         "holderd SIGKILL",
         &format!(

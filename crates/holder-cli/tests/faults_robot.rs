@@ -50,11 +50,12 @@ fn a_joint_position_jump_faults_at_once() {
 
 #[test]
 fn a_robot_that_pauses_faults_on_its_next_joint_state() {
-    // 200 ms without joint states (the watchdog is 50 ms): the loop raises the fault, which
-    // enters the controller and the log with the next joint state.
+    // 2 s without joint states (the watchdog is 1 s in these lockstep runs, 50 ms by default):
+    // the loop raises the fault, which enters the controller and the log with the next joint
+    // state.
     faulted(
-        "joint states paused 200 ms",
-        &["--js-pause-at", "2.0", "--js-pause-ms", "200"],
+        "joint states paused 2 s (watchdog 1 s)",
+        &["--js-pause-at", "2.0", "--js-pause-ms", "2000"],
         Fault::RobotSilent,
         |_| tick_at(FAULT_AT),
         1,

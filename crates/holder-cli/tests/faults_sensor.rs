@@ -158,56 +158,72 @@ fn a_200_newton_spike_neither_faults_nor_moves_the_tool() {
 }
 
 /// Non-finite samples cannot travel in RDT (integer counts); they come from a faulty driver.
-/// A second publisher on the wrench service sends them while the real driver keeps running.
+/// The real driver is killed mid-push and the test takes its place on the wrench service,
+/// answering each joint state with a sample holding `value`.
 fn non_finite(name: &str, value: f64) {
     let _one = serial();
     let dir = tempfile::tempdir().unwrap();
-    let iox = dir.path().join("iox");
-    std::fs::create_dir_all(&iox).unwrap();
-    let path = dir.path().join("nf.mcap");
+    let scenario = push_scenario(dir.path(), 3.0);
+    let mut sys = System::start(
+        dir.path(),
+        &[
+            "procedure.pairing=\"lockstep\"",
+            "procedure.joint_state_timeout_ms=1000",
+        ],
+    );
     let stop = Arc::new(AtomicBool::new(false));
+    let (seen, watcher) = watch(&sys.iox, stop.clone());
+    let (go_tx, go_rx) = std::sync::mpsc::channel::<()>();
     let injector = {
-        let (iox, stop) = (iox.clone(), stop.clone());
+        let (iox, stop) = (sys.iox.clone(), stop.clone());
         std::thread::spawn(move || {
             holder_msgs::quiet_ipc_logging();
             let ipc = Ipc::open(IpcConfig::isolated(&iox, "holder", "faulty-driver")).unwrap();
             let names = ipc.names().clone();
             let mut states = ipc.subscriber::<JointState>(&names.joint_state()).unwrap();
             let mut wrench = ipc.publisher::<WrenchSample>(&names.wrench()).unwrap();
+            go_rx.recv().unwrap();
             let mut sent = 0u64;
             let until = Instant::now() + Duration::from_secs(60);
             while !stop.load(Ordering::Relaxed) && Instant::now() < until {
-                match states.wait(Duration::from_millis(20)) {
-                    Ok(Some(s)) if s.tick >= tick_at(FAULT_AT) => {
-                        let mut w = WrenchSample::new([value, 0.0, 0.0], [0.0; 3]);
-                        w.rdt_sequence = 1;
-                        wrench.send(&w).unwrap();
-                        sent += 1;
-                    }
-                    _ => {}
+                if let Ok(Some(s)) = states.wait(Duration::from_millis(20)) {
+                    let mut w = WrenchSample::new([value, 0.0, 0.0], [0.0; 3]);
+                    w.rdt_sequence = s.tick as u32;
+                    wrench.send(&w).unwrap();
+                    sent += 1;
                 }
             }
             sent
         })
     };
-    let iox_arg = iox.display().to_string();
-    let out = up(
-        &path,
-        "push-x",
-        &["--duration", "3", "--iceoryx-root", &iox_arg],
-        &[],
-    );
+    sys.start_sim(&scenario, "lockstep", 1000.0, &[]);
+    until_tick(&seen, tick_at(FAULT_AT));
+    kill9(&mut sys.ft);
+    go_tx.send(()).unwrap();
+    let until = Instant::now() + Duration::from_secs(20);
+    while !seen.lock().unwrap().status.iter().any(|s| s.1 == 5) {
+        assert!(Instant::now() < until, "no fault: {}", sys.daemon_text());
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // Let the run end (the scenario's operator shuts the daemon down).
+    let exit = wait(&mut sys.daemon, Duration::from_secs(30));
     stop.store(true, Ordering::Relaxed);
+    watcher.join().unwrap();
     let sent = injector.join().unwrap();
     assert!(sent > 0, "the faulty samples went out");
-    assert!(out.ok, "{}{}", out.stdout, out.stderr);
+    assert!(exit.success(), "holderd ended with {exit}");
     let fault = Fault::SensorNonFinite;
-    assert!(out.stdout.contains(fault.text()), "{}", out.stdout);
-    let log = read(&path);
+    assert!(
+        sys.daemon_text().contains(fault.text()),
+        "{}",
+        sys.daemon_text()
+    );
+    let log = read(&sys.log);
     let first = log
         .cycles
         .iter()
         .find(|c| !c.force.iter().all(|x| x.is_finite()))
+        .copied()
         .expect("a non-finite sample reached the controller");
     let at = log.fault().expect("faulted");
     assert_eq!(at.fault, fault.code());

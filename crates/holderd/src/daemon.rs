@@ -341,7 +341,16 @@ fn run_n<const N: usize>(
             for (name, seen) in watch {
                 if seen && matches!(ipc.peer_state(name), Ok(PeerState::Dead)) {
                     eprintln!("holderd: peer {name} died");
-                    pending.get_or_insert(Fault::PeerDead);
+                    if pending.is_none() && controller.state() != State::Fault {
+                        // As for a silent robot: the fault enters the controller with the next
+                        // joint state (if the robot is the one that died, there is none), and
+                        // the status and the summary say so at once.
+                        pending = Some(Fault::PeerDead);
+                        summary.faults.push(Fault::PeerDead.text().to_string());
+                        status.state = State::Fault.code();
+                        status.fault = Fault::PeerDead.code();
+                        let _ = status_pub.send(&status);
+                    }
                     let _ = ipc.cleanup_dead_nodes();
                 }
             }
@@ -616,7 +625,7 @@ fn run_n<const N: usize>(
                 tr.to.name(),
                 tr.reason
             );
-            // A silent robot was already reported when the loop detected it.
+            // A silent robot or a dead peer was already reported when the loop detected it.
             if tr.to == State::Fault && summary.faults.last().is_none_or(|f| f != tr.reason) {
                 summary.faults.push(tr.reason.to_string());
             }

@@ -46,6 +46,9 @@ pub fn up(log: &Path, scenario: &str, up_args: &[&str], sim_args: &[&str]) -> Up
         .current_dir(root())
         .args(["up", "--mode", "lockstep", "--scenario", scenario, "--log"])
         .arg(log)
+        // A lockstep run on a busy machine can stall longer than the real-time watchdog (50 ms)
+        // between two joint states; the tests that pause the robot pause it longer than this.
+        .args(["--set", "procedure.joint_state_timeout_ms=1000"])
         .args(up_args)
         .arg("--")
         .args(sim_args)
@@ -520,6 +523,8 @@ pub fn faulted(
     let at = log.fault().expect("faulted");
     assert_eq!(at.fault, fault.code(), "{name}: {at:?}");
     let start = first(&log);
+    // Not before the fault was injected (an out-of-order state is logged one tick early).
+    assert!(at.tick + 1 >= start, "{name}: faulted early: {at:?}");
     let detection = at.tick.saturating_sub(start);
     assert!(
         detection <= bound,
@@ -552,4 +557,21 @@ pub fn faulted(
 
 pub fn tick_at(t: f64) -> u64 {
     (t / DT).round() as u64
+}
+
+/// Wait until the robot's joint states reach `tick`; returns the tick seen.
+pub fn until_tick(seen: &Arc<Mutex<Seen>>, tick: u64) -> u64 {
+    let until = Instant::now() + Duration::from_secs(60);
+    loop {
+        if let Some(s) = seen.lock().unwrap().states.last()
+            && s.0 >= tick
+        {
+            return s.0;
+        }
+        assert!(
+            Instant::now() < until,
+            "the robot never reached tick {tick}"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
 }
