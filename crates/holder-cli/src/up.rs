@@ -169,7 +169,9 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
         std::process::id(),
         Instant::now().elapsed().as_nanos()
     ));
-    std::fs::create_dir_all(&run_dir)
+    // Private to this user: the daemon refuses an iceoryx2 root that other users can reach.
+    std::os::unix::fs::DirBuilderExt::mode(std::fs::DirBuilder::new().recursive(true), 0o700)
+        .create(&run_dir)
         .with_context(|| format!("cannot create {}", run_dir.display()))?;
     let _cleanup = RemoveOnDrop(run_dir.clone());
     let iox_root = opts

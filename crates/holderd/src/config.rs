@@ -338,6 +338,9 @@ pub struct IpcConfig {
     pub prefix: String,
     /// iceoryx2 root directory for isolation (absent = iceoryx2's default).
     pub root: Option<PathBuf>,
+    /// The group that owns the root directory besides the daemon's user (see
+    /// `holderd::access`).
+    pub group: Option<String>,
     /// Node names of the peers watched for death.
     pub robot_node: String,
     /// The sensor driver's node name.
@@ -349,6 +352,7 @@ impl Default for IpcConfig {
         Self {
             prefix: "holder".into(),
             root: None,
+            group: None,
             robot_node: "holder-sim".into(),
             sensor_node: "holder-ft".into(),
         }

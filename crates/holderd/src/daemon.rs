@@ -186,6 +186,12 @@ fn run_n<const N: usize>(
     let lockstep = c.procedure.pairing == "lockstep";
 
     holder_msgs::quiet_ipc_logging();
+    match &c.ipc.root {
+        Some(root) => crate::access::check_root(root, c.ipc.group.as_deref())?,
+        None => eprintln!(
+            "holderd: warning: shared memory in the system-wide iceoryx2 instance; set [ipc] root for access control"
+        ),
+    }
     let ipc_config = match &c.ipc.root {
         Some(root) => IpcConfig::isolated(root.clone(), &c.ipc.prefix, "holderd"),
         None => IpcConfig::new(&c.ipc.prefix, "holderd"),

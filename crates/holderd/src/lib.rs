@@ -14,6 +14,7 @@
 //! Architecture invariant: the controller knows nothing of IPC, files or clocks; the loop
 //! (`daemon`) is the only place that touches them.
 
+pub mod access;
 pub mod cli;
 pub mod config;
 pub mod controller;

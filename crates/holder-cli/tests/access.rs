@@ -1,0 +1,268 @@
+//! Who may command the arm: holderd refuses an iceoryx2 root that other users can reach or that
+//! has the wrong owner or group, and a process of another user cannot reach a running daemon
+//! (neither its status nor an emergency stop). The processes run as unprivileged users created
+//! for the test (`useradd`), since root bypasses file permissions; without root the test says
+//! so and does nothing.
+
+use std::os::unix::fs::{DirBuilderExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+const DAEMON_USER: &str = "holder-acc-d";
+const OTHER_USER: &str = "holder-acc-x";
+const GROUP: &str = "holder-acc-g";
+
+fn root_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn sh(cmd: &str, args: &[&str]) -> Output {
+    Command::new(cmd).args(args).output().expect(cmd)
+}
+
+fn id(flag: &str, user: &str) -> u32 {
+    let out = sh("id", &[flag, user]);
+    String::from_utf8_lossy(&out.stdout).trim().parse().unwrap()
+}
+
+/// Create the group and the two users once (idempotent: a second run finds them).
+fn users() -> (u32, u32) {
+    if !sh("getent", &["group", GROUP]).status.success() {
+        assert!(sh("groupadd", &["--system", GROUP]).status.success());
+    }
+    for (user, extra) in [(DAEMON_USER, Some(GROUP)), (OTHER_USER, None)] {
+        if !sh("id", &["-u", user]).status.success() {
+            let mut args = vec![
+                "--system",
+                "--no-create-home",
+                "--shell",
+                "/usr/sbin/nologin",
+            ];
+            if let Some(g) = extra {
+                args.extend(["--groups", g]);
+            }
+            args.push(user);
+            let out = sh("useradd", &args);
+            assert!(out.status.success(), "useradd {user}: {out:?}");
+        }
+    }
+    (id("-u", DAEMON_USER), id("-g", DAEMON_USER))
+}
+
+fn as_user(user: &str, args: &[&str]) -> Command {
+    let mut c = Command::new("runuser");
+    c.args(["-u", user, "--", env!("CARGO_BIN_EXE_holder")])
+        .args(args)
+        .current_dir(root_dir());
+    c
+}
+
+fn config(dir: &Path, name: &str, iox: &Path, group: Option<&str>) -> PathBuf {
+    let urdf = root_dir().join("models/ra605_710.urdf");
+    let mut text = format!(
+        "[robot]\nurdf = {:?}\n[log]\nenabled = false\n[ipc]\nprefix = \"acc\"\nroot = {:?}\n",
+        urdf.display().to_string(),
+        iox.display().to_string()
+    );
+    if let Some(g) = group {
+        text.push_str(&format!("group = {g:?}\n"));
+    }
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, text).unwrap();
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
+    path
+}
+
+/// A folder owned by `uid:gid` with `mode`.
+fn folder(path: &Path, uid: u32, gid: u32, mode: u32) {
+    std::fs::DirBuilder::new().mode(mode).create(path).unwrap();
+    std::os::unix::fs::chown(path, Some(uid), Some(gid)).unwrap();
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(mode)).unwrap();
+}
+
+struct Cleanup(PathBuf, Vec<std::process::Child>);
+
+impl Drop for Cleanup {
+    fn drop(&mut self) {
+        for c in &mut self.1 {
+            // SAFETY: sends a signal to a child process this test started.
+            unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+        }
+        for c in &mut self.1 {
+            let until = Instant::now() + Duration::from_secs(10);
+            while c.try_wait().ok().flatten().is_none() && Instant::now() < until {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// The daemon as `DAEMON_USER` with `cfg`; its output if it exits within `timeout`.
+fn daemon_refuses(cfg: &Path, timeout: Duration) -> Option<String> {
+    let mut child = as_user(DAEMON_USER, &["daemon", "--config", cfg.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let until = Instant::now() + timeout;
+    while Instant::now() < until {
+        if let Ok(Some(status)) = child.try_wait() {
+            let out = child.wait_with_output().unwrap();
+            assert!(!status.success());
+            return Some(String::from_utf8_lossy(&out.stderr).into_owned());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    None
+}
+
+#[test]
+fn only_the_daemons_user_reaches_the_daemon_and_an_open_root_is_refused() {
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!(
+            "access test skipped: it creates unprivileged users and runs processes as them, which needs root"
+        );
+        return;
+    }
+    let (uid, gid) = users();
+    let group = holderd::access::group_id(GROUP).expect("the group exists");
+    // A folder everyone can enter, holding one folder per case.
+    let base = std::env::temp_dir().join(format!("holder-access-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    std::fs::DirBuilder::new()
+        .mode(0o755)
+        .create(&base)
+        .unwrap();
+    std::fs::set_permissions(&base, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let mut cleanup = Cleanup(base.clone(), vec![]);
+
+    // An iceoryx2 root open to everyone: refused, naming the folder and its mode.
+    let open = base.join("open");
+    folder(&open, uid, gid, 0o777);
+    let text = daemon_refuses(&config(&base, "open", &open, None), Duration::from_secs(20))
+        .expect("refused at start");
+    assert!(
+        text.contains("open to other users") && text.contains("open") && text.contains("0777"),
+        "{text}"
+    );
+    // A root with another group than the configured one: refused.
+    let wrong = base.join("wrong-group");
+    folder(&wrong, uid, gid, 0o750);
+    let text = daemon_refuses(
+        &config(&base, "wrong", &wrong, Some(GROUP)),
+        Duration::from_secs(20),
+    )
+    .expect("refused at start");
+    assert!(
+        text.contains("has group id") && text.contains(GROUP),
+        "{text}"
+    );
+    // Someone else's root: refused.
+    let foreign = base.join("foreign");
+    folder(&foreign, 0, 0, 0o755);
+    let text = daemon_refuses(
+        &config(&base, "foreign", &foreign, None),
+        Duration::from_secs(20),
+    )
+    .expect("refused at start");
+    assert!(text.contains("belongs to uid 0"), "{text}");
+
+    // A missing root: created 0750 with the configured group; the daemon runs.
+    let home = base.join("home");
+    folder(&home, uid, gid, 0o755);
+    let iox = home.join("iox");
+    let cfg = config(&base, "good", &iox, Some(GROUP));
+    let daemon = as_user(DAEMON_USER, &["daemon", "--config", cfg.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    cleanup.1.push(daemon);
+    let until = Instant::now() + Duration::from_secs(20);
+    while !iox.join("iceoryx2").exists()
+        && !std::fs::read_dir(&iox).is_ok_and(|mut d| d.next().is_some())
+    {
+        assert!(Instant::now() < until, "the daemon did not start");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    let meta = std::fs::metadata(&iox).unwrap();
+    use std::os::unix::fs::MetadataExt;
+    assert_eq!((meta.uid(), meta.gid()), (uid, group));
+    assert_eq!(meta.permissions().mode() & 0o777, 0o750);
+    // The robot, as the daemon's user.
+    let iox_arg = iox.to_str().unwrap().to_string();
+    let sim = as_user(
+        DAEMON_USER,
+        &[
+            "sim",
+            "--scenario",
+            "hands-off",
+            "--mode",
+            "realtime",
+            "--rate",
+            "250",
+            "--duration",
+            "60",
+            "--no-operator",
+            "--prefix",
+            "acc",
+            "--iceoryx-root",
+            &iox_arg,
+            "--rdt-port",
+            "0",
+        ],
+    )
+    .stdout(Stdio::null())
+    .stderr(Stdio::null())
+    .spawn()
+    .unwrap();
+    cleanup.1.push(sim);
+    let ctl = |user: &str, args: &[&str]| {
+        let mut all = vec!["ctl"];
+        all.extend_from_slice(args);
+        all.extend(["--prefix", "acc", "--iceoryx-root", &iox_arg]);
+        let out = as_user(user, &all).output().unwrap();
+        (
+            out.status.success(),
+            format!(
+                "{}{}",
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            ),
+        )
+    };
+    let until = Instant::now() + Duration::from_secs(30);
+    loop {
+        let (ok, text) = ctl(DAEMON_USER, &["status", "--timeout", "1"]);
+        if ok && text.contains("state: idle") {
+            break;
+        }
+        assert!(
+            Instant::now() < until,
+            "no status for the daemon's user: {text}"
+        );
+    }
+    // Another user reaches nothing: no status, no emergency stop; each attempt is refused
+    // with the reason.
+    let (ok, text) = ctl(OTHER_USER, &["status", "--timeout", "1"]);
+    assert!(!ok, "another user read the status: {text}");
+    assert!(
+        text.contains("ermission denied") || text.contains("cannot open"),
+        "{text}"
+    );
+    let refused = text.trim().lines().last().unwrap_or("").to_string();
+    let (ok, text) = ctl(OTHER_USER, &["estop"]);
+    assert!(!ok, "another user stopped the arm: {text}");
+    // The arm was not stopped.
+    let (ok, text) = ctl(DAEMON_USER, &["status", "--timeout", "2"]);
+    assert!(ok && text.contains("state: idle"), "{text}");
+    println!("ACCESS | open, wrong-group and foreign roots refused | another user: {refused}");
+}
