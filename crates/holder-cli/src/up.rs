@@ -178,7 +178,11 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
         .iceoryx_root
         .clone()
         .unwrap_or_else(|| run_dir.join("iceoryx2"));
-    std::fs::create_dir_all(&iox_root)?;
+    if !iox_root.exists() {
+        std::os::unix::fs::DirBuilderExt::mode(std::fs::DirBuilder::new().recursive(true), 0o750)
+            .create(&iox_root)
+            .with_context(|| format!("cannot create {}", iox_root.display()))?;
+    }
     let prefix = "holder";
     let port = free_udp_port()?;
     let urdf = opts.root.join("models/ra605_710.urdf");

@@ -116,8 +116,7 @@ fn the_enabling_pedal_released_stops_co_working_and_the_arm_holds() {
 fn log_fails(name: &str, sets: &[&str], remove_folder_at: Option<u64>) {
     let _one = serial();
     let dir = tempfile::tempdir().unwrap();
-    let iox = dir.path().join("iox");
-    std::fs::create_dir_all(&iox).unwrap();
+    let iox = private_dir(&dir.path().join("iox"));
     let logs = dir.path().join("logs");
     std::fs::create_dir_all(&logs).unwrap();
     let path = logs.join("run.mcap");

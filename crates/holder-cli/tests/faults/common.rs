@@ -22,6 +22,17 @@ pub const DT: f64 = 1e-3;
 /// When the injected faults start, s of simulated time (mid-push).
 pub const FAULT_AT: f64 = 2.0;
 
+/// Create a folder closed to other users (holderd refuses an iceoryx2 root they can reach).
+pub fn private_dir(path: &Path) -> PathBuf {
+    use std::os::unix::fs::DirBuilderExt;
+    std::fs::DirBuilder::new()
+        .recursive(true)
+        .mode(0o750)
+        .create(path)
+        .unwrap();
+    path.to_path_buf()
+}
+
 /// The workspace folder.
 pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -258,8 +269,7 @@ fn collect(child: &mut Child) -> Arc<Mutex<String>> {
 impl System {
     /// Start the daemon and the driver (the simulator comes with [`System::start_sim`]).
     pub fn start(dir: &Path, sets: &[&str]) -> System {
-        let iox = dir.join("iox");
-        std::fs::create_dir_all(&iox).unwrap();
+        let iox = private_dir(&dir.join("iox"));
         let port = std::net::UdpSocket::bind("127.0.0.1:0")
             .unwrap()
             .local_addr()
