@@ -61,7 +61,8 @@ fn as_user(user: &str, args: &[&str]) -> Command {
 fn config(dir: &Path, name: &str, iox: &Path, group: Option<&str>) -> PathBuf {
     let urdf = root_dir().join("models/ra605_710.urdf");
     let mut text = format!(
-        "[robot]\nurdf = {:?}\n[log]\nenabled = false\n[ipc]\nprefix = \"acc\"\nroot = {:?}\n",
+        // A lockstep robot and a long robot watchdog: a busy machine must not fault the arm.
+        "[robot]\nurdf = {:?}\n[log]\nenabled = false\n[procedure]\njoint_state_timeout_ms = 2000.0\n[ipc]\nprefix = \"acc\"\nroot = {:?}\n",
         urdf.display().to_string(),
         iox.display().to_string()
     );
@@ -206,11 +207,9 @@ fn only_the_daemons_user_reaches_the_daemon_and_an_open_root_is_refused() {
             "--scenario",
             "hands-off",
             "--mode",
-            "realtime",
-            "--rate",
-            "250",
+            "lockstep",
             "--duration",
-            "60",
+            "600",
             "--no-operator",
             "--prefix",
             "acc",

@@ -6,14 +6,11 @@
 //! and the RCM error stayed under 1 mm. The figures are printed (`-- --nocapture`) and
 //! collected in docs/faults.md.
 
-#[path = "faults/common.rs"]
-mod common;
-
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use common::*;
+use crate::common::*;
 use holder_msgs::{Ipc, IpcConfig, JointState, WrenchSample};
 
 use holderd::controller::Fault;

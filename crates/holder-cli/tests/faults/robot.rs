@@ -5,14 +5,11 @@
 //! after the fault with the RCM error under 1 mm (from the log's ground truth, or, where the log
 //! itself is the fault, from the simulator's services watched by the test).
 
-#[path = "faults/common.rs"]
-mod common;
-
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use common::*;
+use crate::common::*;
 use holderd::controller::Fault;
 
 #[test]

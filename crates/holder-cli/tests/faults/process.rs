@@ -4,14 +4,11 @@
 //! while logging. Each test asserts the reaction of the survivors and the bounds from the log
 //! or from the robot's own services.
 
-#[path = "faults/common.rs"]
-mod common;
-
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use common::*;
+use crate::common::*;
 use holder_msgs::joint_state_flags as jf;
 use holderd::controller::Fault;
 
