@@ -208,6 +208,12 @@ fn run_n<const N: usize>(
     };
 
     holder_msgs::quiet_ipc_logging();
+    match &c.ipc.root {
+        Some(root) => crate::access::check_root(root, c.ipc.group.as_deref())?,
+        None => eprintln!(
+            "holderd: warning: shared memory in the system-wide iceoryx2 instance; set [ipc] root for access control"
+        ),
+    }
     let ipc_config = match &c.ipc.root {
         Some(root) => IpcConfig::isolated(root.clone(), &c.ipc.prefix, "holderd"),
         None => IpcConfig::new(&c.ipc.prefix, "holderd"),
@@ -369,7 +375,16 @@ fn run_n<const N: usize>(
             for (name, seen) in watch {
                 if seen && matches!(ipc.peer_state(name), Ok(PeerState::Dead)) {
                     eprintln!("holderd: peer {name} died");
-                    pending.get_or_insert(Fault::PeerDead);
+                    if pending.is_none() && controller.state() != State::Fault {
+                        // As for a silent robot: the fault enters the controller with the next
+                        // joint state (if the robot is the one that died, there is none), and
+                        // the status and the summary say so at once.
+                        pending = Some(Fault::PeerDead);
+                        summary.faults.push(Fault::PeerDead.text().to_string());
+                        status.state = State::Fault.code();
+                        status.fault = Fault::PeerDead.code();
+                        let _ = status_pub.send(&status);
+                    }
                     let _ = ipc.cleanup_dead_nodes();
                 }
             }
@@ -651,7 +666,8 @@ fn run_n<const N: usize>(
                 tr.to.name(),
                 tr.reason
             );
-            if tr.to == State::Fault {
+            // A silent robot or a dead peer was already reported when the loop detected it.
+            if tr.to == State::Fault && summary.faults.last().is_none_or(|f| f != tr.reason) {
                 summary.faults.push(tr.reason.to_string());
             }
         }
