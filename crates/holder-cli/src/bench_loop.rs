@@ -28,6 +28,7 @@ use hdrhistogram::Histogram;
 use holder_log::{LogReader, Record};
 use holder_msgs::{Ipc, IpcConfig, JointCommandMode, JointState, monotonic_ns};
 use holderd::config::{Loaded, RealtimeConfig};
+use holderd::daemon::thread_cpu_ns;
 use holderd::rt;
 
 use crate::up::{UpOptions, up};
@@ -177,17 +178,6 @@ fn read_log(path: &Path, period_ns: u64) -> Result<(u64, [Histogram<u64>; 3], u6
         }
     }
     Ok((cycles, h, wall, cpu))
-}
-
-/// The calling thread's CPU time, ns.
-fn thread_cpu_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes one timespec into the valid, exclusively borrowed `ts`.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
 /// What the bare reference loop measured.

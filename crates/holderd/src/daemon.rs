@@ -116,7 +116,7 @@ pub fn overran(latency_ns: u64, compute_ns: u64, period_ns: u64) -> [bool; 2] {
 }
 
 /// Thread CPU time, ns (the part of a cycle our own code is responsible for).
-fn thread_cpu_ns() -> u64 {
+pub fn thread_cpu_ns() -> u64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
         tv_nsec: 0,
