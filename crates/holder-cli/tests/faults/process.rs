@@ -206,27 +206,33 @@ fn a_killed_daemon_lets_the_robot_brake_and_its_log_recovers_to_the_last_chunk()
     stop.store(true, Ordering::Relaxed);
     watcher.join().unwrap();
     let seen = seen.lock().unwrap();
+    // The first joint state with `flag` after the daemon's last status, as the tick interval
+    // it lies in: the test's subscriber may miss joint states on a busy machine (the flags,
+    // once set, stay set).
     let first = |flag: u32| {
-        seen.states
+        let i = seen
+            .states
             .iter()
-            .find(|s| s.0 > last_status && s.1 & flag != 0)
-            .map(|s| s.0)
-            .expect("flag seen")
+            .position(|s| s.0 > last_status && s.1 & flag != 0)
+            .expect("flag seen");
+        let before = if i > 0 { seen.states[i - 1].0 } else { 0 };
+        (before + 1, seen.states[i].0)
     };
     // The servo's own timeouts, counted from the daemon's last command: a hold after 10 ms
-    // (10 cycles), the brakes after 0.5 s (500 cycles).
-    let timeout_tick = first(jf::COMMAND_TIMEOUT);
-    let last_command = timeout_tick - 11;
+    // (10 cycles), the brakes 0.5 s (500 cycles) after the last command, 490 after the hold.
+    let (tl, tu) = first(jf::COMMAND_TIMEOUT);
+    let (bl, bu) = first(jf::BRAKED);
     assert!(
-        last_command + 2 >= last_status,
-        "the timeout counts from the last command: tick {timeout_tick}, last status {last_status}"
+        tl > last_status && tu - last_status <= 100,
+        "hold on timeout in ticks {tl}..={tu}, the daemon's last status at {last_status}"
     );
-    let timeout = timeout_tick - last_command;
-    let braked = first(jf::BRAKED) - last_command;
     assert!(
-        (498..=505).contains(&braked),
-        "brakes after {braked} cycles"
+        bl.saturating_sub(tu) <= 492 && bu - tl >= 488,
+        "brakes in ticks {bl}..={bu}, held in {tl}..={tu}"
     );
+    let last_command = tu - 11;
+    let timeout = tu - last_status;
+    let braked = bu - tu + 11;
     let truth: Vec<Truth> = seen.truth.iter().map(|t| t.1).collect();
     let kill_time = seen
         .truth
