@@ -139,7 +139,10 @@ fn log_fails(name: &str, sets: &[&str], remove_folder_at: Option<u64>) {
         })
     });
     let iox_arg = iox.display().to_string();
-    let mut args = vec!["--duration", "3", "--iceoryx-root", &iox_arg];
+    // With the folder removed at 1.2 s, rotations (at the snapshots, every second) follow at
+    // 2, 3 and 4 s: a busy machine that lets the removal slip past one still meets the next.
+    let duration = if remove_folder_at.is_some() { "5" } else { "3" };
+    let mut args = vec!["--duration", duration, "--iceoryx-root", &iox_arg];
     for s in sets {
         args.extend(["--set", s]);
     }
