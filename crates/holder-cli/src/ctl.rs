@@ -25,6 +25,12 @@ fn open(target: &Target) -> Result<Ipc> {
     holder_msgs::quiet_ipc_logging();
     let name = format!("holder-ctl-{}", std::process::id());
     let cfg = match &target.root {
+        // A client never creates the daemon's root: a folder made here would carry this
+        // process's permissions, which the daemon then refuses.
+        Some(r) if !r.is_dir() => anyhow::bail!(
+            "no holder instance under {}: the folder does not exist",
+            r.display()
+        ),
         Some(r) => IpcConfig::isolated(r.clone(), &target.prefix, &name),
         None => IpcConfig::new(&target.prefix, &name),
     };

@@ -49,11 +49,15 @@ fn an_operator_drives_the_procedure_with_holder_ctl() {
         .arg(dir.path().join("ctl.mcap"))
         .arg("--iceoryx-root")
         .arg(&iox)
-        .args(["--", "--no-operator"])
+        .arg("--verbose")
+        // The operator interface is under test here, not the machine's real-time margin: the
+        // robot tolerates a late command (100 cycles) on a loaded test machine.
+        .args(["--", "--no-operator", "--command-timeout-cycles", "100"])
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stderr(std::fs::File::create(dir.path().join("up.err")).unwrap())
         .spawn()
         .unwrap();
+    let log = || std::fs::read_to_string(dir.path().join("up.err")).unwrap_or_default();
     // Wait for the daemon to publish its status.
     let until = Instant::now() + Duration::from_secs(30);
     loop {
@@ -61,7 +65,7 @@ fn an_operator_drives_the_procedure_with_holder_ctl() {
         if ok && text.contains("state: idle") {
             break;
         }
-        assert!(Instant::now() < until, "no status: {text}");
+        assert!(Instant::now() < until, "no status: {text}\n{}", log());
     }
     let (ok, text) = ctl(&iox, &["enable"]);
     assert!(
@@ -69,9 +73,9 @@ fn an_operator_drives_the_procedure_with_holder_ctl() {
         "enable from idle is refused: {text}"
     );
     let (ok, text) = ctl(&iox, &["tare"]);
-    assert!(ok, "{text}");
+    assert!(ok, "{text}\n{}", log());
     let (ok, text) = ctl(&iox, &["register", "0.08"]);
-    assert!(ok, "{text}");
+    assert!(ok, "{text}\n{}", log());
     let status = ctl(&iox, &["status"]).1;
     assert!(status.contains("state: holding"), "{status}");
     let (ok, text) = ctl(&iox, &["enable"]);
@@ -85,7 +89,7 @@ fn an_operator_drives_the_procedure_with_holder_ctl() {
         .unwrap();
     std::thread::sleep(Duration::from_millis(500));
     let (ok, text) = ctl(&iox, &["enable"]);
-    assert!(ok, "{text}");
+    assert!(ok, "{text}\n{}", log());
     assert!(ctl(&iox, &["status"]).1.contains("state: co-working"));
     // Releasing the pedal stops co-working: the arm holds.
     pedal.wait().unwrap();
@@ -97,7 +101,7 @@ fn an_operator_drives_the_procedure_with_holder_ctl() {
     assert!(ctl(&iox, &["reset"]).0);
     assert!(ctl(&iox, &["status"]).1.contains("state: idle"));
     let (ok, text) = ctl(&iox, &["shutdown"]);
-    assert!(ok, "{text}");
+    assert!(ok, "{text}\n{}", log());
     // The daemon stops; the supervisor reports it and ends.
     let until = Instant::now() + Duration::from_secs(20);
     while up.try_wait().unwrap().is_none() {

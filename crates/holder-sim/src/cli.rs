@@ -37,6 +37,10 @@ struct Cli {
     /// Plant: nominal, realistic (config/plants) or a TOML file.
     #[arg(long, default_value = "nominal")]
     plant: String,
+    /// The robot's command timeout, cycles: with no command for this long it holds by itself
+    /// (docs/robot-interface.md).
+    #[arg(long, default_value_t = 10)]
+    command_timeout_cycles: u32,
     /// Physics rate, Hz.
     #[arg(long, default_value_t = 1000.0)]
     rate: f64,
@@ -154,6 +158,11 @@ fn setup(cli: &Cli) -> Result<(Sim, ProcessConfig, String)> {
         ..SimConfig::default()
     };
     config.loadcell.seed = cli.seed;
+    if cli.command_timeout_cycles == 0 {
+        bail!("--command-timeout-cycles must be at least 1");
+    }
+    // The timeout is counted in the robot's cycles, whatever its rate.
+    config.servo.timeout = f64::from(cli.command_timeout_cycles) / cli.rate;
     let duration = cli.duration.unwrap_or(scenario.duration);
     if !(duration.is_finite() && duration > 0.0) {
         bail!("--duration must be positive");

@@ -83,7 +83,8 @@ pub struct ServoConfig {
     pub hold_kp: [f64; 6],
     /// Hold and brake damping per joint, N m s/rad.
     pub hold_kd: [f64; 6],
-    /// Time without a command after which the servo holds, s (10 cycles at 1 kHz).
+    /// Time without a command after which the servo holds, s (10 cycles at 1 kHz; the process
+    /// sets 10 cycles of its own rate, `--command-timeout-cycles`).
     pub timeout: f64,
     /// Time without a command after which the servo brakes, s.
     pub brake_timeout: f64,
