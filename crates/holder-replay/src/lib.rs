@@ -23,6 +23,7 @@
 pub mod cli;
 mod error;
 pub mod euler;
+pub mod metrics;
 mod play;
 pub mod plot;
 mod replay;

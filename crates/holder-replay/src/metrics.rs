@@ -1,0 +1,616 @@
+//! Per-run metrics of a whole-system log: how well the RCM was held, how the holder answered the
+//! hand, how it settled and whether it drifted, computed from what the daemon logged (controller
+//! state, the external wrench it measured) and the simulator's ground truth (`/sim/truth`: the
+//! hand's force, the body wall's force, the true tool pose).
+//!
+//! [`RunLog::read`] gathers the series once; [`RunMetrics::of`] computes every figure, and each
+//! figure also has its own public function so other commands can take only what they need:
+//! [`touch_window`], [`settling`], [`band_energy`], [`peak_speed`], [`fit_mass_damper`] (the time
+//! constant M/B), [`steady_response`] (the speed under a constant push against F/B), [`drift`].
+//!
+//! Units: SI in the data (m, s, N, N m, rad); the [`RunMetrics`] fields name their unit (mm,
+//! mm/N, um, us) because those are the sizes a person compares.
+
+use std::path::{Path, PathBuf};
+
+use holder_log::{LogReader, Record, WrenchFrame};
+use holderd::config::Loaded;
+use holderd::controller::State;
+use nalgebra::{Matrix2, Quaternion, UnitQuaternion, Vector2, Vector3};
+use rcm_core::mass_damper::Deadband;
+use serde::Serialize;
+
+use crate::error::ReplayError;
+
+/// One cycle of the simulator's ground truth.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TruthSample {
+    /// Simulated time, s.
+    pub t: f64,
+    /// The hand's force on the tool, world axes, N.
+    pub hand_force: Vector3<f64>,
+    /// The hand's moment about the tool origin, world axes, N m.
+    pub hand_moment: Vector3<f64>,
+    /// The body wall's force on the shaft, world axes, N.
+    pub wall_force: Vector3<f64>,
+    /// The tool origin, world, m.
+    pub tool: Vector3<f64>,
+    /// The tool orientation (z along the shaft into the patient).
+    pub rotation: UnitQuaternion<f64>,
+}
+
+/// One cycle of the controller's logged state.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StateSample {
+    /// Log time, s.
+    pub t: f64,
+    /// The controller state's code (`holderd::controller::State::code`).
+    pub state: u32,
+    /// RCM error |e|, m.
+    pub rcm_error: f64,
+    /// The controller's estimated trocar force, N.
+    pub trocar_force: f64,
+    /// Insertion depth of the tip past the trocar, m.
+    pub depth: f64,
+    /// Compute time of the step, ns.
+    pub compute_ns: u64,
+}
+
+/// The series of one whole-system run, read from its log.
+#[derive(Clone, Debug)]
+pub struct RunLog {
+    /// The log file.
+    pub path: PathBuf,
+    /// The configuration the daemon ran with.
+    pub loaded: Loaded,
+    /// Tool origin to scope tip along the shaft, m (from the log's robot model).
+    pub tip_offset: f64,
+    /// Ground truth, in time order.
+    pub truth: Vec<TruthSample>,
+    /// Controller state, in time order.
+    pub states: Vec<StateSample>,
+    /// The external wrench the controller measured (world axes, moments about the trocar once
+    /// registered): time (s), force (N), moment (N m).
+    pub sensed: Vec<(f64, Vector3<f64>, Vector3<f64>)>,
+    /// Each entry into the fault state: time (s) and the controller's reason.
+    pub faults: Vec<(f64, String)>,
+}
+
+fn quat(q: [f64; 4]) -> UnitQuaternion<f64> {
+    UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[0], q[1], q[2]))
+}
+
+impl RunLog {
+    /// Reads the series from the log at `path`. Refuses a log without ground truth or
+    /// controller state, or without a configuration or robot model, naming what is missing.
+    pub fn read(path: &Path) -> Result<RunLog, ReplayError> {
+        let reader = LogReader::open(path)?;
+        let missing = |what: &str| ReplayError::Missing {
+            path: path.to_path_buf(),
+            what: what.to_string(),
+        };
+        let config = reader
+            .config_toml()
+            .ok_or_else(|| missing("the configuration metadata"))?;
+        let loaded = Loaded::from_str(config, path).map_err(|e| ReplayError::Config {
+            origin: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let urdf = reader
+            .urdf()?
+            .ok_or_else(|| missing("the robot model (/robot_description)"))?;
+        let opts = holder_model::LoadOptions {
+            base_link: loaded.config.robot.base_link.clone(),
+            tool_frame: loaded.config.robot.tool_frame.clone(),
+            ..holder_model::LoadOptions::default()
+        };
+        let model_err = |e: holder_model::ModelError| ReplayError::Model {
+            origin: path.display().to_string(),
+            message: e.to_string(),
+        };
+        let tip_offset = match holder_model::joint_count(&urdf, &opts).map_err(model_err)? {
+            7 => {
+                holder_model::load_str::<7>(&urdf, &opts)
+                    .map_err(model_err)?
+                    .tool
+                    .tip_offset
+            }
+            _ => {
+                holder_model::load_str::<6>(&urdf, &opts)
+                    .map_err(model_err)?
+                    .tool
+                    .tip_offset
+            }
+        };
+        let mut run = RunLog {
+            path: path.to_path_buf(),
+            loaded,
+            tip_offset,
+            truth: Vec::new(),
+            states: Vec::new(),
+            sensed: Vec::new(),
+            faults: Vec::new(),
+        };
+        let fault = State::Fault.code();
+        for item in reader.records() {
+            let (_, record) = item?;
+            match record {
+                Record::SimTruth(t) => run.truth.push(TruthSample {
+                    t: t.time_ns as f64 * 1e-9,
+                    hand_force: Vector3::from(t.hand_force),
+                    hand_moment: Vector3::from(t.hand_torque),
+                    wall_force: Vector3::from(t.body_wall_force),
+                    tool: Vector3::from(t.tool_position),
+                    rotation: quat(t.tool_orientation),
+                }),
+                Record::ControllerState(s) => {
+                    let before = run.states.last().map(|p| p.state);
+                    if u32::from(s.mode) == fault && before.is_some_and(|b| b != fault) {
+                        run.faults
+                            .push((s.time_ns as f64 * 1e-9, s.fault_text.as_str().to_string()));
+                    }
+                    run.states.push(StateSample {
+                        t: s.time_ns as f64 * 1e-9,
+                        state: u32::from(s.mode),
+                        rcm_error: s.rcm_error,
+                        trocar_force: s.trocar_force,
+                        depth: s.insertion_depth,
+                        compute_ns: s.compute_time_ns,
+                    })
+                }
+                Record::Wrench(w) if w.frame == WrenchFrame::World => run.sensed.push((
+                    w.time_ns as f64 * 1e-9,
+                    Vector3::from(w.force),
+                    Vector3::from(w.torque),
+                )),
+                _ => {}
+            }
+        }
+        if run.truth.len() < 10 {
+            return Err(missing("the simulator's ground truth (/sim/truth)"));
+        }
+        if run.states.is_empty() {
+            return Err(missing("the controller state (/controller/state)"));
+        }
+        run.truth.sort_by(|a, b| a.t.total_cmp(&b.t));
+        run.states.sort_by(|a, b| a.t.total_cmp(&b.t));
+        run.sensed.sort_by(|a, b| a.0.total_cmp(&b.0));
+        Ok(run)
+    }
+
+    /// The scope tip of truth sample `s`, world, m.
+    pub fn tip(&self, s: &TruthSample) -> Vector3<f64> {
+        s.tool + s.rotation * Vector3::z() * self.tip_offset
+    }
+
+    /// The time the controller first entered co-working, s.
+    pub fn co_working_start(&self) -> Option<f64> {
+        self.states
+            .iter()
+            .find(|s| s.state == State::CoWorking.code())
+            .map(|s| s.t)
+    }
+
+    /// The registered trocar point as the controller took it: on the shaft, the logged
+    /// insertion depth before the tip, at the first cycle holding an RCM.
+    pub fn trocar(&self) -> Option<Vector3<f64>> {
+        let first = self
+            .states
+            .iter()
+            .find(|s| s.state == State::Holding.code() || s.state == State::CoWorking.code())?;
+        let s = self.truth_at(first.t)?;
+        Some(self.tip(s) - s.rotation * Vector3::z() * first.depth)
+    }
+
+    /// The truth sample at or just after `t`.
+    pub fn truth_at(&self, t: f64) -> Option<&TruthSample> {
+        let i = self.truth.partition_point(|s| s.t < t);
+        self.truth.get(i).or(self.truth.last())
+    }
+
+    /// The measured wrench at or just before `t` (zero before the first).
+    fn sensed_at(&self, t: f64) -> (Vector3<f64>, Vector3<f64>) {
+        let i = self.sensed.partition_point(|s| s.0 <= t);
+        if i == 0 {
+            return (Vector3::zeros(), Vector3::zeros());
+        }
+        (self.sensed[i - 1].1, self.sensed[i - 1].2)
+    }
+}
+
+/// The hand's contact window: the first and the last time its force exceeds 0.1 N or its moment
+/// 0.01 N m, s. `None` when the hand never touched the holder.
+pub fn touch_window(run: &RunLog) -> Option<(f64, f64)> {
+    let touching = |s: &&TruthSample| s.hand_force.norm() > 0.1 || s.hand_moment.norm() > 0.01;
+    let first = run.truth.iter().find(touching)?;
+    let last = run.truth.iter().rev().find(touching)?;
+    Some((first.t, last.t))
+}
+
+/// When the hand lets go, s: the last time its force is above 10 % of its peak force, or its
+/// moment above 10 % of its peak moment (a smooth release has no sharp instant; below a tenth
+/// the small-mass model's deadband takes most of what is left). `None` without a touch.
+pub fn release_time(run: &RunLog) -> Option<f64> {
+    touch_window(run)?;
+    let peak_f = run
+        .truth
+        .iter()
+        .map(|s| s.hand_force.norm())
+        .fold(0.0, f64::max);
+    let peak_m = run
+        .truth
+        .iter()
+        .map(|s| s.hand_moment.norm())
+        .fold(0.0, f64::max);
+    run.truth
+        .iter()
+        .rev()
+        .find(|s| {
+            (peak_f > 0.1 && s.hand_force.norm() > 0.1 * peak_f)
+                || (peak_m > 0.01 && s.hand_moment.norm() > 0.1 * peak_m)
+        })
+        .map(|s| s.t)
+}
+
+/// Settling after the hand lets go ([`release_time`]), on the scope tip's position: the time from the release until
+/// the tip stays within a band around where it comes to rest (2 % of its travel, at least
+/// 0.1 mm), s, and the overshoot past the rest point along the travel, percent of the travel.
+/// `None` without a touch or when the tip travelled less than 1 mm (nothing to settle).
+pub fn settling(run: &RunLog) -> Option<(f64, f64)> {
+    let (touch, _) = touch_window(run)?;
+    let release = release_time(run)?;
+    let start = run.tip(run.truth_at(touch)?);
+    let end = run.tip(run.truth.last()?);
+    let travel = end - start;
+    if travel.norm() < 1e-3 {
+        return None;
+    }
+    let band = (0.02 * travel.norm()).max(1e-4);
+    let dir = travel.normalize();
+    let mut settled_at = release;
+    let mut overshoot = 0.0f64;
+    for s in run.truth.iter().filter(|s| s.t >= release) {
+        let off = run.tip(s) - end;
+        if off.norm() > band {
+            settled_at = s.t;
+        }
+        overshoot = overshoot.max(off.dot(&dir));
+    }
+    Some((settled_at - release, 100.0 * overshoot / travel.norm()))
+}
+
+/// Energy of `signal` above `cutoff_hz`: the signal minus its zero-phase first-order low-pass
+/// (run forward and backward), squared and integrated over time, in the signal's unit squared
+/// times s. `dt` is the sample period, s. Zero for fewer than three samples.
+pub fn band_energy(signal: &[f64], dt: f64, cutoff_hz: f64) -> f64 {
+    if signal.len() < 3 || dt <= 0.0 || cutoff_hz <= 0.0 {
+        return 0.0;
+    }
+    let a = 1.0 - (-std::f64::consts::TAU * cutoff_hz * dt).exp();
+    let mut low = signal.to_vec();
+    for pass in 0..2 {
+        let mut y = low[if pass == 0 { 0 } else { low.len() - 1 }];
+        let idx: Vec<usize> = if pass == 0 {
+            (0..low.len()).collect()
+        } else {
+            (0..low.len()).rev().collect()
+        };
+        for i in idx {
+            y += a * (low[i] - y);
+            low[i] = y;
+        }
+    }
+    signal
+        .iter()
+        .zip(&low)
+        .map(|(x, l)| (x - l) * (x - l) * dt)
+        .sum()
+}
+
+/// The largest speed of a moving point, m/s: central differences over `points` (time s,
+/// position m), in time order.
+pub fn peak_speed(points: &[(f64, Vector3<f64>)]) -> f64 {
+    points
+        .windows(3)
+        .filter(|w| w[2].0 > w[0].0)
+        .map(|w| (w[2].1 - w[0].1).norm() / (w[2].0 - w[0].0))
+        .fold(0.0, f64::max)
+}
+
+/// Which of the small-mass model's two parts a fit or a steady response is about.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Motion {
+    /// Pivoting about the trocar: the moment perpendicular to the shaft (N m) against the
+    /// shaft's angular velocity (rad/s); M in kg m^2, B in N m s/rad.
+    Pivot,
+    /// Insertion along the shaft: the axial force (N) against the tool's speed along the shaft
+    /// (m/s); M in kg, B in N s/m.
+    Insertion,
+}
+
+/// A mass-damper fitted to a run.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct MassDamperFit {
+    /// Fitted mass (kg or kg m^2).
+    pub mass: f64,
+    /// Fitted damping (N s/m or N m s/rad).
+    pub damping: f64,
+}
+
+impl MassDamperFit {
+    /// The time constant M/B, s.
+    pub fn time_constant(&self) -> f64 {
+        self.mass / self.damping
+    }
+}
+
+/// The drive of `motion` at truth sample `k`: what the small-mass model sees (the measured
+/// wrench after the configured deadband), and the true rate of the motion.
+fn drive_and_rate(run: &RunLog, motion: Motion, k: usize) -> Option<(Vector3<f64>, Vector3<f64>)> {
+    let (a, b) = (run.truth.get(k)?, run.truth.get(k + 1)?);
+    let dt = b.t - a.t;
+    if dt <= 0.0 {
+        return None;
+    }
+    let adm = &run.loaded.config.admittance;
+    let z = a.rotation * Vector3::z();
+    let (force, moment) = run.sensed_at(a.t);
+    match motion {
+        Motion::Pivot => {
+            let perp = moment - z * z.dot(&moment);
+            let db = Deadband::new(adm.moment_deadband, adm.moment_ramp).ok()?;
+            let w = (b.rotation * a.rotation.inverse()).scaled_axis() / dt;
+            Some((db.apply_vec(perp), w - z * z.dot(&w)))
+        }
+        Motion::Insertion => {
+            let db = Deadband::new(adm.force_deadband, adm.force_ramp).ok()?;
+            let axial = z * z.dot(&force);
+            let v = (b.tool - a.tool) / dt;
+            Some((db.apply_vec(axial), z * z.dot(&v)))
+        }
+    }
+}
+
+/// Fits `M rate_dot + B rate = drive` to the run over the hand's contact window (from 50 ms
+/// before the touch to 300 ms after the release), in its integrated form so that nothing is
+/// differentiated twice: the drive's impulse equals M times the rate plus B times the
+/// displacement, by linear least squares over all three axes. `None` without a touch or when
+/// the fit is degenerate (no motion).
+pub fn fit_mass_damper(run: &RunLog, motion: Motion) -> Option<MassDamperFit> {
+    let (touch, release) = touch_window(run)?;
+    let (t0, t1) = (touch - 0.05, release + 0.3);
+    let mut impulse = Vector3::zeros();
+    let mut displacement = Vector3::zeros();
+    let mut ata = Matrix2::zeros();
+    let mut atb = Vector2::zeros();
+    for k in 0..run.truth.len().saturating_sub(1) {
+        let s = &run.truth[k];
+        if s.t < t0 || s.t > t1 {
+            continue;
+        }
+        let dt = run.truth[k + 1].t - s.t;
+        let Some((drive, rate)) = drive_and_rate(run, motion, k) else {
+            continue;
+        };
+        impulse += drive * dt;
+        displacement += rate * dt;
+        for i in 0..3 {
+            let row = Vector2::new(rate[i], displacement[i]);
+            ata += row * row.transpose();
+            atb += row * impulse[i];
+        }
+    }
+    let x = ata.try_inverse()? * atb;
+    (x[0].is_finite() && x[1] > 0.0).then_some(MassDamperFit {
+        mass: x[0],
+        damping: x[1],
+    })
+}
+
+/// The speed under a constant push: the mean true rate over the middle of the contact window
+/// (its second and third quarters, where a held push is steady) and the rate the small-mass
+/// model predicts there, |drive| / B with the configured B (rad/s for a pivot, m/s for an
+/// insertion). `None` without a touch.
+pub fn steady_response(run: &RunLog, motion: Motion) -> Option<(f64, f64)> {
+    let (touch, release) = touch_window(run)?;
+    let (a, b) = (
+        touch + 0.4 * (release - touch),
+        touch + 0.75 * (release - touch),
+    );
+    let adm = &run.loaded.config.admittance;
+    let damping = match motion {
+        Motion::Pivot => adm.rot_damping,
+        Motion::Insertion => adm.damping,
+    };
+    let (mut measured, mut predicted, mut n) = (0.0, 0.0, 0u32);
+    for k in 0..run.truth.len() {
+        let t = run.truth[k].t;
+        if t < a || t > b {
+            continue;
+        }
+        if let Some((drive, rate)) = drive_and_rate(run, motion, k) {
+            measured += rate.norm();
+            predicted += drive.norm() / damping;
+            n += 1;
+        }
+    }
+    (n > 0).then(|| (measured / f64::from(n), predicted / f64::from(n)))
+}
+
+/// How far the scope tip moved from the start of co-working to the end of the run, m, in a run
+/// where the hand never touched the holder (hands-off). `None` after a touch (the tip was moved
+/// on purpose) or without co-working.
+pub fn drift(run: &RunLog) -> Option<f64> {
+    if touch_window(run).is_some() {
+        return None;
+    }
+    let start = run.truth_at(run.co_working_start()?)?;
+    Some((run.tip(run.truth.last()?) - run.tip(start)).norm())
+}
+
+/// Every figure of one run.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct RunMetrics {
+    /// Largest RCM error while an RCM was held, mm.
+    pub max_rcm_mm: f64,
+    /// RMS RCM error over the same cycles, mm.
+    pub rms_rcm_mm: f64,
+    /// Largest lateral body-wall force on the shaft (ground truth, perpendicular to it), N.
+    pub max_trocar_force_n: f64,
+    /// Settling time after the hand lets go, s.
+    pub settling_s: Option<f64>,
+    /// Overshoot past the rest point, percent of the travel.
+    pub overshoot_pct: Option<f64>,
+    /// RMS of the RCM error above 5 Hz during co-working, um (the square times the co-working
+    /// time is the band's energy, [`band_energy`]).
+    pub oscillation_um: f64,
+    /// Largest speed of the tool origin, m/s.
+    pub peak_tool_speed: f64,
+    /// Largest speed of the scope tip, m/s.
+    pub peak_tip_speed: f64,
+    /// Largest distance of the scope tip (the view) from where it was at the touch, per newton
+    /// of the largest hand force, mm/N.
+    pub view_mm_per_n: Option<f64>,
+    /// Scope tip movement from the start of co-working to the end of a hands-off run, mm.
+    pub drift_mm: Option<f64>,
+    /// Time constant of the pivot response (fitted M/B), s.
+    pub pivot_time_constant_s: Option<f64>,
+    /// Median compute time of a control step, us.
+    pub compute_p50_us: f64,
+    /// 99th percentile compute time, us.
+    pub compute_p99_us: f64,
+    /// Whether the controller faulted.
+    pub faulted: bool,
+    /// The first fault: time (s) and reason.
+    pub first_fault: Option<(f64, String)>,
+    /// Whether it entered co-working at all.
+    pub co_worked: bool,
+}
+
+/// The cut-off of [`RunMetrics::oscillation_um`], Hz.
+pub const OSCILLATION_CUTOFF_HZ: f64 = 5.0;
+
+impl RunMetrics {
+    /// Computes every figure of `run`.
+    pub fn of(run: &RunLog) -> RunMetrics {
+        let held = |s: &&StateSample| {
+            s.state == State::Holding.code() || s.state == State::CoWorking.code()
+        };
+        let errors: Vec<f64> = run
+            .states
+            .iter()
+            .filter(held)
+            .map(|s| s.rcm_error)
+            .collect();
+        let max_rcm = errors.iter().copied().fold(0.0, f64::max);
+        let rms_rcm = if errors.is_empty() {
+            0.0
+        } else {
+            (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt()
+        };
+        let max_wall = run
+            .truth
+            .iter()
+            .map(|s| {
+                let z = s.rotation * Vector3::z();
+                (s.wall_force - z * z.dot(&s.wall_force)).norm()
+            })
+            .fold(0.0, f64::max);
+        let co: Vec<&StateSample> = run
+            .states
+            .iter()
+            .filter(|s| s.state == State::CoWorking.code())
+            .collect();
+        let dt = if co.len() > 1 {
+            (co[co.len() - 1].t - co[0].t) / (co.len() - 1) as f64
+        } else {
+            1e-3
+        };
+        let co_errors: Vec<f64> = co.iter().map(|s| s.rcm_error).collect();
+        let duration = dt * co_errors.len() as f64;
+        let energy = band_energy(&co_errors, dt, OSCILLATION_CUTOFF_HZ);
+        let oscillation = if duration > 0.0 {
+            (energy / duration).sqrt()
+        } else {
+            0.0
+        };
+        let tool: Vec<(f64, Vector3<f64>)> = run.truth.iter().map(|s| (s.t, s.tool)).collect();
+        let tip: Vec<(f64, Vector3<f64>)> = run.truth.iter().map(|s| (s.t, run.tip(s))).collect();
+        let view = touch_window(run).and_then(|(touch, _)| {
+            let start = run.tip(run.truth_at(touch)?);
+            let moved = run
+                .truth
+                .iter()
+                .filter(|s| s.t >= touch)
+                .map(|s| (run.tip(s) - start).norm())
+                .fold(0.0, f64::max);
+            let force = run
+                .truth
+                .iter()
+                .map(|s| s.hand_force.norm())
+                .fold(0.0, f64::max);
+            (force > 0.5).then(|| moved * 1e3 / force)
+        });
+        let mut compute: Vec<u64> = run.states.iter().map(|s| s.compute_ns).collect();
+        let p = crate::Percentiles::of(&mut compute);
+        let settle = settling(run);
+        RunMetrics {
+            max_rcm_mm: max_rcm * 1e3,
+            rms_rcm_mm: rms_rcm * 1e3,
+            max_trocar_force_n: max_wall,
+            settling_s: settle.map(|s| s.0),
+            overshoot_pct: settle.map(|s| s.1),
+            oscillation_um: oscillation * 1e6,
+            peak_tool_speed: peak_speed(&tool),
+            peak_tip_speed: peak_speed(&tip),
+            view_mm_per_n: view,
+            drift_mm: drift(run).map(|d| d * 1e3),
+            pivot_time_constant_s: fit_mass_damper(run, Motion::Pivot)
+                .map(|f| f.time_constant())
+                .filter(|t| t.is_finite()),
+            compute_p50_us: p.p50_ns as f64 * 1e-3,
+            compute_p99_us: p.p99_ns as f64 * 1e-3,
+            faulted: run.states.iter().any(|s| s.state == State::Fault.code()),
+            first_fault: run.faults.first().cloned(),
+            co_worked: !co.is_empty(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn band_energy_keeps_a_fast_sine_and_drops_a_slow_one() {
+        let dt = 1e-3;
+        let sine = |hz: f64| -> Vec<f64> {
+            (0..4000)
+                .map(|k| (std::f64::consts::TAU * hz * k as f64 * dt).sin())
+                .collect()
+        };
+        // A unit sine over 4 s carries 2 (unit^2 s); far above the cut-off nearly all of it
+        // passes, far below it almost nothing.
+        let fast = band_energy(&sine(50.0), dt, 5.0);
+        let slow = band_energy(&sine(0.2), dt, 5.0);
+        assert!((fast - 2.0).abs() < 0.1, "{fast}");
+        assert!(slow < 0.01, "{slow}");
+        assert_eq!(band_energy(&[1.0, 2.0], dt, 5.0), 0.0);
+    }
+
+    #[test]
+    fn peak_speed_of_a_point_on_a_circle() {
+        // 0.1 m radius at 2 rad/s: 0.2 m/s.
+        let pts: Vec<(f64, Vector3<f64>)> = (0..1000)
+            .map(|k| {
+                let t = k as f64 * 1e-3;
+                (
+                    t,
+                    Vector3::new(0.1 * (2.0 * t).cos(), 0.1 * (2.0 * t).sin(), 0.0),
+                )
+            })
+            .collect();
+        let v = peak_speed(&pts);
+        assert!((v - 0.2).abs() < 1e-6, "{v}");
+    }
+}
