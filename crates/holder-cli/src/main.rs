@@ -115,6 +115,10 @@ enum Command {
         #[arg(long, default_value_t = 2.0)]
         timeout: f64,
     },
+    /// The paper's comparison: both controller levels, both plants, every scenario, through
+    /// the whole system in lockstep; the small-mass model's sweeps and the studies further than
+    /// the paper. Writes report.md, table.csv and figures 2, 3, 8 and 9.
+    Compare(holder_cli::compare::CompareArgs),
     /// Replay an MCAP log through the controller and compare every command bit for bit;
     /// what-if with --set; CSV, plots and a summary.
     Replay(holder_replay::cli::ReplayArgs),
@@ -231,6 +235,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 ExitCode::FAILURE
             })
         }
+        Command::Compare(args) => holder_cli::compare::run_cli(&args),
         Command::Replay(args) => holder_replay::cli::run_cli(args),
         Command::Play(args) => holder_replay::cli::run_play_cli(args),
         Command::Sim { args } => Ok(holder_sim::cli::main_from(with_name("holder-sim", args))),

@@ -1,0 +1,405 @@
+//! Which whole-system runs a comparison makes: the paper's table (both controller levels, both
+//! plants, every scenario), the small-mass model's sweeps (figures 2 and 3) and the studies
+//! further than the paper (sensitivity, drift correction, trocar force relief, the servo
+//! level's oscillation). Variants of a scenario or a plant (another body-wall stiffness, a push
+//! strong enough to reach the paper's 0.5 m/s line, another model error) are written as TOML
+//! files next to the logs, so every run is an ordinary `holder up` run.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+
+/// The scenarios of the paper's table, in table order.
+pub const SCENARIOS: [&str; 7] = [
+    "push-x",
+    "push-y",
+    "pivot",
+    "insert",
+    "twist",
+    "hands-off",
+    "bump",
+];
+
+/// The controller levels.
+pub const LEVELS: [&str; 2] = ["command", "servo"];
+
+/// The plants.
+pub const PLANTS: [&str; 2] = ["nominal", "realistic"];
+
+/// The rotational masses of figure 2, kg m^2 (B = 2 N m s/rad).
+pub const FIG2_MASSES: [f64; 5] = [0.025, 0.05, 0.1, 0.2, 0.4];
+
+/// The rotational dampings of figure 3, N m s/rad (M = 0.05 kg m^2, so B/M = 5 to 80 1/s).
+pub const FIG3_DAMPINGS: [f64; 5] = [0.25, 0.5, 1.0, 2.0, 4.0];
+
+/// The rotational mass of figure 3, kg m^2.
+pub const FIG3_MASS: f64 = 0.05;
+
+/// The hand force of figure 3's push, N: strong enough that a light damping carries the tool
+/// origin past 0.5 m/s.
+pub const FIG3_FORCE: f64 = 15.0;
+
+/// What a run belongs to: where its figures go in the report.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Group {
+    /// The paper's table.
+    Table,
+    /// Figure 2: rotational mass M (kg m^2).
+    Mass(f64),
+    /// Figure 3: rotational damping B (N m s/rad).
+    Damping(f64),
+    /// A sensitivity or on/off study: its name and the value's label.
+    Study(&'static str, String),
+}
+
+/// One whole-system run.
+#[derive(Clone, Debug)]
+pub struct RunSpec {
+    /// Unique, file-name safe.
+    pub id: String,
+    /// Where it goes in the report.
+    pub group: Group,
+    /// The scenario's name in the table (the variant's base).
+    pub scenario: String,
+    /// The scenario argument of `holder up` (a name or a variant's file).
+    pub scenario_arg: String,
+    /// Controller level.
+    pub level: &'static str,
+    /// The plant's name in the table.
+    pub plant: String,
+    /// The plant argument of `holder up` (a name or a variant's file).
+    pub plant_arg: String,
+    /// Robot cycle rate, Hz.
+    pub rate: f64,
+    /// Daemon settings.
+    pub sets: Vec<String>,
+}
+
+/// Daemon settings every run on a plant needs. The realistic plant's wrist joints chatter
+/// at the encoder's resolution in the servo's hold (its two-cycle torque delay against the hold
+/// gains), which reads as up to 0.016 rad/s on joint 6 of a still arm; the tare's stillness
+/// threshold is raised above it there, or the operator's tare is refused and co-working never
+/// starts.
+pub fn plant_sets(plant: &str) -> Vec<String> {
+    if plant == "nominal" {
+        Vec::new()
+    } else {
+        vec!["procedure.still_speed=0.05".into()]
+    }
+}
+
+/// The daemon's log queue for a comparison's runs, records: a lockstep run goes as fast as the
+/// CPU allows, and on a loaded machine the log writer can fall behind the control loop by more
+/// than the default queue (16384 records, about 2 s of cycles), which faults the run with a
+/// logger failure. 65536 records hold a whole 6 s run at 1 kHz.
+pub const LOG_QUEUE: &str = "log.queue=65536";
+
+/// How big a comparison is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Size {
+    /// Everything: the table, figures 2 and 3, and the further studies.
+    Full,
+    /// The few runs the regression test makes: push-x and hands-off at both levels on the
+    /// nominal plant, and two masses of figure 2.
+    Reduced,
+}
+
+fn spec(
+    group: Group,
+    scenario: &str,
+    level: &'static str,
+    plant: &str,
+    sets: Vec<String>,
+) -> RunSpec {
+    let tag = match &group {
+        Group::Table => String::new(),
+        Group::Mass(m) => format!("-m{m}"),
+        Group::Damping(b) => format!("-b{b}"),
+        Group::Study(s, v) => format!("-{s}-{v}"),
+    };
+    let mut all = vec![LOG_QUEUE.to_string()];
+    all.extend(plant_sets(plant));
+    all.extend(sets);
+    RunSpec {
+        id: format!("{scenario}-{level}-{plant}{tag}").replace(
+            |c: char| !(c.is_ascii_alphanumeric() || c == '-' || c == '.'),
+            "_",
+        ),
+        group,
+        scenario: scenario.to_string(),
+        scenario_arg: scenario.to_string(),
+        level,
+        plant: plant.to_string(),
+        plant_arg: plant.to_string(),
+        rate: 1000.0,
+        sets: all,
+    }
+}
+
+/// The scenario variant `name` derived from `base` (in `root`/config/scenarios) by `edit`,
+/// written into `dir`; returns its path.
+fn scenario_variant(
+    root: &Path,
+    dir: &Path,
+    base: &str,
+    name: &str,
+    edit: impl FnOnce(&mut toml::Table),
+) -> Result<PathBuf> {
+    let src = root.join("config/scenarios").join(format!("{base}.toml"));
+    let text =
+        std::fs::read_to_string(&src).with_context(|| format!("reading {}", src.display()))?;
+    let mut table: toml::Table = text
+        .parse()
+        .with_context(|| format!("parsing {}", src.display()))?;
+    table.insert("name".into(), toml::Value::String(name.into()));
+    edit(&mut table);
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, toml::to_string(&table)?)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(path)
+}
+
+/// The realistic plant with every model error scaled to `percent` of its mass error (the
+/// inertia error 1.5 times it), written into `dir`.
+fn plant_variant(root: &Path, dir: &Path, percent: f64) -> Result<PathBuf> {
+    let src = root.join("config/plants/realistic.toml");
+    let text =
+        std::fs::read_to_string(&src).with_context(|| format!("reading {}", src.display()))?;
+    let mut table: toml::Table = text.parse()?;
+    let name = format!("realistic-err{percent}");
+    table.insert("name".into(), toml::Value::String(name.clone()));
+    table.insert("mass_error_percent".into(), toml::Value::Float(percent));
+    table.insert(
+        "inertia_error_percent".into(),
+        toml::Value::Float(1.5 * percent),
+    );
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, toml::to_string(&table)?)?;
+    Ok(path)
+}
+
+/// The realistic plant with one of its deviations from the model removed (`part`: friction,
+/// delay or encoder), written into `dir`.
+fn plant_without(root: &Path, dir: &Path, part: &str) -> Result<PathBuf> {
+    let src = root.join("config/plants/realistic.toml");
+    let text =
+        std::fs::read_to_string(&src).with_context(|| format!("reading {}", src.display()))?;
+    let mut table: toml::Table = text.parse()?;
+    let name = format!("realistic-no-{part}");
+    table.insert("name".into(), toml::Value::String(name.clone()));
+    let zeros = || toml::Value::Array(vec![toml::Value::Float(0.0); 6]);
+    match part {
+        "friction" => {
+            table.insert("coulomb".into(), zeros());
+            table.insert("viscous".into(), zeros());
+        }
+        "delay" => {
+            table.insert("torque_delay_steps".into(), toml::Value::Integer(0));
+        }
+        _ => {
+            table.insert("encoder_counts_per_rev".into(), toml::Value::Float(0.0));
+        }
+    }
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, toml::to_string(&table)?)?;
+    Ok(path)
+}
+
+fn set_force(table: &mut toml::Table, force: [f64; 3], duration: f64) {
+    if let Some(toml::Value::Array(hands)) = table.get_mut("hand")
+        && let Some(toml::Value::Table(h)) = hands.first_mut()
+    {
+        h.insert(
+            "force".into(),
+            toml::Value::Array(force.iter().map(|f| toml::Value::Float(*f)).collect()),
+        );
+        h.insert("duration".into(), toml::Value::Float(duration));
+    }
+}
+
+/// The settings of figure 2's and 3's runs: the rotational small-mass model under test.
+fn admittance_sets(mass: f64, damping: f64) -> Vec<String> {
+    vec![
+        format!("admittance.rot_mass={mass:?}"),
+        format!("admittance.rot_damping={damping:?}"),
+    ]
+}
+
+/// The runs of a comparison of `size`; variant files go into `dir`.
+pub fn plan(size: Size, root: &Path, dir: &Path) -> Result<Vec<RunSpec>> {
+    let mut runs = Vec::new();
+    if size == Size::Reduced {
+        for level in LEVELS {
+            runs.push(spec(Group::Table, "push-x", level, "nominal", vec![]));
+            runs.push(spec(Group::Table, "hands-off", level, "nominal", vec![]));
+        }
+        for m in [0.2, 0.4] {
+            runs.push(spec(
+                Group::Mass(m),
+                "push-x",
+                "command",
+                "nominal",
+                admittance_sets(m, 2.0),
+            ));
+        }
+        return Ok(runs);
+    }
+
+    for plant in PLANTS {
+        for level in LEVELS {
+            for scenario in SCENARIOS {
+                runs.push(spec(Group::Table, scenario, level, plant, vec![]));
+            }
+        }
+    }
+    for level in LEVELS {
+        for m in FIG2_MASSES {
+            runs.push(spec(
+                Group::Mass(m),
+                "push-x",
+                level,
+                "nominal",
+                admittance_sets(m, 2.0),
+            ));
+        }
+    }
+    // Figure 3: a strong, short push with the speed clamps opened, so the small-mass model's
+    // own speed shows against the 0.5 m/s line.
+    let strong = scenario_variant(root, dir, "push-x", "push-x-strong", |t| {
+        set_force(t, [FIG3_FORCE, 0.0, 0.0], 0.8);
+    })?;
+    for level in LEVELS {
+        for b in FIG3_DAMPINGS {
+            let mut s = spec(
+                Group::Damping(b),
+                "push-x-strong",
+                level,
+                "nominal",
+                admittance_sets(FIG3_MASS, b),
+            );
+            s.scenario_arg = strong.display().to_string();
+            s.sets.extend(
+                [
+                    "admittance.max_rate=6.0",
+                    "limits.tool_speed=2.0",
+                    "limits.tip_speed=2.0",
+                    "limits.grasp_speed=2.0",
+                ]
+                .map(String::from),
+            );
+            runs.push(s);
+        }
+    }
+
+    // Sensitivity, on push-x and the nominal plant unless said otherwise.
+    for level in LEVELS {
+        for rate in [250.0, 500.0, 2000.0, 4000.0] {
+            let mut s = spec(
+                Group::Study("rate", format!("{rate}")),
+                "push-x",
+                level,
+                "nominal",
+                vec![],
+            );
+            s.rate = rate;
+            if rate > 1000.0 {
+                s.sets[0] = format!("log.queue={}", (65536.0 * rate / 1000.0) as usize);
+            }
+            runs.push(s);
+        }
+        for k in [100.0, 2000.0, 10000.0] {
+            let path = scenario_variant(root, dir, "push-x", &format!("push-x-wall{k}"), |t| {
+                let mut trocar = toml::Table::new();
+                trocar.insert("stiffness".into(), toml::Value::Float(k));
+                t.insert("trocar".into(), toml::Value::Table(trocar));
+            })?;
+            let mut s = spec(
+                Group::Study("wall", format!("{k}")),
+                "push-x",
+                level,
+                "nominal",
+                vec![],
+            );
+            s.scenario_arg = path.display().to_string();
+            runs.push(s);
+        }
+        for err in [0.0, 5.0, 20.0] {
+            let path = plant_variant(root, dir, err)?;
+            let mut s = spec(
+                Group::Study("model-error", format!("{err}")),
+                "push-x",
+                level,
+                "realistic",
+                vec![],
+            );
+            s.plant = format!("realistic, {err} % mass error");
+            s.plant_arg = path.display().to_string();
+            runs.push(s);
+        }
+        // Which of the realistic plant's deviations costs the RCM: each removed in turn.
+        for part in ["friction", "delay", "encoder"] {
+            let path = plant_without(root, dir, part)?;
+            let mut s = spec(
+                Group::Study("plant-part", format!("no {part}")),
+                "push-x",
+                level,
+                "realistic",
+                vec![],
+            );
+            s.plant = format!("realistic without {part}");
+            s.plant_arg = path.display().to_string();
+            runs.push(s);
+        }
+        // Trocar force relief off (the table) and on, where the wall is loaded: the pivot drag.
+        runs.push(spec(
+            Group::Study("relief", "on".into()),
+            "pivot",
+            level,
+            "nominal",
+            vec!["relief.rate=8.0".into()],
+        ));
+    }
+    for (kp, kd) in [(100.0, 20.0), (400.0, 40.0), (3600.0, 120.0)] {
+        runs.push(spec(
+            Group::Study("servo-gains", format!("{kp}/{kd}")),
+            "push-x",
+            "servo",
+            "nominal",
+            vec![
+                format!("controller.kp_rcm={kp:?}"),
+                format!("controller.kd_rcm={kd:?}"),
+            ],
+        ));
+    }
+    for gain in [0.1, 0.9] {
+        runs.push(spec(
+            Group::Study("ik-gain", format!("{gain}")),
+            "push-x",
+            "command",
+            "nominal",
+            vec![format!("controller.ik_gain={gain:?}")],
+        ));
+    }
+    // Drift correction (the Jdot q_dot terms) off, at the servo level.
+    for scenario in ["push-x", "pivot"] {
+        runs.push(spec(
+            Group::Study("drift-correction", "off".into()),
+            scenario,
+            "servo",
+            "nominal",
+            vec!["controller.drift_correction=false".into()],
+        ));
+    }
+    // The servo level's oscillation: the measured-wrench feed-forward scaled down, and more
+    // RCM damping.
+    for ff in [0.5, 0.0] {
+        runs.push(spec(
+            Group::Study("feedforward", format!("{ff}")),
+            "push-x",
+            "servo",
+            "nominal",
+            vec![format!("controller.external_feedforward={ff:?}")],
+        ));
+    }
+    Ok(runs)
+}

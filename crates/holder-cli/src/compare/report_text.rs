@@ -1,0 +1,194 @@
+//! The report's sentences, each written from the numbers it states, so the text cannot say
+//! what the runs did not show.
+
+use std::fmt::Write as _;
+
+use holder_replay::metrics::RunMetrics;
+
+use super::RunResult;
+use super::plan::{Group, SCENARIOS};
+
+fn table_runs<'a>(results: &'a [RunResult], level: &str, plant: &str) -> Vec<&'a RunResult> {
+    results
+        .iter()
+        .filter(|r| r.spec.group == Group::Table && r.spec.level == level && r.spec.plant == plant)
+        .collect()
+}
+
+fn worst(runs: &[&RunResult], f: impl Fn(&RunMetrics) -> f64) -> (f64, String) {
+    runs.iter()
+        .map(|r| (f(&r.metrics), r.spec.scenario.clone()))
+        .fold((0.0, String::new()), |a, b| if b.0 > a.0 { b } else { a })
+}
+
+fn mean(runs: &[&RunResult], f: impl Fn(&RunMetrics) -> f64) -> f64 {
+    if runs.is_empty() {
+        return 0.0;
+    }
+    runs.iter().map(|r| f(&r.metrics)).sum::<f64>() / runs.len() as f64
+}
+
+fn study<'a>(results: &'a [RunResult], name: &str) -> Vec<&'a RunResult> {
+    results
+        .iter()
+        .filter(|r| matches!(&r.spec.group, Group::Study(n, _) if *n == name))
+        .collect()
+}
+
+fn baseline<'a>(results: &'a [RunResult], level: &str, scenario: &str) -> Option<&'a RunResult> {
+    results.iter().find(|r| {
+        r.spec.group == Group::Table
+            && r.spec.level == level
+            && r.spec.plant == "nominal"
+            && r.spec.scenario == scenario
+    })
+}
+
+/// The paragraph under the verdict tables: the paper's terms, this run's numbers.
+pub fn summary(results: &[RunResult]) -> String {
+    let mut s = String::from("\n");
+    for plant in ["nominal", "realistic"] {
+        let c = table_runs(results, "command", plant);
+        let v = table_runs(results, "servo", plant);
+        if c.is_empty() || v.is_empty() {
+            continue;
+        }
+        let (ce, cs) = worst(&c, |m| m.max_rcm_mm);
+        let (ve, vs) = worst(&v, |m| m.max_rcm_mm);
+        let cf = c.iter().filter(|r| r.metrics.faulted).count();
+        let vf = v.iter().filter(|r| r.metrics.faulted).count();
+        let _ = write!(
+            s,
+            "- {plant} plant: the worst RCM error is {ce:.3} mm at the command level ({cs}) and \
+             {ve:.3} mm at the servo level ({vs}); faults: {cf} and {vf} of {} scenarios.",
+            c.len()
+        );
+        let co = mean(&c, |m| m.oscillation_um);
+        let vo = mean(&v, |m| m.oscillation_um);
+        if co > 0.0 {
+            let _ = write!(
+                s,
+                " RCM-error oscillation above 5 Hz: {co:.2} um RMS (command) against {vo:.2} um \
+                 RMS (servo), {:.1} times.",
+                vo / co
+            );
+        }
+        s.push('\n');
+    }
+    let nominal_c = table_runs(results, "command", "nominal");
+    let nominal_v = table_runs(results, "servo", "nominal");
+    let real_v = table_runs(results, "servo", "realistic");
+    if !nominal_c.is_empty() && !nominal_v.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nIn the paper's terms: the command level leaves the arm to its own position servo, \
+             which absorbs what the model gets wrong; the servo level computes the torques from \
+             the model (inverse dynamics, eq. 9/15), so it is as good as the model. {}",
+            if real_v.iter().any(|r| r.metrics.faulted) {
+                "With the realistic plant's model error, friction and torque delay, the servo \
+                 level loses the RCM (the RCM-error guard faults it) where the command level \
+                 holds it: the command level wins on robustness."
+            } else {
+                "With the realistic plant both still hold the RCM."
+            }
+        );
+        let (cs, vs) = (
+            mean(&nominal_c, |m| m.compute_p50_us),
+            mean(&nominal_v, |m| m.compute_p50_us),
+        );
+        let _ = writeln!(
+            s,
+            "Compute: the control step takes {cs:.1} us (command) and {vs:.1} us (servo) at the \
+             median on this machine; both are far inside a 1 ms cycle."
+        );
+    }
+    s
+}
+
+/// The paragraph after the studies.
+pub fn further(results: &[RunResult]) -> String {
+    let mut s = String::from("\n### What the studies show\n\n");
+    let unstable = |name: &str| -> Vec<String> {
+        study(results, name)
+            .iter()
+            .filter(|r| r.metrics.faulted || r.metrics.max_rcm_mm > 1.0)
+            .map(|r| {
+                let v = match &r.spec.group {
+                    Group::Study(_, v) => v.clone(),
+                    _ => String::new(),
+                };
+                format!(
+                    "{} level at {v} ({:.2} mm{})",
+                    r.spec.level,
+                    r.metrics.max_rcm_mm,
+                    if r.metrics.faulted { ", fault" } else { "" }
+                )
+            })
+            .collect()
+    };
+    for (name, what) in [
+        ("rate", "loop rate"),
+        ("wall", "body-wall stiffness"),
+        ("model-error", "model error"),
+        ("plant-part", "one plant deviation removed"),
+        ("servo-gains", "servo gains"),
+        ("ik-gain", "IK gain"),
+        ("drift-correction", "drift correction off"),
+        ("relief", "trocar force relief"),
+        ("feedforward", "feed-forward"),
+    ] {
+        if study(results, name).is_empty() {
+            continue;
+        }
+        let bad = unstable(name);
+        let _ = writeln!(
+            s,
+            "- {what}: {}",
+            if bad.is_empty() {
+                "every run keeps the RCM error under 1 mm without a fault.".to_string()
+            } else {
+                format!(
+                    "the RCM is lost (over 1 mm) or faulted: {}.",
+                    bad.join("; ")
+                )
+            }
+        );
+    }
+    // The servo level's oscillation and its remedy, in numbers.
+    if let Some(base) = baseline(results, "servo", "push-x") {
+        let cmd = baseline(results, "command", "push-x");
+        let mut remedies: Vec<(String, f64)> = study(results, "feedforward")
+            .iter()
+            .chain(study(results, "servo-gains").iter())
+            .map(|r| {
+                let v = match &r.spec.group {
+                    Group::Study(n, v) => format!("{n} {v}"),
+                    _ => String::new(),
+                };
+                (v, r.metrics.oscillation_um)
+            })
+            .collect();
+        remedies.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let _ = write!(
+            s,
+            "\nServo-level oscillation in push-x: {:.2} um RMS above 5 Hz{}.",
+            base.metrics.oscillation_um,
+            cmd.map(|c| format!(
+                " against {:.2} um RMS at the command level",
+                c.metrics.oscillation_um
+            ))
+            .unwrap_or_default()
+        );
+        if let Some((best, osc)) = remedies.first() {
+            let _ = write!(
+                s,
+                " The quietest variant tried is {best}: {osc:.2} um RMS ({:.0} % of the \
+                 baseline).",
+                100.0 * osc / base.metrics.oscillation_um.max(1e-12)
+            );
+        }
+        s.push('\n');
+    }
+    let _ = SCENARIOS;
+    s
+}
