@@ -371,6 +371,32 @@ pub fn plan(size: Size, root: &Path, dir: &Path) -> Result<Vec<RunSpec>> {
             ],
         ));
     }
+    // The servo level on the realistic plant with stiffer RCM gains.
+    for (kp, kd) in [(3600.0, 120.0), (10000.0, 200.0)] {
+        runs.push(spec(
+            Group::Study("servo-gains-realistic", format!("{kp}/{kd}")),
+            "push-x",
+            "servo",
+            "realistic",
+            vec![
+                format!("controller.kp_rcm={kp:?}"),
+                format!("controller.kd_rcm={kd:?}"),
+            ],
+        ));
+    }
+    // Hands-off on the realistic plant with a wider deadband.
+    for level in LEVELS {
+        runs.push(spec(
+            Group::Study("deadband", "0.25 N m / 1 N".into()),
+            "hands-off",
+            level,
+            "realistic",
+            vec![
+                "admittance.moment_deadband=0.25".into(),
+                "admittance.force_deadband=1.0".into(),
+            ],
+        ));
+    }
     for gain in [0.1, 0.9] {
         runs.push(spec(
             Group::Study("ik-gain", format!("{gain}")),

@@ -268,7 +268,7 @@ fn study(results: &[RunResult], s: &mut String, name: &str, title: &str, what: &
     let _ = writeln!(s, "\n### {title}\n\n{what}\n");
     let _ = writeln!(
         s,
-        "| level | scenario | setting | max RCM (mm) | RMS RCM (mm) | max trocar force (N) | oscillation >5 Hz (um RMS) | peak tip speed (m/s) | pivot time constant (s) | fault |\n|---|---|---|---|---|---|---|---|---|---|"
+        "| level | scenario | setting | max RCM (mm) | RMS RCM (mm) | max trocar force (N) | oscillation >5 Hz (um RMS) | peak tip speed (m/s) | pivot time constant (s) | drift (mm) | fault |\n|---|---|---|---|---|---|---|---|---|---|---|"
     );
     let mut lines: Vec<(&str, &str, String, &RunMetrics)> = Vec::new();
     for level in LEVELS {
@@ -280,7 +280,12 @@ fn study(results: &[RunResult], s: &mut String, name: &str, title: &str, what: &
         scenarios.dedup();
         for scenario in scenarios {
             let base_scenario = scenario.split("-wall").next().unwrap_or(scenario);
-            if let Some(b) = find(results, level, "nominal", base_scenario) {
+            let base_plant = runs
+                .iter()
+                .map(|r| r.spec.plant.as_str())
+                .find(|p| PLANTS.contains(p))
+                .unwrap_or("nominal");
+            if let Some(b) = find(results, level, base_plant, base_scenario) {
                 lines.push((level, base_scenario, "baseline".into(), &b.metrics));
             }
             for r in runs
@@ -296,13 +301,14 @@ fn study(results: &[RunResult], s: &mut String, name: &str, title: &str, what: &
     for (level, scenario, v, m) in lines {
         let _ = writeln!(
             s,
-            "| {level} | {scenario} | {v} | {:.3} | {:.3} | {:.2} | {:.2} | {:.3} | {} | {} |",
+            "| {level} | {scenario} | {v} | {:.3} | {:.3} | {:.2} | {:.2} | {:.3} | {} | {} | {} |",
             m.max_rcm_mm,
             m.rms_rcm_mm,
             m.max_trocar_force_n,
             m.oscillation_um,
             m.peak_tip_speed,
             opt(m.pivot_time_constant_s, 3),
+            opt(m.drift_mm, 3),
             fault_cell(m)
         );
     }
@@ -416,16 +422,24 @@ pub fn write(
     } else if has("figure2.png") {
         figure_notes(results, &mut s);
     }
-    if has("figure8.png") {
-        s.push_str(
-            "\n![figure 8](figure8.png)\n\n**Figure 8**: command level, push-x on the nominal \
-             plant: the RCM error stays under a millimetre while the ZXZ angles change and the \
-             tool origin swings.\n",
-        );
-    }
-    if has("figure9.png") {
-        s.push_str(
-            "\n![figure 9](figure9.png)\n\n**Figure 9**: the same push at the servo level.\n",
+    for (name, level, number) in [("figure8.png", "command", 8), ("figure9.png", "servo", 9)] {
+        if !has(name) {
+            continue;
+        }
+        let Some(r) = find(results, level, "nominal", "push-x") else {
+            continue;
+        };
+        let m = &r.metrics;
+        let _ = writeln!(
+            s,
+            "\n![figure {number}]({name})\n\n**Figure {number}**: {level} level, push-x on the \
+             nominal plant (the paper's figure {number}): the RCM error stays at most {:.3} mm \
+             (RMS {:.3} mm) while the shaft pivots, the ZXZ angles change and the tool origin \
+             swings (peak {:.3} m/s); the scope tip moves {:.1} mm per newton of the push.",
+            m.max_rcm_mm,
+            m.rms_rcm_mm,
+            m.peak_tool_speed,
+            m.view_mm_per_n.unwrap_or(0.0)
         );
     }
 
@@ -469,6 +483,22 @@ pub fn write(
             "servo-gains",
             "Servo-level RCM gains",
             "kp_rcm / kd_rcm (1/s^2, 1/s) at the servo level; the baseline is 900 / 60.",
+        );
+        study(
+            results,
+            &mut s,
+            "servo-gains-realistic",
+            "Servo-level RCM gains on the realistic plant",
+            "kp_rcm / kd_rcm at the servo level, push-x on the realistic plant; the baseline is \
+             the table's realistic run (900 / 60).",
+        );
+        study(
+            results,
+            &mut s,
+            "deadband",
+            "Hands-off creep on the realistic plant: a wider deadband",
+            "Hands-off on the realistic plant with the moment deadband at 0.25 N m and the force \
+             deadband at 1 N (the baseline: 0.05 N m and 0.5 N).",
         );
         study(
             results,

@@ -132,6 +132,11 @@ pub fn further(results: &[RunResult]) -> String {
         ("model-error", "model error"),
         ("plant-part", "one plant deviation removed"),
         ("servo-gains", "servo gains"),
+        (
+            "servo-gains-realistic",
+            "servo gains on the realistic plant",
+        ),
+        ("deadband", "a wider deadband in hands-off"),
         ("ik-gain", "IK gain"),
         ("drift-correction", "drift correction off"),
         ("relief", "trocar force relief"),
@@ -189,6 +194,102 @@ pub fn further(results: &[RunResult]) -> String {
         }
         s.push('\n');
     }
+    explain_realistic(results, &mut s);
     let _ = SCENARIOS;
     s
+}
+
+fn study_value<'a>(
+    results: &'a [RunResult],
+    name: &str,
+    level: &str,
+    value: &str,
+) -> Option<&'a RunResult> {
+    study(results, name).into_iter().find(|r| {
+        r.spec.level == level && matches!(&r.spec.group, Group::Study(_, v) if v == value)
+    })
+}
+
+fn table_run<'a>(
+    results: &'a [RunResult],
+    level: &str,
+    plant: &str,
+    scenario: &str,
+) -> Option<&'a RunResult> {
+    table_runs(results, level, plant)
+        .into_iter()
+        .find(|r| r.spec.scenario == scenario)
+}
+
+fn describe(r: &RunResult) -> String {
+    let m = &r.metrics;
+    format!(
+        "{:.2} mm{}",
+        m.max_rcm_mm,
+        m.first_fault
+            .as_ref()
+            .map(|(t, why)| format!(", faulted at {t:.2} s: {why}"))
+            .unwrap_or_default()
+    )
+}
+
+/// Why the servo level loses the RCM on the realistic plant, and what helps, from the studies.
+fn explain_realistic(results: &[RunResult], s: &mut String) {
+    let (Some(real), Some(no_friction)) = (
+        table_run(results, "servo", "realistic", "push-x"),
+        study_value(results, "plant-part", "servo", "no friction"),
+    ) else {
+        return;
+    };
+    let _ = writeln!(
+        s,
+        "\nThe servo level on the realistic plant in push-x: {}. Without the plant's joint \
+         friction (everything else kept: 10 % mass error, torque delay, encoders): {}. The \
+         friction is what costs the RCM: the servo level's torques come from the model (inverse \
+         dynamics), which has no friction, so the friction torque is a disturbance only the RCM \
+         error's PD gains resist, while the command level's position servo closes its own loop \
+         around it. The RCM-error oscillation follows: {:.1} um RMS with friction, {:.1} um \
+         without.",
+        describe(real),
+        describe(no_friction),
+        real.metrics.oscillation_um,
+        no_friction.metrics.oscillation_um
+    );
+    let stiff: Vec<String> = study(results, "servo-gains-realistic")
+        .iter()
+        .map(|r| {
+            let v = match &r.spec.group {
+                Group::Study(_, v) => v.clone(),
+                _ => String::new(),
+            };
+            format!("kp/kd {v}: {}", describe(r))
+        })
+        .collect();
+    if !stiff.is_empty() {
+        let _ = writeln!(
+            s,
+            "Stiffer RCM gains on the realistic plant: {}.",
+            stiff.join("; ")
+        );
+    }
+    for level in ["command", "servo"] {
+        if let (Some(base), Some(wide)) = (
+            table_run(results, level, "realistic", "hands-off"),
+            study(results, "deadband")
+                .into_iter()
+                .find(|r| r.spec.level == level),
+        ) {
+            let _ = writeln!(
+                s,
+                "Hands-off on the realistic plant, {level} level: the tip drifts {} mm with the \
+                 default deadband and {} mm with the wider one.",
+                base.metrics
+                    .drift_mm
+                    .map_or("-".into(), |d| format!("{d:.2}")),
+                wide.metrics
+                    .drift_mm
+                    .map_or("-".into(), |d| format!("{d:.2}"))
+            );
+        }
+    }
 }
