@@ -8,6 +8,7 @@
 //! Every log is measured with `holder_replay::metrics`; [`report`] writes the markdown report
 //! and the table as CSV, [`figures`] the paper's figures 2, 3, 8 and 9.
 
+pub mod arms;
 pub mod figures;
 pub mod plan;
 pub mod report;
@@ -194,8 +195,12 @@ pub fn compare(options: &CompareOptions, stop: Arc<AtomicBool>) -> Result<Compar
         &stop,
     )?;
     let wall_s = started.elapsed().as_secs_f64();
+    let arms = match options.size {
+        Size::Full => arms::render(&arms::run_arms(&options.root, &log_dir)?),
+        Size::Reduced => String::new(),
+    };
     let mut outputs = figures::draw_all(&results, &options.out)?;
-    outputs.extend(report::write(&results, options, wall_s, &outputs)?);
+    outputs.extend(report::write(&results, options, wall_s, &outputs, &arms)?);
     Ok(CompareReport {
         runs: results,
         outputs,

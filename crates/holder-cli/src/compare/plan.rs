@@ -91,8 +91,18 @@ pub fn plant_sets(plant: &str) -> Vec<String> {
 /// The daemon's log queue for a comparison's runs, records: a lockstep run goes as fast as the
 /// CPU allows, and on a loaded machine the log writer can fall behind the control loop by more
 /// than the default queue (16384 records, about 2 s of cycles), which faults the run with a
-/// logger failure. 65536 records hold a whole 6 s run at 1 kHz.
-pub const LOG_QUEUE: &str = "log.queue=65536";
+/// logger failure. 131072 records hold a whole 10 s run at 1 kHz.
+pub const LOG_QUEUE: &str = "log.queue=131072";
+
+/// The daemon's wall-clock watchdogs widened for lockstep runs on a shared machine: they guard
+/// a real robot's and sensor's cycle, which a lockstep simulator does not keep; with a few
+/// processes per core a child can be descheduled for longer than the 50 ms robot watchdog,
+/// which faults the run with "robot stopped sending joint states" although no tick was lost.
+pub const LOCKSTEP_SETS: [&str; 3] = [
+    "procedure.joint_state_timeout_ms=2000.0",
+    "procedure.deadman_timeout_ms=2000.0",
+    "procedure.pairing_wait_ms=2000.0",
+];
 
 /// How big a comparison is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -118,6 +128,7 @@ fn spec(
         Group::Study(s, v) => format!("-{s}-{v}"),
     };
     let mut all = vec![LOG_QUEUE.to_string()];
+    all.extend(LOCKSTEP_SETS.map(String::from));
     all.extend(plant_sets(plant));
     all.extend(sets);
     RunSpec {

@@ -317,7 +317,7 @@ fn study(results: &[RunResult], s: &mut String, name: &str, title: &str, what: &
 fn figure_notes(results: &[RunResult], s: &mut String) {
     let _ = writeln!(
         s,
-        "\n| level | M (kg m^2) | B (N m s/rad) | M/B (s) | fitted M (kg m^2) | fitted B (N m s/rad) | fitted time constant (s) | steady pivot rate (rad/s) | F/B (rad/s) |\n|---|---|---|---|---|---|---|---|---|"
+        "\n| level | M (kg m^2) | B (N m s/rad) | M/B (s) | fitted M (kg m^2) | fitted B (N m s/rad) | fitted time constant (s) | steady pivot rate (rad/s) | F/B (rad/s) | fault |\n|---|---|---|---|---|---|---|---|---|---|"
     );
     for r in results {
         let (m, b) = match r.spec.group {
@@ -330,14 +330,15 @@ fn figure_notes(results: &[RunResult], s: &mut String) {
         let steady = steady_response(log, Motion::Pivot);
         let _ = writeln!(
             s,
-            "| {} | {m} | {b} | {:.3} | {} | {} | {} | {} | {} |",
+            "| {} | {m} | {b} | {:.3} | {} | {} | {} | {} | {} | {} |",
             r.spec.level,
             m / b,
             opt(fit.map(|f| f.mass), 4),
             opt(fit.map(|f| f.damping), 3),
             opt(fit.map(|f| f.time_constant()), 3),
             opt(steady.map(|x| x.0), 3),
-            opt(steady.map(|x| x.1), 3)
+            opt(steady.map(|x| x.1), 3),
+            fault_cell(&r.metrics)
         );
     }
 }
@@ -348,6 +349,7 @@ pub fn write(
     options: &CompareOptions,
     wall_s: f64,
     figures: &[PathBuf],
+    arms: &str,
 ) -> Result<Vec<PathBuf>> {
     let csv = options.out.join("table.csv");
     std::fs::write(&csv, table_csv(results))
@@ -384,7 +386,11 @@ pub fn write(
          The realistic plant runs with `procedure.still_speed = 0.05` rad/s: its wrist joints \
          chatter at the encoder's resolution in the servo's hold (a two-cycle torque delay \
          against the hold gains), reading up to 0.016 rad/s on joint 6 of a still arm, and the \
-         default threshold (0.01 rad/s) refuses the operator's tare.\n"
+         default threshold (0.01 rad/s) refuses the operator's tare. Every run widens the \
+         daemon's wall-clock watchdogs (robot, deadman, sensor pairing: 2 s) and its log queue \
+         (131072 records): they guard a real robot's cycle, which a lockstep simulator on a \
+         shared machine does not keep, and without them a descheduled process faults a run \
+         that lost no tick.\n"
     );
     s.push_str("## The table\n\n");
     s.push_str(TABLE_HEAD);
@@ -413,10 +419,14 @@ pub fn write(
     if has("figure3.png") {
         s.push_str(
             "\n![figure 3](figure3.png)\n\n**Figure 3**: a 15 N, 0.8 s push (push-x's grasp \
-             point) with the speed clamps opened, M = 0.05 kg m^2 and several B. The steady \
-             speed is F/B: B, not B/M, decides whether the tool origin stays under the paper's \
-             0.5 m/s (the paper's \"ratio above 20\" held for its force and mass). The model's \
-             fitted parameters and its steady rate against F/B, for figures 2 and 3:\n",
+             point) with the speed clamps opened, M = 0.05 kg m^2 and several B. Where the arm \
+             keeps up (B of 2 and 4 N m s/rad) the steady pivot rate is F/B; lighter dampings \
+             ask for more than the arm's joint-level limits give, and their speed is capped \
+             below F/B. B, not the ratio B/M, sets the steady speed: in figure 2's runs M \
+             changes sixteenfold at one B and the steady rate stays the same (table below), so \
+             the paper's \"ratio above 20\" keeps the tool under 0.5 m/s only for its force and \
+             mass. The model's fitted parameters and its steady rate against F/B, for figures \
+             2 and 3 (the fit is meaningless where the speed was capped):\n",
         );
         figure_notes(results, &mut s);
     } else if has("figure2.png") {
@@ -532,14 +542,15 @@ pub fn write(
              directly. Scaled to 0.5 and 0.",
         );
         s.push_str(&super::report_text::further(results));
+        s.push_str(arms);
     }
     s.push_str(
         "\n## Not covered\n\n\
          - Sensor noise is not swept: the simulator's load-cell noise is fixed (no setting \
          reaches it from a scenario or a plant).\n\
-         - The 7-joint arm (`models/arm7.urdf`) runs in the controller and in replay, but the \
-         simulator models 6-joint arms only, so no whole-system 7-joint run is in this \
-         comparison.\n",
+         - The 7-joint arm runs through the controller with an ideal position servo, not through \
+         the whole system: the simulator models 6-joint arms only, so it has no servo-level or \
+         realistic-plant runs.\n",
     );
     let md = options.out.join("report.md");
     std::fs::write(&md, s).with_context(|| format!("writing {}", md.display()))?;

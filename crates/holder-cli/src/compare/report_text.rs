@@ -75,6 +75,24 @@ pub fn summary(results: &[RunResult]) -> String {
         }
         s.push('\n');
     }
+    let faults: Vec<String> = results
+        .iter()
+        .filter(|r| r.spec.group == Group::Table)
+        .filter_map(|r| {
+            let (t, why) = r.metrics.first_fault.as_ref()?;
+            Some(format!(
+                "{} ({}, {}): {why} at {t:.2} s",
+                r.spec.scenario, r.spec.level, r.spec.plant
+            ))
+        })
+        .collect();
+    if !faults.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nThe faults and why the controller raised them (a guard holds the arm): {}.",
+            faults.join("; ")
+        );
+    }
     let nominal_c = table_runs(results, "command", "nominal");
     let nominal_v = table_runs(results, "servo", "nominal");
     let real_v = table_runs(results, "servo", "realistic");
@@ -88,6 +106,8 @@ pub fn summary(results: &[RunResult]) -> String {
                 "With the realistic plant's model error, friction and torque delay, the servo \
                  level loses the RCM (the RCM-error guard faults it) where the command level \
                  holds it: the command level wins on robustness."
+            } else if real_v.is_empty() {
+                "(No realistic-plant runs in this comparison.)"
             } else {
                 "With the realistic plant both still hold the RCM."
             }
