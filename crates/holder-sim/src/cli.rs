@@ -80,6 +80,10 @@ struct Cli {
     /// RDT fault: saturate the sensor from this simulated time on, s.
     #[arg(long)]
     rdt_saturated_after: Option<f64>,
+    /// The load cell's noise as a multiple of its default (0.03 N, 0.0008 N m standard
+    /// deviation); 0 = a noise-free sensor.
+    #[arg(long, default_value_t = 1.0)]
+    noise_scale: f64,
 }
 
 fn plant(cli: &Cli) -> Result<PlantConfig> {
@@ -122,6 +126,11 @@ fn setup(cli: &Cli) -> Result<(Sim, ProcessConfig, String)> {
         ..SimConfig::default()
     };
     config.loadcell.seed = cli.seed;
+    if !(cli.noise_scale.is_finite() && cli.noise_scale >= 0.0) {
+        bail!("--noise-scale must be a finite number >= 0");
+    }
+    config.loadcell.force_noise *= cli.noise_scale;
+    config.loadcell.torque_noise *= cli.noise_scale;
     let duration = cli.duration.unwrap_or(scenario.duration);
     if !(duration.is_finite() && duration > 0.0) {
         bail!("--duration must be positive");

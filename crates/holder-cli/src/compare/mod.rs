@@ -87,6 +87,9 @@ fn run_one(spec: &RunSpec, root: &Path, log_dir: &Path) -> Result<RunResult> {
     for s in &spec.sets {
         cmd.args(["--set", s]);
     }
+    if !spec.sim_args.is_empty() {
+        cmd.arg("--").args(&spec.sim_args);
+    }
     let out = cmd
         .output()
         .with_context(|| format!("{}: cannot start holder up", spec.id))?;

@@ -73,6 +73,8 @@ pub struct RunSpec {
     pub rate: f64,
     /// Daemon settings.
     pub sets: Vec<String>,
+    /// Simulator arguments (after `--` on `holder up`'s command line).
+    pub sim_args: Vec<String>,
 }
 
 /// Daemon settings every run on a plant needs. The realistic plant's wrist joints chatter
@@ -144,6 +146,7 @@ fn spec(
         plant_arg: plant.to_string(),
         rate: 1000.0,
         sets: all,
+        sim_args: Vec::new(),
     }
 }
 
@@ -345,6 +348,23 @@ pub fn plan(size: Size, root: &Path, dir: &Path) -> Result<Vec<RunSpec>> {
             );
             s.plant = format!("realistic, {err} % mass error");
             s.plant_arg = path.display().to_string();
+            runs.push(s);
+        }
+        // Sensor noise, as a multiple of the load cell's default.
+        for (scenario, scale) in [
+            ("push-x", 0.0),
+            ("push-x", 3.0),
+            ("push-x", 10.0),
+            ("hands-off", 10.0),
+        ] {
+            let mut s = spec(
+                Group::Study("noise", format!("x{scale}")),
+                scenario,
+                level,
+                "nominal",
+                vec![],
+            );
+            s.sim_args = vec!["--noise-scale".into(), format!("{scale:?}")];
             runs.push(s);
         }
         // Which of the realistic plant's deviations costs the RCM: each removed in turn.

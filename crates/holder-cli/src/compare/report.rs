@@ -472,6 +472,14 @@ pub fn write(
         study(
             results,
             &mut s,
+            "noise",
+            "Sensor noise",
+            "The load cell's noise at 0, 3 and 10 times its default (0.03 N and 0.0008 N m \
+             standard deviation), push-x and, at ten times, hands-off.",
+        );
+        study(
+            results,
+            &mut s,
             "model-error",
             "The plant's model error",
             "push-x on the realistic plant (friction, torque delay, encoders) with 0 % to 20 % mass \
@@ -546,8 +554,6 @@ pub fn write(
     }
     s.push_str(
         "\n## Not covered\n\n\
-         - Sensor noise is not swept: the simulator's load-cell noise is fixed (no setting \
-         reaches it from a scenario or a plant).\n\
          - The 7-joint arm runs through the controller with an ideal position servo, not through \
          the whole system: the simulator models 6-joint arms only, so it has no servo-level or \
          realistic-plant runs.\n",

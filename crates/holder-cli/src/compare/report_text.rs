@@ -149,6 +149,7 @@ pub fn further(results: &[RunResult]) -> String {
     for (name, what) in [
         ("rate", "loop rate"),
         ("wall", "body-wall stiffness"),
+        ("noise", "sensor noise"),
         ("model-error", "model error"),
         ("plant-part", "one plant deviation removed"),
         ("servo-gains", "servo gains"),
@@ -213,6 +214,28 @@ pub fn further(results: &[RunResult]) -> String {
             );
         }
         s.push('\n');
+    }
+    let noise = |level: &str, v: &str| {
+        study_value(results, "noise", level, v)
+            .filter(|r| r.spec.scenario == "push-x")
+            .map(|r| r.metrics.max_rcm_mm)
+    };
+    if let (Some(v0), Some(v10), Some(c0), Some(c10)) = (
+        noise("servo", "x0"),
+        noise("servo", "x10"),
+        noise("command", "x0"),
+        noise("command", "x10"),
+    ) {
+        let _ = writeln!(
+            s,
+            "\nSensor noise reaches the servo level's RCM: in push-x its worst RCM error is \
+             {v0:.3} mm with a noise-free sensor and {v10:.3} mm at ten times the noise \
+             (command level: {c0:.3} and {c10:.3} mm). The servo level adds the measured \
+             wrench to its torques (the eq. 15 feed-forward) and turns the admittance's \
+             reference into joint accelerations within the cycle, so the sensor's noise \
+             becomes joint torque at once; the command level passes it only through the \
+             integrated pose reference that the robot's position servo tracks."
+        );
     }
     explain_realistic(results, &mut s);
     let _ = SCENARIOS;
