@@ -460,7 +460,9 @@ pub fn write(
             &mut s,
             "rate",
             "Loop rate",
-            "push-x on the nominal plant at 250 Hz to 4 kHz (the baseline is 1 kHz).",
+            "push-x on the nominal plant at 250 Hz to 4 kHz (the baseline is 1 kHz). The \
+             simulator's physics and its joint servo step at the same rate, so the lowest rate \
+             tests the simulated servo as much as the control law.",
         );
         study(
             results,
