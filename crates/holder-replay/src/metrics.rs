@@ -614,3 +614,100 @@ mod tests {
         assert!((v - 0.2).abs() < 1e-6, "{v}");
     }
 }
+
+#[cfg(test)]
+mod fit_tests {
+    use super::*;
+    use nalgebra::Vector3;
+
+    /// A run whose shaft pivots about world y through the trocar exactly as a rotational
+    /// mass-damper (M, B) driven by a moment pulse about y (held for 2 s), sampled at 1 kHz.
+    fn pivoting_run(m: f64, b: f64, moment: f64) -> RunLog {
+        let loaded = Loaded::defaults();
+        let adm = &loaded.config.admittance;
+        let db = Deadband::new(adm.moment_deadband, adm.moment_ramp).expect("deadband");
+        let dt = 1e-3;
+        let trocar = Vector3::new(0.0, 0.45, 0.25);
+        let (mut angle, mut rate) = (0.0f64, 0.0f64);
+        let mut run = RunLog {
+            path: PathBuf::from("synthetic"),
+            loaded: loaded.clone(),
+            tip_offset: 0.32,
+            truth: Vec::new(),
+            states: Vec::new(),
+            sensed: Vec::new(),
+            faults: Vec::new(),
+        };
+        for k in 0..5000 {
+            let t = k as f64 * dt;
+            let on = (1.0..3.0).contains(&t);
+            let applied = if on { moment } else { 0.0 };
+            let rotation = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), angle)
+                * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+            let z = rotation * Vector3::z();
+            // The tool origin 0.24 m above the trocar along the shaft.
+            let tool = trocar - z * 0.24;
+            let grasp_lever = 0.12;
+            run.truth.push(TruthSample {
+                t,
+                hand_force: if on {
+                    Vector3::x() * (moment / grasp_lever)
+                } else {
+                    Vector3::zeros()
+                },
+                hand_moment: Vector3::zeros(),
+                wall_force: Vector3::zeros(),
+                tool,
+                rotation,
+            });
+            run.states.push(StateSample {
+                t,
+                state: State::CoWorking.code(),
+                rcm_error: 1e-5,
+                trocar_force: 0.0,
+                depth: 0.08,
+                compute_ns: 5000,
+            });
+            run.sensed
+                .push((t, Vector3::zeros(), Vector3::y() * applied));
+            // The model's velocity form, as the controller integrates it.
+            let drive = db.apply(applied);
+            rate = (m * rate + drive * dt) / (m + b * dt);
+            angle += rate * dt;
+        }
+        run
+    }
+
+    #[test]
+    fn the_fit_recovers_the_mass_and_the_damping() {
+        for (m, b) in [(0.05, 2.0), (0.2, 2.0), (0.4, 1.0)] {
+            let run = pivoting_run(m, b, 0.5);
+            let fit = fit_mass_damper(&run, Motion::Pivot).expect("a fit");
+            assert!((fit.mass / m - 1.0).abs() < 0.05, "M {m}: {fit:?}");
+            assert!((fit.damping / b - 1.0).abs() < 0.02, "B {b}: {fit:?}");
+            assert!((fit.time_constant() / (m / b) - 1.0).abs() < 0.05);
+        }
+    }
+
+    #[test]
+    fn a_held_moment_gives_the_rate_f_over_b_and_the_tip_settles() {
+        let run = pivoting_run(0.05, 2.0, 0.5);
+        let (rate, predicted) = steady_response(&run, Motion::Pivot).expect("a push");
+        // 0.5 N m past the 0.05 N m deadband and its ramp, over B = 2 N m s/rad.
+        assert!(
+            (predicted - (0.5 - 0.05 - 0.025) / 2.0).abs() < 1e-9,
+            "{predicted}"
+        );
+        assert!(
+            (rate / predicted - 1.0).abs() < 0.01,
+            "{rate} vs {predicted}"
+        );
+        let (settle, overshoot) = settling(&run).expect("the tip travelled");
+        // A mass-damper stops within a few time constants (25 ms) and never overshoots.
+        assert!(settle < 0.1, "{settle}");
+        assert!(overshoot.abs() < 1e-6, "{overshoot}");
+        let m = RunMetrics::of(&run);
+        assert!(m.drift_mm.is_none(), "a touched run has no hands-off drift");
+        assert!(m.view_mm_per_n.is_some_and(|v| v > 1.0));
+    }
+}
