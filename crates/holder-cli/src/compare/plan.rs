@@ -381,6 +381,39 @@ pub fn plan(size: Size, root: &Path, dir: &Path) -> Result<Vec<RunSpec>> {
             s.plant_arg = path.display().to_string();
             runs.push(s);
         }
+        // Relief where it is meant to work: the RCM registered 18 mm off the wall along the shaft,
+        // push-x, relief off and on.
+        let misregistered = scenario_variant(root, dir, "push-x", "push-x-misregistered", |t| {
+            let step = |at: f64, action: &str, depth: f64| {
+                let mut o = toml::Table::new();
+                o.insert("at".into(), toml::Value::Float(at));
+                o.insert("action".into(), toml::Value::String(action.into()));
+                o.insert(
+                    "arg".into(),
+                    toml::Value::Array([depth, 0.0, 0.0, 0.0].map(toml::Value::Float).to_vec()),
+                );
+                toml::Value::Table(o)
+            };
+            t.insert(
+                "operator".into(),
+                toml::Value::Array(vec![
+                    step(0.1, "tare", 0.0),
+                    step(0.2, "register", 0.098),
+                    step(0.3, "enable", 0.0),
+                ]),
+            );
+        })?;
+        for (label, rate) in [("off", 0.0), ("on", 8.0)] {
+            let mut s = spec(
+                Group::Study("misregistered", format!("relief {label}")),
+                "push-x-misregistered",
+                level,
+                "nominal",
+                vec![format!("relief.rate={rate:?}")],
+            );
+            s.scenario_arg = misregistered.display().to_string();
+            runs.push(s);
+        }
         // Trocar force relief off (the table) and on, where the wall is loaded: the pivot drag.
         runs.push(spec(
             Group::Study("relief", "on".into()),

@@ -545,6 +545,18 @@ pub fn write(
         study(
             results,
             &mut s,
+            "misregistered",
+            "Trocar force relief with a misregistered RCM",
+            "push-x with the RCM registered 18 mm off the body wall along the shaft (the \
+             operator registers it 0.098 m from the tip instead of the true 0.08 m), relief off \
+             and on \
+             (relief.rate = 8 1/s). The RCM error is measured against the registered point, \
+             so the body-wall force is the figure to read; no baseline (the table's push-x \
+             is registered correctly).",
+        );
+        study(
+            results,
+            &mut s,
             "feedforward",
             "Servo-level oscillation: the measured-wrench feed-forward",
             "The servo level cancels the measured external wrench in its torques (eq. 15, \

@@ -161,6 +161,7 @@ pub fn further(results: &[RunResult]) -> String {
         ("ik-gain", "IK gain"),
         ("drift-correction", "drift correction off"),
         ("relief", "trocar force relief"),
+        ("misregistered", "a misregistered RCM"),
         ("feedforward", "feed-forward"),
     ] {
         if study(results, name).is_empty() {
@@ -236,6 +237,23 @@ pub fn further(results: &[RunResult]) -> String {
              becomes joint torque at once; the command level passes it only through the \
              integrated pose reference that the robot's position servo tracks."
         );
+    }
+    for level in ["command", "servo"] {
+        if let (Some(off), Some(on)) = (
+            study_value(results, "misregistered", level, "relief off"),
+            study_value(results, "misregistered", level, "relief on"),
+        ) {
+            let _ = writeln!(
+                s,
+                "\nRelief with an 18 mm misregistration, {level} level: the body-wall force \
+                 peaks at {:.2} N without relief and {:.2} N with it; the RCM-error oscillation \
+                 above 5 Hz goes from {:.2} to {:.2} um RMS.",
+                off.metrics.max_trocar_force_n,
+                on.metrics.max_trocar_force_n,
+                off.metrics.oscillation_um,
+                on.metrics.oscillation_um
+            );
+        }
     }
     explain_realistic(results, &mut s);
     let _ = SCENARIOS;
