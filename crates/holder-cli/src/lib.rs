@@ -2,6 +2,7 @@
 //! call them. The binary (`src/main.rs`) is the clap definition and the glue around these.
 
 pub mod bench_loop;
+pub mod compare;
 pub mod ctl;
 pub mod loop_plot;
 pub mod model;

@@ -116,6 +116,10 @@ struct Cli {
     /// Operator fault: release the enabling pedal at this time, s.
     #[arg(long)]
     deadman_stop_at: Option<f64>,
+    /// The load cell's noise as a multiple of its default (0.03 N, 0.0008 N m standard
+    /// deviation); 0 = a noise-free sensor.
+    #[arg(long, default_value_t = 1.0)]
+    noise_scale: f64,
 }
 
 fn plant(cli: &Cli) -> Result<PlantConfig> {
@@ -163,6 +167,11 @@ fn setup(cli: &Cli) -> Result<(Sim, ProcessConfig, String)> {
     }
     // The timeout is counted in the robot's cycles, whatever its rate.
     config.servo.timeout = f64::from(cli.command_timeout_cycles) / cli.rate;
+    if !(cli.noise_scale.is_finite() && cli.noise_scale >= 0.0) {
+        bail!("--noise-scale must be a finite number >= 0");
+    }
+    config.loadcell.force_noise *= cli.noise_scale;
+    config.loadcell.torque_noise *= cli.noise_scale;
     let duration = cli.duration.unwrap_or(scenario.duration);
     if !(duration.is_finite() && duration > 0.0) {
         bail!("--duration must be positive");
