@@ -51,7 +51,9 @@ fn an_operator_drives_the_procedure_with_holder_ctl() {
         .arg(&iox)
         .arg("--verbose")
         // The operator interface is under test here, not the machine's real-time margin: the
-        // robot tolerates a late command (100 cycles) on a loaded test machine.
+        // robot tolerates a late command (100 cycles) and the daemon a late joint state
+        // (0.5 s) on a loaded test machine.
+        .args(["--set", "procedure.joint_state_timeout_ms=500"])
         .args(["--", "--no-operator", "--command-timeout-cycles", "100"])
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(dir.path().join("up.err")).unwrap())
