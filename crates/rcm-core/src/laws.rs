@@ -525,6 +525,23 @@ fn joint_approach_scale<const N: usize>(
     scale
 }
 
+/// The step from `q_prev` to `q_new` scaled once more if it still approaches a limit too fast:
+/// solved again for part of the reference, a redundant arm's least-norm step can move a joint
+/// that the first solution did not.
+fn approach_bound<const N: usize>(
+    params: &Params<N>,
+    q_prev: &SVector<f64, N>,
+    q_new: &SVector<f64, N>,
+    dt: f64,
+) -> SVector<f64, N> {
+    let s = joint_approach_scale(params, q_prev, &((q_new - q_prev) / dt));
+    if s < 1.0 {
+        q_prev + (q_new - q_prev) * s
+    } else {
+        *q_new
+    }
+}
+
 impl RcmReference {
     /// The reference `s` (0 to 1) of the way from `self` to `next`: orientation and depth
     /// interpolated, rates scaled by `s`; the rest (trocar, hold pose) is `next`'s.
@@ -650,6 +667,7 @@ pub fn translate_step<const N: usize>(
         reference = state.reference;
         reference.translation.vector += v * dt;
         (q_ik, cond) = ik_step(params, &state.q_cmd, &state.reference, &reference)?;
+        q_ik = approach_bound(params, &state.q_cmd, &q_ik, dt);
         flags |= FLAG_JOINT_APPROACH;
     }
     let (q_cmd, f) = bound_command(params, &state.q_cmd, &q_ik, &input.q, dt);
@@ -929,6 +947,7 @@ pub fn command_step<const N: usize>(
         reference = state.reference.part_way(&reference, approach);
         let target = reference.tool_pose(params.tool.tip_offset);
         (q_ik, cond) = ik_step(params, &state.q_cmd, &previous, &target)?;
+        q_ik = approach_bound(params, &state.q_cmd, &q_ik, dt);
         flags |= FLAG_JOINT_APPROACH;
     }
     let (q_cmd, f) = bound_command(params, &state.q_cmd, &q_ik, &input.q, dt);

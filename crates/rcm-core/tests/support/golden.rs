@@ -15,8 +15,8 @@ use sha2::{Digest, Sha256};
 
 /// Digests of the translate, command-level and servo-level runs.
 pub const EXPECTED: [&str; 3] = [
-    "02e513b5b8a0cb8ee2217c6aef415b4f60d414675646c56f92ff560a895a3e59",
-    "a21926a6be5a2caf343a83e31991069dc7643b90021122359fbe7a6f0e44cbe2",
+    "48f79dba58e4667f6a9e2e15997d5d28d0008046999d0cf46d2e9438d8291b81",
+    "c987d0d39ac258eec165259c87b368658e22e05f178c15bd48b41d4d1036caea",
     "01bea93f6e31ea7dd474626d9535ab6191fa40d13927353edd1ef81301f0123e",
 ];
 
