@@ -124,6 +124,104 @@ fn read_u64(bytes: &[u8], at: usize) -> Option<u64> {
     Some(u64::from_le_bytes(slice.try_into().ok()?))
 }
 
+/// The record kinds the scan reads; the others (summary, indexes, attachments) are skipped
+/// unparsed.
+const USED: [u8; 6] = [
+    op::SCHEMA,
+    op::CHANNEL,
+    op::MESSAGE,
+    op::CHUNK,
+    op::METADATA,
+    op::FOOTER,
+];
+
+/// A cursor over a record's body that checks its length-prefixed fields.
+struct Fields<'a> {
+    body: &'a [u8],
+    at: usize,
+}
+
+impl Fields<'_> {
+    fn skip(&mut self, n: usize) -> Result<(), String> {
+        match self.at.checked_add(n) {
+            Some(end) if end <= self.body.len() => {
+                self.at = end;
+                Ok(())
+            }
+            _ => Err(format!(
+                "a field of {n} bytes at byte {} runs past the record's {} bytes",
+                self.at,
+                self.body.len()
+            )),
+        }
+    }
+
+    fn len_prefixed(&mut self, width: usize) -> Result<(), String> {
+        let bytes = self
+            .body
+            .get(self.at..self.at + width)
+            .ok_or_else(|| format!("a length at byte {} is cut off", self.at))?;
+        let mut raw = [0u8; 8];
+        raw[..width].copy_from_slice(bytes);
+        self.at += width;
+        let n = usize::try_from(u64::from_le_bytes(raw)).unwrap_or(usize::MAX);
+        self.skip(n)
+    }
+
+    /// A map of strings: its byte length, then key and value strings that fill it exactly.
+    fn map(&mut self) -> Result<(), String> {
+        let start = self.at + 4;
+        self.len_prefixed(4)?;
+        let end = self.at;
+        let mut inner = Fields {
+            body: &self.body[start..end],
+            at: 0,
+        };
+        while inner.at < inner.body.len() {
+            inner.len_prefixed(4)?;
+            inner.len_prefixed(4)?;
+        }
+        Ok(())
+    }
+}
+
+/// Checks that every length-prefixed field of a record the scan parses lies inside the
+/// record's body. mcap's parser reserves a field's claimed length before it reads the field,
+/// so a damaged length in a string or a map could otherwise ask for gigabytes and abort the
+/// process (the fuzz target found a chunk whose compression name claimed 3 GB).
+fn fields_fit(opcode: u8, body: &[u8]) -> Result<(), String> {
+    let mut f = Fields { body, at: 0 };
+    match opcode {
+        // id; name, encoding; data
+        op::SCHEMA => {
+            f.skip(2)?;
+            f.len_prefixed(4)?;
+            f.len_prefixed(4)?;
+            f.len_prefixed(4)?;
+        }
+        // id, schema id; topic, message encoding; metadata
+        op::CHANNEL => {
+            f.skip(4)?;
+            f.len_prefixed(4)?;
+            f.len_prefixed(4)?;
+            f.map()?;
+        }
+        // start and end times, uncompressed size and CRC; compression; records
+        op::CHUNK => {
+            f.skip(28)?;
+            f.len_prefixed(4)?;
+            f.len_prefixed(8)?;
+        }
+        // name; metadata
+        op::METADATA => {
+            f.len_prefixed(4)?;
+            f.map()?;
+        }
+        _ => {}
+    }
+    Ok(())
+}
+
 #[derive(Default)]
 struct Scan {
     schemas: HashMap<u16, (String, String, String)>,
@@ -226,9 +324,14 @@ impl Scan {
         }
         let mut records = Vec::with_capacity(inner.len());
         for (opcode, data) in &inner {
-            match mcap::parse_record(*opcode, data) {
+            if !USED.contains(opcode) {
+                continue;
+            }
+            match fields_fit(*opcode, data)
+                .and_then(|()| mcap::parse_record(*opcode, data).map_err(|e| e.to_string()))
+            {
                 Ok(r) => records.push(r),
-                Err(e) => return fail(e.to_string(), &mut self.warnings),
+                Err(e) => return fail(e, &mut self.warnings),
             }
         }
         let index = self.buffers.len();
@@ -290,7 +393,14 @@ impl LogReader {
                 break;
             }
             let body = &bytes[body_start..body_start + len as usize];
-            match mcap::parse_record(opcode, body) {
+            if !USED.contains(&opcode) {
+                // Summary, index and attachment records: the scan rebuilds what it needs.
+                pos = body_start + len as usize;
+                continue;
+            }
+            match fields_fit(opcode, body)
+                .and_then(|()| mcap::parse_record(opcode, body).map_err(|e| e.to_string()))
+            {
                 Ok(McapRecord::Chunk { header, data }) => {
                     let raw = &bytes[pos..body_start + len as usize];
                     scan.take_chunk(pos as u64, header, &data, raw);
