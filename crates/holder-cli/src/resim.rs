@@ -332,16 +332,7 @@ pub fn resim(opts: &ResimOptions, stop: Arc<AtomicBool>) -> Result<ResimReport> 
 
     // The patient and the operator's script: the session's scenario or the user's.
     let scenario_toml = match (&opts.scenario, session.get("sim_scenario_toml")) {
-        (Some(s), _) => {
-            let direct = PathBuf::from(s);
-            let path = if direct.is_file() {
-                direct
-            } else {
-                opts.root.join(format!("config/scenarios/{s}.toml"))
-            };
-            std::fs::read_to_string(&path)
-                .with_context(|| format!("cannot read the scenario {}", path.display()))?
-        }
+        (Some(s), _) => crate::up::config_text(&opts.root, s, "scenarios")?,
         (None, Some(text)) => text.clone(),
         (None, None) => bail!(
             "{}: the log does not say which patient and operator script it ran (no sim_scenario \

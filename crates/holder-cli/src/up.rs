@@ -77,6 +77,20 @@ pub fn find_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
+/// The text of a scenario or plant given as a file, or by name in `root/config/FOLDER/`
+/// (`NAME.toml`), as the simulator finds it.
+pub fn config_text(root: &Path, name: &str, folder: &str) -> Result<String> {
+    let direct = PathBuf::from(name);
+    let path = if direct.is_file() {
+        direct
+    } else {
+        root.join("config")
+            .join(folder)
+            .join(format!("{name}.toml"))
+    };
+    std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))
+}
+
 fn free_udp_port() -> Result<u16> {
     let s = std::net::UdpSocket::bind("127.0.0.1:0").context("no free loopback UDP port")?;
     Ok(s.local_addr()?.port())
@@ -222,23 +236,17 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
     }
     // The log explains the run: the simulator's scenario, plant and seed as session notes, so
     // `holder replay --resim` can rerun it.
-    let text_of = |name: &str, folder: &str| -> Result<String> {
-        let direct = PathBuf::from(name);
-        let path = if direct.is_file() {
-            direct
-        } else {
-            opts.root
-                .join("config")
-                .join(folder)
-                .join(format!("{name}.toml"))
-        };
-        std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))
-    };
     let session = [
         ("sim_scenario", opts.scenario.clone()),
-        ("sim_scenario_toml", text_of(&opts.scenario, "scenarios")?),
+        (
+            "sim_scenario_toml",
+            config_text(&opts.root, &opts.scenario, "scenarios")?,
+        ),
         ("sim_plant", opts.plant.clone()),
-        ("sim_plant_toml", text_of(&opts.plant, "plants")?),
+        (
+            "sim_plant_toml",
+            config_text(&opts.root, &opts.plant, "plants")?,
+        ),
         ("sim_seed", opts.seed.to_string()),
         ("sim_mode", opts.mode.clone()),
         ("sim_args", opts.sim_args.join(" ")),
