@@ -50,16 +50,57 @@ fn users() -> (u32, u32) {
     (id("-u", DAEMON_USER), id("-g", DAEMON_USER))
 }
 
+/// What the test's users run and read, staged in a folder they can enter: the checkout itself
+/// may sit in a folder only its owner can (a `mktemp -d` clone is 0700).
+static STAGE: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+
+fn stage(base: &Path) {
+    let copy = |from: &Path, to: &Path, mode: u32| {
+        std::fs::create_dir_all(to.parent().unwrap()).unwrap();
+        std::fs::copy(from, to).unwrap();
+        std::fs::set_permissions(to, std::fs::Permissions::from_mode(mode)).unwrap();
+    };
+    copy(
+        Path::new(env!("CARGO_BIN_EXE_holder")),
+        &base.join("holder"),
+        0o755,
+    );
+    copy(
+        &root_dir().join("models/ra605_710.urdf"),
+        &base.join("models/ra605_710.urdf"),
+        0o644,
+    );
+    for folder in ["config/scenarios", "config/plants"] {
+        for entry in std::fs::read_dir(root_dir().join(folder)).unwrap() {
+            let from = entry.unwrap().path();
+            copy(
+                &from,
+                &base.join(folder).join(from.file_name().unwrap()),
+                0o644,
+            );
+        }
+    }
+    for dir in ["models", "config", "config/scenarios", "config/plants"] {
+        std::fs::set_permissions(base.join(dir), std::fs::Permissions::from_mode(0o755)).unwrap();
+    }
+    STAGE.set(base.to_path_buf()).unwrap();
+}
+
+fn staged() -> &'static Path {
+    STAGE.get().expect("staged")
+}
+
 fn as_user(user: &str, args: &[&str]) -> Command {
     let mut c = Command::new("runuser");
-    c.args(["-u", user, "--", env!("CARGO_BIN_EXE_holder")])
+    c.args(["-u", user, "--"])
+        .arg(staged().join("holder"))
         .args(args)
-        .current_dir(root_dir());
+        .current_dir(staged());
     c
 }
 
 fn config(dir: &Path, name: &str, iox: &Path, group: Option<&str>) -> PathBuf {
-    let urdf = root_dir().join("models/ra605_710.urdf");
+    let urdf = staged().join("models/ra605_710.urdf");
     let mut text = format!(
         // A lockstep robot and a long robot watchdog: a busy machine must not fault the arm.
         "[robot]\nurdf = {:?}\n[log]\nenabled = false\n[procedure]\njoint_state_timeout_ms = 2000.0\n[ipc]\nprefix = \"acc\"\nroot = {:?}\n",
@@ -143,6 +184,7 @@ fn only_the_daemons_user_reaches_the_daemon_and_an_open_root_is_refused() {
         .unwrap();
     std::fs::set_permissions(&base, std::fs::Permissions::from_mode(0o755)).unwrap();
     let mut cleanup = Cleanup(base.clone(), vec![]);
+    stage(&base);
 
     // An iceoryx2 root open to everyone: refused, naming the folder and its mode.
     let open = base.join("open");
