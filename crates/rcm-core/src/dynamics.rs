@@ -34,6 +34,7 @@
 use nalgebra::{ComplexField, Matrix3, SMatrix, SVector, Vector3};
 
 use crate::chain::{Chain, Joint, JointKind};
+use crate::kinematics::{Fk, quaternion_matrix};
 
 /// Pose of one link and the line of the joint that moves it, in the base link's frame.
 #[derive(Clone, Copy)]
@@ -269,6 +270,36 @@ fn rnea_base<const N: usize>(
     qdd: &SVector<f64, N>,
     external: Option<(Vector3<f64>, Vector3<f64>)>,
 ) -> SVector<f64, N> {
+    let mut frames = [LinkFrame::base(); N];
+    let mut frame = LinkFrame::base();
+    for i in 0..N {
+        frame = frame.child(&chain.joints[i], q[i]);
+        frames[i] = frame;
+    }
+    rnea_frames(
+        chain,
+        &frames,
+        &Vector3::zeros(),
+        &base_gravity(chain),
+        qd,
+        qdd,
+        external,
+    )
+}
+
+/// RNEA on given link frames, all in one set of axes (the base's or the world's): `base_origin`
+/// is the base link's origin and `gravity` the gravity vector in those axes, and an external
+/// wrench's moment is taken about their origin.
+#[inline(always)]
+fn rnea_frames<const N: usize>(
+    chain: &Chain<N>,
+    frames: &[LinkFrame; N],
+    base_origin: &Vector3<f64>,
+    gravity: &Vector3<f64>,
+    qd: &SVector<f64, N>,
+    qdd: &SVector<f64, N>,
+    external: Option<(Vector3<f64>, Vector3<f64>)>,
+) -> SVector<f64, N> {
     let mut axes = [Vector3::zeros(); N];
     let mut points = [Vector3::zeros(); N];
     let mut forces = [Vector3::zeros(); N];
@@ -277,15 +308,15 @@ fn rnea_base<const N: usize>(
     // Angular velocity and acceleration of the current link (rad/s, rad/s^2) and the classical
     // acceleration of its origin (m/s^2). Accelerating the base upwards by -g puts gravity into
     // every link's inertial force.
-    let mut frame = LinkFrame::base();
+    let mut parent_origin = *base_origin;
     let mut w = Vector3::zeros();
     let mut wd = Vector3::zeros();
-    let mut acc = -base_gravity(chain);
+    let mut acc = -gravity;
 
     for i in 0..N {
         let joint = &chain.joints[i];
-        let child = frame.child(joint, q[i]);
-        let d = child.origin - frame.origin;
+        let child = frames[i];
+        let d = child.origin - parent_origin;
         acc += wd.cross(&d) + w.cross(&w.cross(&d));
         match joint.kind {
             JointKind::Revolute => {
@@ -315,7 +346,7 @@ fn rnea_base<const N: usize>(
         forces[i] = force;
         axes[i] = child.axis;
         points[i] = child.origin;
-        frame = child;
+        parent_origin = child.origin;
     }
 
     if let (Some((f_ext, m_ext)), Some(last)) = (external, N.checked_sub(1)) {
@@ -391,6 +422,38 @@ pub fn inverse_dynamics<const N: usize>(
     qdd: &SVector<f64, N>,
 ) -> SVector<f64, N> {
     let mut tau = rnea(chain, q, qd, qdd);
+    for i in 0..N {
+        tau[i] += chain.joints[i].armature * qdd[i];
+    }
+    tau
+}
+
+/// [`inverse_dynamics`] at the positions `fk` was computed for (`fk = forward(chain, q)`), from
+/// its link frames instead of computing them again: the same torques up to rounding.
+pub fn inverse_dynamics_fk<const N: usize>(
+    chain: &Chain<N>,
+    fk: &Fk<N>,
+    qd: &SVector<f64, N>,
+    qdd: &SVector<f64, N>,
+) -> SVector<f64, N> {
+    let mut frames = [LinkFrame::base(); N];
+    for (i, frame) in frames.iter_mut().enumerate() {
+        let link = &fk.links[i];
+        *frame = LinkFrame {
+            rot: quaternion_matrix(link.rotation.quaternion()),
+            origin: link.translation.vector,
+            axis: fk.axes[i],
+        };
+    }
+    let mut tau = rnea_frames(
+        chain,
+        &frames,
+        &chain.base.translation.vector,
+        &chain.gravity,
+        qd,
+        qdd,
+        None,
+    );
     for i in 0..N {
         tau[i] += chain.joints[i].armature * qdd[i];
     }

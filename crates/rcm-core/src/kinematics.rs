@@ -71,7 +71,7 @@ fn rotate(m: &Matrix3<f64>, v: &Vector3<f64>, kind: Along) -> Vector3<f64> {
 
 /// The rotation matrix of a unit quaternion; its columns are the rotated coordinate axes.
 #[inline(always)]
-fn quaternion_matrix(q: &Quaternion<f64>) -> Matrix3<f64> {
+pub(crate) fn quaternion_matrix(q: &Quaternion<f64>) -> Matrix3<f64> {
     let (w, x, y, z) = (q.w, q.i, q.j, q.k);
     let (x2, y2, z2) = (x + x, y + y, z + z);
     let (xx, yy, zz) = (x * x2, y * y2, z * z2);

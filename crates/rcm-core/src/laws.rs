@@ -569,13 +569,10 @@ fn ik_step<const N: usize>(
     let pose = tool_pose(&fk, &params.tool);
     let j = fk.jacobian(&pose.translation.vector);
     let err = kinematics::pose_error(previous, &pose);
-    let p = linalg::pinv(
-        &j,
-        &PinvConfig {
-            rank_tolerance: 1e-12,
-            damping: params.ik.damping,
-        },
-    );
+    let p = linalg::svd(&j).range_inverse(&PinvConfig {
+        rank_tolerance: 1e-12,
+        damping: params.ik.damping,
+    });
     if !(p.condition <= params.limits.cond_max) {
         return Err(CoreError::Singular);
     }
@@ -1000,6 +997,22 @@ impl ServoState {
     }
 }
 
+/// The servo law's task term: its joint accelerations in the null space of the RCM constraint,
+/// the condition of the inverted Jacobian, and for the task-priority form the solver of its Gram
+/// matrix (reused for the self-motion of a redundant arm).
+#[derive(Clone, Copy)]
+enum TaskSolution<const N: usize> {
+    Priority {
+        xi: SVector<f64, N>,
+        condition: f64,
+        solver: linalg::GramSolver<4>,
+    },
+    Plain {
+        xi: SVector<f64, N>,
+        condition: f64,
+    },
+}
+
 /// The servo-level RCM law (eq. 22) with inverse dynamics.
 pub fn servo_step<const N: usize>(
     params: &Params<N>,
@@ -1035,7 +1048,8 @@ pub fn servo_step<const N: usize>(
 
     // RCM constraint: e_ddot = -J_c q_ddot - Jdot_c q_dot shall equal -K_p e - K_d e_dot.
     let drift = if g.drift_correction { 1.0 } else { 0.0 };
-    let pc = linalg::pinv(&rk.jc, &PinvConfig::default());
+    let svd_c = linalg::svd(&rk.jc);
+    let pc = svd_c.range_inverse(&PinvConfig::default());
     if !(pc.condition <= params.limits.cond_max) {
         return Err(CoreError::Singular);
     }
@@ -1051,32 +1065,46 @@ pub fn servo_step<const N: usize>(
     let a_t =
         nalgebra::Vector4::new(acc_rot.x, acc_rot.y, acc_rot.z, acc_depth) - rk.jt_dot_qd * drift;
     // The task's Jacobian that is inverted, guarded by its own conditioning: `J_t N_c` in the
-    // task-priority form, `J_t` in the plain one. In the task-priority form the projector of
-    // both tasks together is `N_c (I - (J_t N_c)+ (J_t N_c))`, because the rows of `J_t N_c` lie
-    // in the range of `N_c`: no further decomposition is needed for the self-motion below.
-    let (xi, task_condition, both_null) = if g.task_priority {
-        let jtn = rk.jt * pc.null;
-        let p = linalg::pinv(
-            &jtn,
-            &PinvConfig {
-                rank_tolerance: 1e-9,
-                damping: 0.0,
-            },
-        );
-        (
-            p.pinv * (a_t - rk.jt * qdd_c),
-            p.condition,
-            Some(pc.null * p.null),
-        )
+    // task-priority form, `J_t` in the plain one.
+    //
+    // In the task-priority form `A = J_t N_c` is inverted through its Gram matrix
+    // `A A^T = J_t N_c J_t^T = J_t J_t^T - (J_t V_c^T)(J_t V_c^T)^T`, with `V_c` the retained right
+    // singular vectors of `J_c` (`N_c = I - V_c^T V_c`): a 4 x 4 Cholesky solve, and the 4 x 4
+    // eigenvalues for the condition, in place of the SVD of a 4 x N matrix; neither `N_c` nor `A`
+    // is formed. `A+ b = N_c J_t^T (A A^T)^-1 b` already lies in the null space of `J_c`, so
+    // `N_c A+ b = A+ b`. A rank-deficient `A` shows as an infinite condition, refused below.
+    let task = if g.task_priority {
+        let jt = &rk.jt;
+        let mut gram = jt * jt.transpose();
+        for k in 0..pc.rank {
+            let w = jt * svd_c.vt.row(k).transpose();
+            gram -= w * w.transpose();
+        }
+        let solver = linalg::GramSolver::new(&gram);
+        let y = solver.solve(&(a_t - jt * qdd_c));
+        let xi = svd_c.project_null(pc.rank, &(jt.transpose() * y));
+        TaskSolution::Priority {
+            xi,
+            condition: solver.condition,
+            solver,
+        }
     } else {
-        let tc = linalg::pinv(&rk.jt, &PinvConfig::default());
-        (tc.pinv * a_t, tc.condition, None)
+        let tc = linalg::svd(&rk.jt).range_inverse(&PinvConfig::default());
+        TaskSolution::Plain {
+            xi: svd_c.project_null(pc.rank, &(tc.pinv * a_t)),
+            condition: tc.condition,
+        }
+    };
+    let (xi, task_condition) = match task {
+        TaskSolution::Priority { xi, condition, .. } | TaskSolution::Plain { xi, condition } => {
+            (xi, condition)
+        }
     };
     let mut condition = pc.condition.max(task_condition);
     if !(condition <= params.limits.cond_max) {
         return Err(CoreError::Singular);
     }
-    let mut qdd = qdd_c + pc.null * xi;
+    let mut qdd = qdd_c + xi;
 
     // Near a joint's position limit the whole motion slows (see `joint_approach_scale`): the
     // speed after this step is scaled, and so is the reference's motion, so it does not run on
@@ -1089,15 +1117,24 @@ pub fn servo_step<const N: usize>(
         flags |= FLAG_JOINT_APPROACH;
     }
 
-    // A redundant arm keeps a self-motion: damp it in the null space of both tasks.
+    // A redundant arm keeps a self-motion: damp it in the null space of both tasks. In the
+    // task-priority form that projector is `N_c - A^T (A A^T)+ A` (the rows of `A` lie in the
+    // range of `N_c`), applied to `q_dot` without being formed.
     if g.null_damping > 0.0 && N > 6 {
-        let null = both_null.unwrap_or_else(|| {
-            let mut stacked = nalgebra::SMatrix::<f64, 6, N>::zeros();
-            stacked.fixed_rows_mut::<2>(0).copy_from(&rk.jc);
-            stacked.fixed_rows_mut::<4>(2).copy_from(&rk.jt);
-            linalg::pinv(&stacked, &PinvConfig::default()).null
-        });
-        qdd -= null * input.qd * g.null_damping;
+        let self_motion = match task {
+            TaskSolution::Priority { solver, .. } => {
+                let nq = svd_c.project_null(pc.rank, &input.qd);
+                let back = rk.jt.transpose() * solver.solve(&(rk.jt * nq));
+                nq - svd_c.project_null(pc.rank, &back)
+            }
+            TaskSolution::Plain { .. } => {
+                let mut stacked = nalgebra::SMatrix::<f64, 6, N>::zeros();
+                stacked.fixed_rows_mut::<2>(0).copy_from(&rk.jc);
+                stacked.fixed_rows_mut::<4>(2).copy_from(&rk.jt);
+                linalg::pinv(&stacked, &PinvConfig::default()).null * input.qd
+            }
+        };
+        qdd -= self_motion * g.null_damping;
     }
 
     // Joint acceleration bound, then the joint speed and position limits as acceleration bounds
@@ -1122,7 +1159,7 @@ pub fn servo_step<const N: usize>(
     }
 
     // Inverse dynamics (eq. 9/15 with the pseudoinverse in place of J^-1).
-    let mut tau = dynamics::inverse_dynamics(&params.chain, &input.q, &input.qd, &qdd);
+    let mut tau = dynamics::inverse_dynamics_fk(&params.chain, &fk, &input.qd, &qdd);
     if g.external_feedforward > 0.0 {
         let sensor = fk.frame(&params.tool.sensor).translation.vector;
         let js = fk.jacobian(&sensor);

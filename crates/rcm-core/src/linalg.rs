@@ -261,29 +261,66 @@ pub fn svd<const M: usize, const N: usize>(a: &SMatrix<f64, M, N>) -> Svd<M, N> 
 }
 
 impl<const M: usize, const N: usize> Svd<M, N> {
-    /// The pseudoinverse (damped in the range space only), the undamped rank-truncated
-    /// null-space projector and the condition number.
-    pub fn pinv(&self, cfg: &PinvConfig) -> Pinv<M, N> {
+    /// The number of singular values above `rank_tolerance * s_max` (and above zero): the
+    /// retained directions, which are the first `rank` rows of [`Svd::vt`].
+    pub fn rank(&self, rank_tolerance: f64) -> usize {
+        let cut = rank_tolerance * if M > 0 { self.s[0] } else { 0.0 };
+        (0..M)
+            .take_while(|&k| self.s[k] > cut && self.s[k] > 0.0)
+            .count()
+    }
+
+    /// The pseudoinverse (damped in the range space only), its rank and the condition number,
+    /// without the null-space projector (for callers that only solve).
+    pub fn range_inverse(&self, cfg: &PinvConfig) -> RangeInverse<M, N> {
         let s_max = if M > 0 { self.s[0] } else { 0.0 };
         let s_min = if M > 0 { self.s[M - 1] } else { 0.0 };
-        let cut = cfg.rank_tolerance * s_max;
+        let rank = self.rank(cfg.rank_tolerance);
         let lambda2 = cfg.damping * cfg.damping;
         let mut pinv = SMatrix::<f64, N, M>::zeros();
-        let mut null = SMatrix::<f64, N, N>::identity();
-        let mut rank = 0;
-        for k in 0..M {
+        for k in 0..rank {
             let sv = self.s[k];
-            if !(sv > cut) || sv <= 0.0 {
-                continue;
-            }
-            rank += 1;
             let w = sv / (sv * sv + lambda2);
             for r in 0..N {
-                let vr = self.vt[(k, r)];
-                let scaled = vr * w;
+                let scaled = self.vt[(k, r)] * w;
                 for c in 0..M {
                     pinv[(r, c)] += scaled * self.u[(c, k)];
                 }
+            }
+        }
+        RangeInverse {
+            pinv,
+            rank,
+            condition: condition(s_max, s_min),
+            s_min,
+        }
+    }
+
+    /// `v` projected onto the null space of the retained directions, `(I - V_r V_r^T) v`,
+    /// without forming the N x N projector.
+    pub fn project_null(&self, rank: usize, v: &SVector<f64, N>) -> SVector<f64, N> {
+        let mut out = *v;
+        for k in 0..rank.min(M) {
+            let row = self.vt.row(k);
+            let along = row.dot(&v.transpose());
+            out -= row.transpose() * along;
+        }
+        out
+    }
+
+    /// The pseudoinverse (damped in the range space only), the undamped rank-truncated
+    /// null-space projector and the condition number.
+    pub fn pinv(&self, cfg: &PinvConfig) -> Pinv<M, N> {
+        let RangeInverse {
+            pinv,
+            rank,
+            condition,
+            s_min,
+        } = self.range_inverse(cfg);
+        let mut null = SMatrix::<f64, N, N>::identity();
+        for k in 0..rank {
+            for r in 0..N {
+                let vr = self.vt[(k, r)];
                 // The projector is symmetric: form the upper triangle and mirror it.
                 for c in r..N {
                     let x = null[(r, c)] - vr * self.vt[(k, c)];
@@ -292,11 +329,6 @@ impl<const M: usize, const N: usize> Svd<M, N> {
                 }
             }
         }
-        let condition = if s_min > 0.0 {
-            s_max / s_min
-        } else {
-            f64::INFINITY
-        };
         Pinv {
             pinv,
             null,
@@ -304,6 +336,210 @@ impl<const M: usize, const N: usize> Svd<M, N> {
             condition,
             s_min,
         }
+    }
+}
+
+/// `s_max / s_min`, infinite when `s_min` is zero.
+fn condition(s_max: f64, s_min: f64) -> f64 {
+    if s_min > 0.0 {
+        s_max / s_min
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// The pseudoinverse of a matrix without its null-space projector (see
+/// [`Svd::range_inverse`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RangeInverse<const M: usize, const N: usize> {
+    /// The (range-damped) pseudoinverse, N x M.
+    pub pinv: SMatrix<f64, N, M>,
+    /// Number of retained singular values.
+    pub rank: usize,
+    /// `s_max / s_min` over all M singular values (infinite when one is zero).
+    pub condition: f64,
+    /// Smallest singular value.
+    pub s_min: f64,
+}
+
+/// Relative off-diagonal threshold of [`sym_eigenvalues`]: an off-diagonal entry `g_pq` below
+/// `1e-10 sqrt(g_pp g_qq)` moves the eigenvalues by at most about `1e-20` of their size when the
+/// eigenvalues are apart, and by at most `1e-10` when they nearly coincide.
+const EIGEN_EPS: f64 = 1e-10;
+
+/// The two-sided Jacobi rotation `(tan, cos, sin)` that zeroes the off-diagonal entry `apq` of
+/// the symmetric 2 x 2 block `[[app, apq], [apq, aqq]]` (the smaller angle), or `None` when
+/// `apq` is below [`EIGEN_EPS`] of the diagonal or the angle is too small to resolve.
+#[inline(always)]
+fn eigen_turn(app: f64, aqq: f64, apq: f64) -> Option<(f64, f64, f64)> {
+    if apq == 0.0 || apq * apq <= EIGEN_EPS * EIGEN_EPS * (app * aqq).abs() {
+        return None;
+    }
+    // t = tan(theta) from cot(2 theta) = (aqq - app) / (2 apq); for a huge cot, t = 1 / (2 cot).
+    let theta = (aqq - app) / (2.0 * apq);
+    let t = if theta.abs() > 1e150 {
+        0.5 / theta
+    } else {
+        1.0f64.copysign(theta) / (theta.abs() + ComplexField::sqrt(1.0 + theta * theta))
+    };
+    let c = 1.0 / ComplexField::sqrt(1.0 + t * t);
+    let s = t * c;
+    (s != 0.0 && c.is_finite()).then_some((t, c, s))
+}
+
+/// The eigenvalues of a symmetric M x M matrix (only its upper triangle is read), descending,
+/// by cyclic Jacobi rotations without eigenvectors.
+///
+/// Each sweep visits every index pair once, in the same round-robin order as [`svd`], and
+/// rotates the pair unless its off-diagonal entry is below [`EIGEN_EPS`] times the geometric
+/// mean of the two diagonal entries; at most 12 sweeps.
+pub fn sym_eigenvalues<const M: usize>(a: &SMatrix<f64, M, M>) -> SVector<f64, M> {
+    let mut g = [[0.0f64; M]; M];
+    for (i, row) in g.iter_mut().enumerate() {
+        for (k, x) in row.iter_mut().enumerate() {
+            *x = a[(i.min(k), i.max(k))];
+        }
+    }
+    let players = M + (M & 1);
+    for _ in 0..MAX_SWEEPS {
+        let mut rotated = false;
+        for r in 0..players.saturating_sub(1) {
+            for k in 0..players / 2 {
+                let (p, q) = tournament_pair(players, r, k);
+                if p >= M || q >= M {
+                    continue;
+                }
+                let (p, q) = (p.min(q), p.max(q));
+                let Some((t, c, s)) = eigen_turn(g[p][p], g[q][q], g[p][q]) else {
+                    continue;
+                };
+                rotated = true;
+                let apq = g[p][q];
+                g[p][p] -= t * apq;
+                g[q][q] += t * apq;
+                g[p][q] = 0.0;
+                g[q][p] = 0.0;
+                for m in 0..M {
+                    if m == p || m == q {
+                        continue;
+                    }
+                    let (gmp, gmq) = (g[m][p], g[m][q]);
+                    let np = c * gmp - s * gmq;
+                    let nq = s * gmp + c * gmq;
+                    g[m][p] = np;
+                    g[p][m] = np;
+                    g[m][q] = nq;
+                    g[q][m] = nq;
+                }
+            }
+        }
+        if !rotated {
+            break;
+        }
+    }
+    let mut values = SVector::<f64, M>::from_fn(|k, _| g[k][k]);
+    // Insertion sort, descending: M is tiny.
+    for k in 1..M {
+        let mut m = k;
+        while m > 0 && values[m - 1] < values[m] {
+            values.swap_rows(m - 1, m);
+            m -= 1;
+        }
+    }
+    values
+}
+
+/// Solves through the Gram matrix `G = A A^T` of a wide matrix `A` (M x N, M <= N) of full row
+/// rank: `A+ b = A^T G^-1 b`, with `G^-1` applied by its Cholesky factor, and the condition
+/// number `s_max / s_min` of `A` from the eigenvalues of `G` (the squares of the singular values
+/// of `A`).
+///
+/// Forming `G` squares the condition number, so the solution's relative error grows as
+/// `eps * condition^2` (about 1e-8 at a condition of 1e4) against `eps * condition` for
+/// [`svd`], and a rank-deficient `A` has no solution here: its condition is infinite (or beyond
+/// `1 / sqrt(eps)`), which the caller's guard refuses. It serves where the condition is guarded
+/// well below `1 / sqrt(eps)` and `G` is much cheaper to form than `A` is to decompose.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GramSolver<const M: usize> {
+    /// The lower Cholesky factor `L` of `G = L L^T`, row by row (zero when `G` is not positive
+    /// definite).
+    l: [[f64; M]; M],
+    /// Reciprocals of the diagonal of `L`.
+    inv_diag: [f64; M],
+    /// `s_max / s_min` of `A` (infinite when `G` is singular or not positive definite).
+    pub condition: f64,
+}
+
+impl<const M: usize> GramSolver<M> {
+    /// The solver for `g = A A^T` (symmetric; only its lower triangle is read by the
+    /// factorisation, its upper one by the eigenvalues).
+    pub fn new(g: &SMatrix<f64, M, M>) -> Self {
+        let values = sym_eigenvalues(g);
+        let (l_max, l_min) = if M > 0 {
+            (values[0], values[M - 1])
+        } else {
+            (0.0, 0.0)
+        };
+        let mut l = [[0.0f64; M]; M];
+        let mut inv_diag = [0.0f64; M];
+        let mut positive = l_min > 0.0;
+        for i in 0..M {
+            for j in 0..=i {
+                let mut sum = g[(i, j)];
+                for k in 0..j {
+                    sum -= l[i][k] * l[j][k];
+                }
+                if i == j {
+                    if !(sum > 0.0) {
+                        positive = false;
+                        break;
+                    }
+                    let d = ComplexField::sqrt(sum);
+                    l[i][i] = d;
+                    inv_diag[i] = 1.0 / d;
+                } else {
+                    l[i][j] = sum * inv_diag[j];
+                }
+            }
+            if !positive {
+                break;
+            }
+        }
+        let condition = if positive {
+            ComplexField::sqrt(l_max / l_min)
+        } else {
+            f64::INFINITY
+        };
+        if !positive {
+            l = [[0.0; M]; M];
+            inv_diag = [0.0; M];
+        }
+        Self {
+            l,
+            inv_diag,
+            condition,
+        }
+    }
+
+    /// `G^-1 b` (zero when `G` is not positive definite).
+    pub fn solve(&self, b: &SVector<f64, M>) -> SVector<f64, M> {
+        let mut y = [0.0f64; M];
+        for i in 0..M {
+            let mut sum = b[i];
+            for k in 0..i {
+                sum -= self.l[i][k] * y[k];
+            }
+            y[i] = sum * self.inv_diag[i];
+        }
+        let mut x = SVector::<f64, M>::zeros();
+        for i in (0..M).rev() {
+            let mut sum = y[i];
+            for k in i + 1..M {
+                sum -= self.l[k][i] * x[k];
+            }
+            x[i] = sum * self.inv_diag[i];
+        }
+        x
     }
 }
 

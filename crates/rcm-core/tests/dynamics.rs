@@ -19,8 +19,8 @@
 use nalgebra::{Isometry3, Matrix3, SMatrix, SVector, Translation3, Unit, UnitQuaternion, Vector3};
 use rcm_core::chain::STANDARD_GRAVITY;
 use rcm_core::dynamics::{
-    bias_forces, gravity, inverse_dynamics, kinetic_energy, mass_matrix, mass_matrix_with_armature,
-    potential_energy, rnea, rnea_with_external,
+    bias_forces, gravity, inverse_dynamics, inverse_dynamics_fk, kinetic_energy, mass_matrix,
+    mass_matrix_with_armature, potential_energy, rnea, rnea_with_external,
 };
 use rcm_core::{Chain, Inertia, Joint, JointKind};
 
@@ -684,6 +684,32 @@ fn torques_do_not_depend_on_where_the_base_frame_is() {
         let kb = kinetic_energy(&local, &q, &qd);
         assert!((ka - kb).abs() < 1e-12 * (1.0 + ka));
     }
+}
+
+fn check_dynamics_from_fk<const N: usize>(chain: &Chain<N>, seed: u64) {
+    let mut rng = Rng(seed);
+    for _ in 0..50 {
+        let q = rng.vector::<N>(2.0);
+        let qd = rng.vector::<N>(2.0);
+        let qdd = rng.vector::<N>(3.0);
+        let fk = rcm_core::kinematics::forward(chain, &q);
+        let a = inverse_dynamics(chain, &q, &qd, &qdd);
+        let b = inverse_dynamics_fk(chain, &fk, &qd, &qdd);
+        assert!(
+            max_abs(&(a - b)) < 1e-11 * (1.0 + a.norm()),
+            "{a} against {b}"
+        );
+    }
+}
+
+#[test]
+fn inverse_dynamics_from_the_forward_kinematics_frames_equals_its_own() {
+    // In world axes from the FK's link frames (the base turned and shifted in the 7-joint arm
+    // and the sliders), in base axes from its own: the same torques.
+    check_dynamics_from_fk(&ra605(), 51);
+    check_dynamics_from_fk(&seven_joint(), 52);
+    check_dynamics_from_fk(&sliders(), 53);
+    check_dynamics_from_fk(&ra605_reversed(), 54);
 }
 
 #[test]

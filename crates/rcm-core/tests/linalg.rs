@@ -4,9 +4,9 @@
 mod common;
 
 use common::Rng;
-use nalgebra::SMatrix;
+use nalgebra::{SMatrix, SVector};
 use proptest::prelude::*;
-use rcm_core::linalg::{PinvConfig, pinv, svd};
+use rcm_core::linalg::{GramSolver, PinvConfig, pinv, svd, sym_eigenvalues};
 
 fn random<const M: usize, const N: usize>(rng: &mut Rng) -> SMatrix<f64, M, N> {
     SMatrix::<f64, M, N>::from_fn(|_, _| rng.unit())
@@ -128,29 +128,121 @@ proptest! {
 }
 
 #[test]
-fn the_task_priority_projector_is_the_projector_of_both_tasks() {
-    // N_c (I - (J_t N_c)+ (J_t N_c)) equals the null-space projector of [J_c; J_t]: the servo law
-    // uses the product for a redundant arm's self-motion instead of a third decomposition.
+fn the_task_priority_term_through_the_gram_matrix_equals_the_svd_form() {
+    // The servo law inverts A = J_t N_c through A A^T = J_t J_t^T - (J_t V_c^T)(J_t V_c^T)^T and
+    // damps a redundant arm's self-motion with N_c - A^T (A A^T)^-1 A, without forming N_c or A:
+    // both against the SVD pseudoinverse and the projector of the stacked [J_c; J_t].
     let mut rng = Rng(99);
     for _ in 0..100 {
         let jc = random::<2, 7>(&mut rng);
         let jt = random::<4, 7>(&mut rng);
+        let b = SVector::<f64, 4>::from_fn(|_, _| rng.unit());
+        let v = SVector::<f64, 7>::from_fn(|_, _| rng.unit());
+        let svd_c = svd(&jc);
+        let rank = svd_c.rank(PinvConfig::default().rank_tolerance);
+        assert_eq!(rank, 2);
         let nc = pinv(&jc, &PinvConfig::default()).null;
+        let a = jt * nc;
         let p = pinv(
-            &(jt * nc),
+            &a,
             &PinvConfig {
                 rank_tolerance: 1e-9,
                 damping: 0.0,
             },
         );
+
+        let mut gram = jt * jt.transpose();
+        for k in 0..rank {
+            let w = jt * svd_c.vt.row(k).transpose();
+            gram -= w * w.transpose();
+        }
+        assert!((gram - a * a.transpose()).norm() < 1e-12);
+        let solver = GramSolver::new(&gram);
+        let xi = svd_c.project_null(rank, &(jt.transpose() * solver.solve(&b)));
+        let reference = nc * (p.pinv * b);
+        assert!(
+            (xi - reference).norm() < 1e-9 * reference.norm().max(1.0),
+            "{} against {}",
+            xi,
+            reference
+        );
+        assert!(
+            (solver.condition - p.condition).abs() < 1e-8 * p.condition,
+            "condition {} against {}",
+            solver.condition,
+            p.condition
+        );
+
         let mut stacked = SMatrix::<f64, 6, 7>::zeros();
         stacked.fixed_rows_mut::<2>(0).copy_from(&jc);
         stacked.fixed_rows_mut::<4>(2).copy_from(&jt);
         let both = pinv(&stacked, &PinvConfig::default()).null;
+        let nv = svd_c.project_null(rank, &v);
+        let self_motion =
+            nv - svd_c.project_null(rank, &(jt.transpose() * solver.solve(&(jt * nv))));
         assert!(
-            (nc * p.null - both).norm() < 1e-10,
+            (self_motion - both * v).norm() < 1e-9,
             "{}",
-            (nc * p.null - both).norm()
+            (self_motion - both * v).norm()
+        );
+        // N_c applied without being formed.
+        assert!((nv - nc * v).norm() < 1e-13);
+    }
+}
+
+#[test]
+fn eigenvalues_of_symmetric_matrices_match_nalgebra() {
+    let mut rng = Rng(5);
+    for _ in 0..200 {
+        let b = random::<4, 6>(&mut rng);
+        let g4 = b * b.transpose();
+        let c = random::<6, 6>(&mut rng);
+        let g6 = c + c.transpose();
+        check_eigen(&g4, g4.symmetric_eigen().eigenvalues.as_slice());
+        check_eigen(&g6, g6.symmetric_eigen().eigenvalues.as_slice());
+    }
+    // Already diagonal, with repeated values: returned sorted, untouched.
+    let d = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::<f64, 4>::new(1.0, 3.0, 3.0, -2.0));
+    assert_eq!(
+        sym_eigenvalues(&d),
+        SVector::<f64, 4>::new(3.0, 3.0, 1.0, -2.0)
+    );
+}
+
+/// Our eigenvalues of `g` against nalgebra's independent implementation's, `reference`.
+fn check_eigen<const M: usize>(g: &SMatrix<f64, M, M>, reference: &[f64]) {
+    let got = sym_eigenvalues(g);
+    let mut reference = reference.to_vec();
+    reference.sort_by(|a, b| b.partial_cmp(a).unwrap());
+    let scale = g.norm().max(1.0);
+    for k in 0..M {
+        assert!(
+            (got[k] - reference[k]).abs() < 1e-12 * scale,
+            "eigenvalue {k}: {} against {}",
+            got[k],
+            reference[k]
         );
     }
+}
+
+#[test]
+fn a_rank_deficient_gram_matrix_has_no_solution_and_an_infinite_condition() {
+    let mut rng = Rng(11);
+    for _ in 0..100 {
+        let mut a = random::<4, 6>(&mut rng);
+        let combo = a.row(0) * 0.3 - a.row(1) * 1.7 + a.row(2) * 0.2;
+        a.set_row(3, &combo);
+        let solver = GramSolver::new(&(a * a.transpose()));
+        // Rounding leaves the lost direction at about eps of the largest: a condition of at
+        // least 1e7, far beyond any guard; or no factor at all.
+        assert!(solver.condition > 1e7, "condition {}", solver.condition);
+        let x = solver.solve(&SVector::<f64, 4>::from_fn(|_, _| rng.unit()));
+        assert!(x.iter().all(|v| v.is_finite()));
+    }
+    let zero = GramSolver::new(&SMatrix::<f64, 4, 4>::zeros());
+    assert!(zero.condition.is_infinite());
+    assert_eq!(
+        zero.solve(&SVector::<f64, 4>::new(1.0, 2.0, 3.0, 4.0)),
+        SVector::<f64, 4>::zeros()
+    );
 }

@@ -17,7 +17,7 @@ use sha2::{Digest, Sha256};
 pub const EXPECTED: [&str; 3] = [
     "48f79dba58e4667f6a9e2e15997d5d28d0008046999d0cf46d2e9438d8291b81",
     "c987d0d39ac258eec165259c87b368658e22e05f178c15bd48b41d4d1036caea",
-    "01bea93f6e31ea7dd474626d9535ab6191fa40d13927353edd1ef81301f0123e",
+    "1428226563dcf0b14145a2e14865935def53f17221be4fdcc39d5abb31edc335",
 ];
 
 /// Steps per golden run.
