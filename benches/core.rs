@@ -14,7 +14,7 @@ use nalgebra::{SVector, Unit, Vector3};
 use rcm_core::dynamics;
 use rcm_core::kinematics::{self, forward};
 use rcm_core::laws::{self, CommandState, Input, Params, ServoState, TranslateState};
-use rcm_core::linalg::{PinvConfig, pinv};
+use rcm_core::linalg::{GramSolver, PinvConfig, pinv, svd};
 use rcm_core::mass_damper::Admittance;
 use rcm_core::rcm::{Shaft, Trocar, rcm_kinematics};
 use rcm_core::wrench::{self, Wrench};
@@ -98,6 +98,25 @@ fn bench_arm<const N: usize>(c: &mut Criterion, file: &str, q: SVector<f64, N>) 
                     damping: 0.0,
                 },
             )
+        })
+    });
+    // What the servo law computes in its place: the Gram matrix of `J_t N_c` from `J_t` and the
+    // RCM constraint's right singular vectors, its Cholesky solve and the condition.
+    let b4 = nalgebra::Vector4::new(0.1, -0.2, 0.3, 0.05);
+    g.bench_function("gram_solve_4xN", |b| {
+        b.iter(|| {
+            let jc = black_box(&rk.jc);
+            let jt = black_box(&rk.jt);
+            let svd_c = svd(jc);
+            let rank = svd_c.rank(PinvConfig::default().rank_tolerance);
+            let mut gram = jt * jt.transpose();
+            for k in 0..rank {
+                let w = jt * svd_c.vt.row(k).transpose();
+                gram -= w * w.transpose();
+            }
+            let solver = GramSolver::new(&gram);
+            let xi = svd_c.project_null(rank, &(jt.transpose() * solver.solve(&b4)));
+            (xi, solver.condition)
         })
     });
     let j6 = fk.jacobian(&tool_point);
