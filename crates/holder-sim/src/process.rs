@@ -418,10 +418,18 @@ pub fn run(
                 found
             }
             TimeMode::Realtime => {
+                // Block on the command service's event until this tick's answer or half a
+                // period: the daemon's notify wakes the loop as its command lands.
                 let deadline = next + period / 2;
                 let mut found = None;
                 while found.is_none() {
-                    match commands.recv() {
+                    let left = deadline.saturating_duration_since(Instant::now());
+                    let got = if left.is_zero() {
+                        commands.recv()
+                    } else {
+                        commands.wait(left)
+                    };
+                    match got {
                         Ok(Some(c)) if c.tick == tick => found = Some(c),
                         Ok(Some(c)) if c.tick < tick => {
                             // The answer to an earlier tick came after its deadline.
@@ -429,12 +437,7 @@ pub fn run(
                             sim.note_late();
                         }
                         Ok(Some(_)) | Err(_) => {}
-                        Ok(None) => {
-                            if Instant::now() >= deadline {
-                                break;
-                            }
-                            std::thread::sleep(Duration::from_micros(50));
-                        }
+                        Ok(None) => break,
                     }
                 }
                 found
