@@ -2,7 +2,8 @@
 //! contract of `docs/robot-interface.md`: modes Position (its own PD loop with gravity
 //! feed-forward from the controller-side model and velocity feed-forward), Torque (the commanded
 //! torques, no gravity added), Hold (a stiff position hold at the position latched on the first
-//! cycle in Hold) and Brake (brought to rest at the latched position, brakes flag set); torque
+//! cycle in Hold) and Brake (brought to rest at the latched position, brakes flag set; from Hold
+//! it keeps the position Hold latched, so a loaded arm does not move when the brakes engage); torque
 //! saturation at each drive's peak (the URDF effort).
 //!
 //! Mode rules: any mode may go to Hold or Brake; Hold may go to Position or Torque; Position and
@@ -158,6 +159,11 @@ impl<const N: usize> Servo<N> {
         self.mode
     }
 
+    /// Whether the servo holds a latched position (Hold or Brake).
+    fn holding(&self) -> bool {
+        matches!(self.mode, Mode::Hold | Mode::Brake)
+    }
+
     /// Whether the brakes are on.
     pub fn braked(&self) -> bool {
         self.mode == Mode::Brake
@@ -195,7 +201,7 @@ impl<const N: usize> Servo<N> {
             self.refused = true;
             return false;
         }
-        if target != self.mode && matches!(target, Mode::Hold | Mode::Brake) {
+        if target != self.mode && matches!(target, Mode::Hold | Mode::Brake) && !self.holding() {
             self.latched = None;
         }
         if target == Mode::Hold {
@@ -218,8 +224,12 @@ impl<const N: usize> Servo<N> {
         let silent = t - self.last_command_time;
         fn enter<const M: usize>(servo: &mut Servo<M>, mode: Mode) {
             if servo.mode != mode {
+                // Between Hold and Brake the latched position stays: the brakes engage where the
+                // hold keeps the arm, they do not let a loaded arm settle anew.
+                if !servo.holding() {
+                    servo.latched = None;
+                }
                 servo.mode = mode;
-                servo.latched = None;
             }
         }
         if self.reference.is_some() || self.mode != Mode::Hold {

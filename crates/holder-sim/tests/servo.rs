@@ -177,3 +177,45 @@ fn torques_saturate_at_the_drive_peak() {
     assert!(out.torque_saturated);
     assert_eq!(out.state.tau, effort);
 }
+
+#[test]
+fn the_brakes_engage_where_the_hold_keeps_a_loaded_arm() {
+    // A load holds the arm 2 mrad off the position Hold latched. When the brakes engage (after
+    // the brake timeout, or on a Brake command) they must keep pushing back towards that
+    // position, not take the deflected pose as a new rest position (which would let the load
+    // deflect the arm once more).
+    let effort = [1e6; 6];
+    let q0 = [0.1, -0.4, 0.3, 0.2, -0.5, 0.7];
+    let loaded = q0.map(|q| q + 0.002);
+    let g = [0.0; 6];
+    for explicit in [false, true] {
+        let config = ServoConfig::default();
+        let mut servo = Servo::<6>::new(config.clone(), effort);
+        assert!(servo.command(0.0, Command::Hold));
+        servo.update(0.0, &q0, &[0.0; 6], &g);
+        let held = servo.update(0.1, &loaded, &[0.0; 6], &g);
+        assert_eq!(held.mode, Mode::Hold);
+        let braked = if explicit {
+            assert!(servo.command(0.2, Command::Brake));
+            servo.update(0.2, &loaded, &[0.0; 6], &g)
+        } else {
+            servo.update(config.brake_timeout + 0.1, &loaded, &[0.0; 6], &g)
+        };
+        assert_eq!(braked.mode, Mode::Brake);
+        assert!(braked.braked);
+        for i in 0..6 {
+            let expected = config.hold_kp[i] * (q0[i] - loaded[i]);
+            assert!(expected < 0.0);
+            assert!(
+                (held.tau[i] - expected).abs() < 1e-9 * expected.abs(),
+                "joint {i}: hold {} against {expected}",
+                held.tau[i]
+            );
+            assert!(
+                (braked.tau[i] - expected).abs() < 1e-9 * expected.abs(),
+                "joint {i} (explicit brake: {explicit}): braked {} against {expected}",
+                braked.tau[i]
+            );
+        }
+    }
+}

@@ -11,7 +11,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use holder_log::{LogReader, Record};
-use holder_msgs::{Ipc, IpcConfig, JointState, PeerState, SimTruth};
+use holder_msgs::{Ipc, IpcConfig, JointCommand, JointState, PeerState, SimTruth};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 /// The scenarios' trocar (the simulated port), world frame, m.
@@ -450,6 +450,8 @@ pub struct Seen {
     /// The daemon's status: tick, state code, fault code.
     pub status: Vec<(u64, u32, u32)>,
     pub truth: Vec<(u64, Truth, f64)>,
+    /// The tick of the newest joint command seen (the daemon's answer to that joint state).
+    pub last_command: Option<u64>,
 }
 
 /// Watch the robot's services from the test until `stop`.
@@ -465,6 +467,9 @@ pub fn watch(iox: &Path, stop: Arc<AtomicBool>) -> (Arc<Mutex<Seen>>, std::threa
         let mut truths = ipc.subscriber::<SimTruth>(&names.sim_truth()).unwrap();
         let mut status = ipc
             .subscriber::<holder_msgs::ControllerStatus>(&names.status())
+            .unwrap();
+        let mut commands = ipc
+            .subscriber::<JointCommand>(&names.joint_command())
             .unwrap();
         let _ = ready_tx.send(());
         while !stop.load(Ordering::Relaxed) {
@@ -488,6 +493,11 @@ pub fn watch(iox: &Path, stop: Arc<AtomicBool>) -> (Arc<Mutex<Seen>>, std::threa
             }
             while let Ok(Some(s)) = status.recv() {
                 out.lock().unwrap().status.push((s.tick, s.state, s.fault));
+                any = true;
+            }
+            while let Ok(Some(c)) = commands.recv() {
+                let mut seen = out.lock().unwrap();
+                seen.last_command = Some(seen.last_command.map_or(c.tick, |t| t.max(c.tick)));
                 any = true;
             }
             if !any {

@@ -218,21 +218,26 @@ fn a_killed_daemon_lets_the_robot_brake_and_its_log_recovers_to_the_last_chunk()
         let before = if i > 0 { seen.states[i - 1].0 } else { 0 };
         (before + 1, seen.states[i].0)
     };
-    // The servo's own timeouts, counted from the daemon's last command: a hold after 10 ms
-    // (10 cycles), the brakes 0.5 s (500 cycles) after the last command, 490 after the hold.
+    // The servo's own timeouts, counted from the daemon's last command (the newest the test saw
+    // on the command service, the answer to the joint state of that tick): the hold comes
+    // 11 cycles after it (the first cycle silent for more than 10 ms), the brakes 501 cycles
+    // after it, each one cycle later when the rounding of the robot's clock puts the silence a
+    // hair under its bound. The flags show in the interval of ticks the test saw them in.
+    let last_command = seen.last_command.expect("the daemon commanded the robot");
+    assert!(
+        last_command >= last_status,
+        "command {last_command}, status {last_status}"
+    );
     let (tl, tu) = first(jf::COMMAND_TIMEOUT);
     let (bl, bu) = first(jf::BRAKED);
     assert!(
-        tl > last_status && tu - last_status <= 100,
-        "hold on timeout in ticks {tl}..={tu}, the daemon's last status at {last_status}"
+        tl <= last_command + 12 && last_command + 11 <= tu,
+        "hold on timeout in ticks {tl}..={tu}, the daemon's last command at {last_command}"
     );
     assert!(
-        bl.saturating_sub(tu) <= 492 && bu - tl >= 488,
-        "brakes in ticks {bl}..={bu}, held in {tl}..={tu}"
+        bl <= last_command + 502 && last_command + 501 <= bu,
+        "brakes in ticks {bl}..={bu}, the daemon's last command at {last_command}"
     );
-    let last_command = tu - 11;
-    let timeout = tu - last_status;
-    let braked = bu - tu + 11;
     let truth: Vec<Truth> = seen.truth.iter().map(|t| t.1).collect();
     let kill_time = seen
         .truth
@@ -248,11 +253,9 @@ fn a_killed_daemon_lets_the_robot_brake_and_its_log_recovers_to_the_last_chunk()
         .filter(|t| t.2.is_finite())
         .map(|t| t.2)
         .fold(0.0, f64::max);
-    // Nothing commands the arm any more: it coasts on its last target for the servo's own
-    // 10 ms timeout before it holds. The tool origin stays within 0.5 mm; the tip, which
-    // swings further in a pivot, measured 0.51 mm mid-push (docs/faults.md), so its bound
-    // here is the RCM's 1 mm.
-    assert!(moved.0 < 5e-4 && moved.1 < 1e-3, "moved {moved:?} m");
+    // Nothing commands the arm any more: it settles on its last target for the servo's own
+    // 10 ms timeout, holds, and the brakes engage where it holds.
+    assert!(moved.0 < 5e-4 && moved.1 < 5e-4, "moved {moved:?} m");
     assert!(rcm < 1e-3, "RCM error {rcm} m");
 
     // The log of a killed daemon: recovered up to its last closed chunk.
@@ -272,7 +275,11 @@ fn a_killed_daemon_lets_the_robot_brake_and_its_log_recovers_to_the_last_chunk()
     report(
         "holderd SIGKILL",
         &format!(
-            "robot holds after {timeout} cycles, brakes after {braked} cycles; log recovered, {:.2} s lost, replays bit-exact",
+            "robot holds 11 to 12 cycles after the last command (seen in {}..={}), brakes 501 to 502 after it (seen in {}..={}); log recovered, {:.2} s lost, replays bit-exact",
+            tl - last_command,
+            tu - last_command,
+            bl - last_command,
+            bu - last_command,
             lost_s
         ),
         moved,
