@@ -388,6 +388,7 @@ pub fn run(
             state.position[0] += faults.jump_rad;
         }
         states.send(&state)?;
+        let published = Instant::now();
         if RobotFaults::hits(faults.repeat_at, time, dt) {
             states.send(&state)?;
         }
@@ -419,8 +420,12 @@ pub fn run(
             }
             TimeMode::Realtime => {
                 // Block on the command service's event until this tick's answer or half a
-                // period: the daemon's notify wakes the loop as its command lands.
-                let deadline = next + period / 2;
+                // period: the daemon's notify wakes the loop as its command lands. The half
+                // period counts from the joint state's publication, not from the tick's
+                // schedule: after this process was held up (it has no real-time priority), the
+                // ticks that catch up with the schedule each still give the daemon its time to
+                // answer, instead of timing the robot out on answers it could not yet send.
+                let deadline = published + period / 2;
                 let mut found = None;
                 while found.is_none() {
                     let left = deadline.saturating_duration_since(Instant::now());
