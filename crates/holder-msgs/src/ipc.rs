@@ -18,6 +18,34 @@
 //! 48-byte allocation per sample inside iceoryx2 0.10's loan.
 //!
 //! iceoryx2's own signal handling is disabled: the binaries handle SIGINT and SIGTERM.
+//!
+//! # Sharing an instance with a group
+//!
+//! iceoryx2 0.10 creates every resource readable and writable by its owner only (its shared
+//! memory in `/dev/shm`, the unix datagram sockets of its events, the files of its nodes and
+//! services). An isolated instance ([`IpcConfig::root`]) can instead be shared with one group
+//! ([`IpcConfig::group`]): every process of the instance then hands each resource *it owns* to
+//! the group once the resource is initialised — the objects in `/dev/shm` whose names carry the
+//! instance's prefix, and the folders, files and sockets under the root — by changing its group
+//! (`chown(-1, gid)`, which needs the process's user to be a member) and giving the group what
+//! the owner has (read and write; search on folders). Other users get nothing: their bits are
+//! cleared, including on the node counter that iceoryx2 creates open to everyone.
+//!
+//! iceoryx2 marks a resource that is still being set up by its permission bits (a shared-memory
+//! object without the owner's read bit, a node's monitor file without it, a service or node
+//! description at exactly owner read-write); such a resource is left alone and handed over on a
+//! later pass. Passes run right after the node and every port are created, and then every
+//! [`SHARE_INTERVAL`] on a thread of their own (a new peer creates connection segments later),
+//! never on the caller's thread while it exchanges samples.
+//!
+//! A peer of another user that opens a resource not yet handed over waits: iceoryx2 retries a
+//! shared-memory object it may not open for up to its creation timeout (1 s), so a publisher's
+//! data segment and the connection segments reach their peers once the pass after their creation
+//! ran. A notifier does not wait for a listener it may not open, and retries only when the
+//! service's list of listeners changes; so after a listener is handed over, [`Ipc::listener`]
+//! creates and drops a second listener on the same service, which makes every notifier retry.
+//! A group process started with a root whose set-group-ID bit is set (holderd sets it on its
+//! root when `[ipc] group` is configured) takes the root's group as the instance's group.
 
 use core::marker::PhantomData;
 use core::time::Duration;
@@ -133,6 +161,14 @@ pub enum IpcError {
         /// The iceoryx2 failure.
         reason: String,
     },
+    /// The instance's resources cannot be handed to its group.
+    #[error("iceoryx2 resources cannot be handed to group id {gid}: {reason}")]
+    Share {
+        /// The group.
+        gid: u32,
+        /// Why not.
+        reason: String,
+    },
 }
 
 /// How to open the IPC layer.
@@ -148,6 +184,10 @@ pub struct IpcConfig {
     /// The iceoryx2 node name of this process (for example `holderd` or `holder-ft`), used by
     /// peers to see whether this process is alive.
     pub node_name: String,
+    /// The group (numeric id) this process hands its iceoryx2 resources to (see the module
+    /// documentation); only with a `root`. `None` takes the root folder's group when the folder
+    /// has its set-group-ID bit, and shares nothing otherwise.
+    pub group: Option<u32>,
 }
 
 impl IpcConfig {
@@ -157,6 +197,7 @@ impl IpcConfig {
             prefix: prefix.to_owned(),
             root: None,
             node_name: node_name.to_owned(),
+            group: None,
         }
     }
 
@@ -166,7 +207,14 @@ impl IpcConfig {
             prefix: prefix.to_owned(),
             root: Some(root.into()),
             node_name: node_name.to_owned(),
+            group: None,
         }
+    }
+
+    /// The same, sharing the instance with group `gid` (see [`IpcConfig::group`]).
+    pub fn with_group(mut self, gid: u32) -> Self {
+        self.group = Some(gid);
+        self
     }
 }
 
@@ -192,6 +240,8 @@ pub struct CleanupReport {
 
 /// An open IPC context: one iceoryx2 node and the service names of one holder system.
 pub struct Ipc {
+    // Dropped first: the sharing thread stops before the node goes.
+    sharing: Option<(Arc<Share>, ShareThread)>,
     node: Node<ipc::Service>,
     names: ServiceNames,
     startup_cleanup: CleanupReport,
@@ -212,8 +262,31 @@ impl Ipc {
     pub fn open(config: IpcConfig) -> Result<Self, IpcError> {
         let names = ServiceNames::new(&config.prefix)?;
         let mut iox = Config::default();
+        let mut share = None;
         if let Some(root) = &config.root {
-            isolate(&mut iox, root)?;
+            let (abs, prefix) = isolate(&mut iox, root)?;
+            let gid = match config.group {
+                Some(gid) if !is_group_member(gid) => {
+                    return Err(IpcError::Share {
+                        gid,
+                        reason: "this process's user is not a member of the group".into(),
+                    });
+                }
+                Some(gid) => Some(gid),
+                // A process outside the root's group has nothing to share: what it may reach is
+                // up to the permissions (nothing).
+                None => root_group(&abs).filter(|&gid| is_group_member(gid)),
+            };
+            if let Some(gid) = gid {
+                share = Some(Arc::new(Share {
+                    root: abs,
+                    shm_prefix: prefix,
+                    // SAFETY: geteuid has no preconditions and cannot fail.
+                    uid: unsafe { libc::geteuid() },
+                    gid,
+                    monitor_suffix: iox.global.node.monitor_suffix.as_bytes().to_vec(),
+                }));
+            }
         }
         // Dead nodes are cleaned up explicitly below, so the count can be reported.
         iox.global.node.cleanup_dead_nodes_on_creation = false;
@@ -231,11 +304,42 @@ impl Ipc {
                 name: config.node_name.clone(),
                 reason: format!("{e:?}"),
             })?;
+        let sharing = match share {
+            Some(share) => {
+                // The first pass proves that the group can be given what this process owns.
+                share.pass().map_err(|e| IpcError::Share {
+                    gid: share.gid,
+                    reason: e.to_string(),
+                })?;
+                let thread = ShareThread::start(share.clone());
+                Some((share, thread))
+            }
+            None => None,
+        };
         Ok(Self {
+            sharing,
             node,
             names,
             startup_cleanup,
         })
+    }
+
+    /// The group this instance is shared with, if any (see the module documentation).
+    pub fn group(&self) -> Option<u32> {
+        self.sharing.as_ref().map(|(s, _)| s.gid)
+    }
+
+    /// Hands every resource of this instance that this process owns and that is initialised to
+    /// the group now (a no-op without a group). The sharing thread does this every
+    /// [`SHARE_INTERVAL`]; ports do it when they are created.
+    pub fn share(&self) -> Result<ShareReport, IpcError> {
+        match &self.sharing {
+            Some((share, _)) => share.pass().map_err(|e| IpcError::Share {
+                gid: share.gid,
+                reason: e.to_string(),
+            }),
+            None => Ok(ShareReport::default()),
+        }
     }
 
     /// The service names of this system.
@@ -257,6 +361,7 @@ impl Ipc {
             .max_loaned_samples(1)
             .create()
             .map_err(|e| port_error(&service_name, "publisher", e))?;
+        self.share()?;
         let notifier = self.notifier(service)?;
         Ok(Publisher {
             service: service_name,
@@ -275,6 +380,7 @@ impl Ipc {
             .buffer_size(SUBSCRIBER_BUFFER)
             .create()
             .map_err(|e| port_error(&service_name, "subscriber", e))?;
+        self.share()?;
         let listener = self.listener(service)?;
         Ok(Subscriber {
             service: service_name,
@@ -293,6 +399,7 @@ impl Ipc {
             .notifier_builder()
             .create()
             .map_err(|e| port_error(&service_name, "notifier", e))?;
+        self.share()?;
         Ok(Notifier {
             service: service_name,
             notifier,
@@ -307,6 +414,19 @@ impl Ipc {
             .listener_builder()
             .create()
             .map_err(|e| port_error(&service_name, "listener", e))?;
+        if self.sharing.is_some() {
+            self.share()?;
+            // A notifier that tried this listener before it was handed over gave up on it and
+            // retries only when the service's listeners change: add one and take it away.
+            // (iceoryx2 0.10, port/notifier.rs: ListenerConnections::create ignores a listener it
+            // may not open; update_connections repopulates only on a changed listener list.)
+            drop(
+                factory
+                    .listener_builder()
+                    .create()
+                    .map_err(|e| port_error(&service_name, "listener", e))?,
+            );
+        }
         Ok(Listener {
             service: service_name,
             listener,
@@ -639,8 +759,9 @@ fn cleanup_dead_nodes_in(config: &Config) -> Result<CleanupReport, IpcError> {
     Ok(report)
 }
 
-/// Points `config` at an isolated instance under `root`.
-fn isolate(config: &mut Config, root: &std::path::Path) -> Result<(), IpcError> {
+/// Points `config` at an isolated instance under `root`. Returns the root's canonical path and
+/// the prefix of the instance's objects in `/dev/shm`.
+fn isolate(config: &mut Config, root: &std::path::Path) -> Result<(PathBuf, String), IpcError> {
     let refuse = |reason: String| IpcError::Root {
         path: root.to_owned(),
         reason,
@@ -654,7 +775,7 @@ fn isolate(config: &mut Config, root: &std::path::Path) -> Result<(), IpcError> 
     let prefix = format!("hx{:016x}_", fnv1a(abs.as_os_str().as_bytes()));
     config.global.prefix =
         FileName::new(prefix.as_bytes()).map_err(|e| refuse(format!("{e:?}")))?;
-    Ok(())
+    Ok((abs, prefix))
 }
 
 /// The 64-bit FNV-1a hash.
@@ -665,4 +786,387 @@ fn fnv1a(bytes: &[u8]) -> u64 {
         h = h.wrapping_mul(0x0000_0100_0000_01b3);
     }
     h
+}
+
+/// How often the sharing thread hands new resources to the group: well inside iceoryx2's
+/// creation timeout (1 s), for which a peer waits on a shared-memory object it may not open yet.
+pub const SHARE_INTERVAL: Duration = Duration::from_millis(100);
+
+/// What one sharing pass did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ShareReport {
+    /// Resources of this process looked at (initialised or not).
+    pub seen: u32,
+    /// Resources whose group or mode was changed.
+    pub changed: u32,
+    /// Resources left for a later pass because iceoryx2 is still setting them up.
+    pub pending: u32,
+}
+
+/// Where the shared-memory objects live (iceoryx2-pal-configuration's
+/// `SHARED_MEMORY_DIRECTORY` on Linux).
+const SHM_DIR: &str = "/dev/shm";
+/// The suffix iceoryx2-bb-posix's process guard adds to a node monitor's owner lock file.
+const OWNER_LOCK_SUFFIX: &[u8] = b"_owner_lock";
+/// How deep the root's folders go (root/nodes/<node id>/<file>), with room to spare.
+const MAX_DEPTH: u32 = 6;
+
+/// One process's view of what it hands to the group.
+#[derive(Debug)]
+struct Share {
+    root: PathBuf,
+    shm_prefix: String,
+    uid: u32,
+    gid: u32,
+    monitor_suffix: Vec<u8>,
+}
+
+/// The kinds of resource a pass meets, and whether iceoryx2 has finished one.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    /// A shared-memory object: initialised once the owner may read it.
+    Shm,
+    /// A folder under the root.
+    Folder,
+    /// A file under the root: a node monitor's lock or state file (final at owner read-write,
+    /// being set up at owner write only), or a service or node description (final at owner
+    /// read only, being written at owner read-write).
+    File { monitor: bool },
+    /// A unix datagram socket under the root.
+    Socket,
+}
+
+/// The mode `mode` should have for the group, or `None` while iceoryx2 is still setting the
+/// resource up. The group gets the owner's read and write (and search on folders); other users
+/// get nothing; the owner's bits and the special bits stay.
+fn shared_mode(kind: Kind, mode: u32) -> Option<u32> {
+    let owner = (mode >> 6) & 0o7;
+    let ready = match kind {
+        Kind::Shm | Kind::Socket => owner & 0o4 != 0,
+        Kind::Folder => true,
+        Kind::File { monitor: true } => owner & 0o4 != 0,
+        Kind::File { monitor: false } => owner & 0o4 != 0 && mode & 0o777 != 0o600,
+    };
+    if !ready {
+        return None;
+    }
+    let group = if kind == Kind::Folder {
+        owner
+    } else {
+        owner & 0o6
+    };
+    Some((mode & 0o7700) | (group << 3))
+}
+
+/// Whether this process's user may hand files to group `gid` (`chown(-1, gid)`): root, or a
+/// member of the group.
+pub fn is_group_member(gid: u32) -> bool {
+    // SAFETY: geteuid and getegid have no preconditions.
+    if unsafe { libc::geteuid() } == 0 || unsafe { libc::getegid() } == gid {
+        return true;
+    }
+    // SAFETY: with a zero size getgroups only returns the number of groups.
+    let n = unsafe { libc::getgroups(0, core::ptr::null_mut()) };
+    if n <= 0 {
+        return false;
+    }
+    let mut groups = vec![0 as libc::gid_t; n as usize];
+    // SAFETY: `groups` has room for `n` entries.
+    let n = unsafe { libc::getgroups(n, groups.as_mut_ptr()) };
+    n > 0 && groups[..n as usize].contains(&gid)
+}
+
+/// The root's group when its set-group-ID bit says the instance is shared with it.
+fn root_group(root: &std::path::Path) -> Option<u32> {
+    use std::os::unix::fs::MetadataExt;
+    let meta = std::fs::metadata(root).ok()?;
+    (meta.mode() & libc::S_ISGID != 0).then(|| meta.gid())
+}
+
+/// An open folder, closed on drop.
+struct Dir(libc::c_int);
+
+impl Drop for Dir {
+    fn drop(&mut self) {
+        // SAFETY: the descriptor was opened by `Dir::open_at` and is closed once.
+        unsafe { libc::close(self.0) };
+    }
+}
+
+impl Dir {
+    /// Opens folder `name` in `at` (a folder descriptor or `AT_FDCWD`) without following a
+    /// symbolic link.
+    fn open_at(at: libc::c_int, name: &std::ffi::CStr) -> std::io::Result<Dir> {
+        // SAFETY: `name` is a valid C string; the flags open a folder for reading only.
+        let fd = unsafe {
+            libc::openat(
+                at,
+                name.as_ptr(),
+                libc::O_RDONLY | libc::O_DIRECTORY | libc::O_NOFOLLOW | libc::O_CLOEXEC,
+            )
+        };
+        if fd < 0 {
+            Err(std::io::Error::last_os_error())
+        } else {
+            Ok(Dir(fd))
+        }
+    }
+
+    /// The names in this folder, without `.` and `..`.
+    fn names(&self) -> std::io::Result<Vec<std::ffi::CString>> {
+        // SAFETY: dup of an open descriptor; fdopendir takes the copy over and closedir closes
+        // it; readdir's entries are read before the next call.
+        unsafe {
+            let fd = libc::dup(self.0);
+            if fd < 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            let dir = libc::fdopendir(fd);
+            if dir.is_null() {
+                let e = std::io::Error::last_os_error();
+                libc::close(fd);
+                return Err(e);
+            }
+            libc::rewinddir(dir);
+            let mut names = Vec::new();
+            loop {
+                let entry = libc::readdir(dir);
+                if entry.is_null() {
+                    break;
+                }
+                let name = std::ffi::CStr::from_ptr((*entry).d_name.as_ptr());
+                if name.to_bytes() != b"." && name.to_bytes() != b".." {
+                    names.push(name.to_owned());
+                }
+            }
+            libc::closedir(dir);
+            Ok(names)
+        }
+    }
+
+    /// The status of `name` in this folder, without following a symbolic link.
+    fn stat(&self, name: &std::ffi::CStr) -> std::io::Result<libc::stat> {
+        // SAFETY: a zeroed stat is valid storage for fstatat to fill.
+        let mut st: libc::stat = unsafe { core::mem::zeroed() };
+        // SAFETY: `name` is a valid C string and `st` valid storage.
+        let r = unsafe { libc::fstatat(self.0, name.as_ptr(), &mut st, libc::AT_SYMLINK_NOFOLLOW) };
+        if r < 0 {
+            Err(std::io::Error::last_os_error())
+        } else {
+            Ok(st)
+        }
+    }
+}
+
+impl Share {
+    /// One pass over /dev/shm and the root. Resources that vanish meanwhile are skipped.
+    fn pass(&self) -> std::io::Result<ShareReport> {
+        let mut report = ShareReport::default();
+        let shm = std::ffi::CString::new(SHM_DIR).expect("no NUL");
+        let shm = Dir::open_at(libc::AT_FDCWD, &shm)?;
+        for name in shm.names()? {
+            if name.to_bytes().starts_with(self.shm_prefix.as_bytes()) {
+                self.entry(&shm, &name, Some(Kind::Shm), &mut report, 0)?;
+            }
+        }
+        let root = std::ffi::CString::new(self.root.as_os_str().as_bytes())
+            .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
+        let root = Dir::open_at(libc::AT_FDCWD, &root)?;
+        self.folder(&root, &mut report, 0)?;
+        Ok(report)
+    }
+
+    /// Everything in `dir` (a folder under the root), recursively.
+    fn folder(&self, dir: &Dir, report: &mut ShareReport, depth: u32) -> std::io::Result<()> {
+        if depth > MAX_DEPTH {
+            return Ok(());
+        }
+        for name in dir.names()? {
+            self.entry(dir, &name, None, report, depth)?;
+        }
+        Ok(())
+    }
+
+    /// Hands `name` in `dir` to the group if this process owns it and iceoryx2 has set it up.
+    /// `kind` is known for /dev/shm; under the root it follows from the file type.
+    fn entry(
+        &self,
+        dir: &Dir,
+        name: &std::ffi::CStr,
+        kind: Option<Kind>,
+        report: &mut ShareReport,
+        depth: u32,
+    ) -> std::io::Result<()> {
+        let gone = |e: &std::io::Error| e.raw_os_error() == Some(libc::ENOENT);
+        let st = match dir.stat(name) {
+            Ok(st) => st,
+            Err(e) if gone(&e) => return Ok(()),
+            Err(e) => return Err(e),
+        };
+        let format = st.st_mode & libc::S_IFMT;
+        if st.st_uid != self.uid {
+            // Another process's folder may hold this process's files (a node's folder in the
+            // daemon's `nodes`): look inside, change nothing.
+            if kind.is_none() && format == libc::S_IFDIR {
+                match Dir::open_at(dir.0, name) {
+                    Ok(sub) => self.folder(&sub, report, depth + 1)?,
+                    Err(e) if gone(&e) || e.raw_os_error() == Some(libc::EACCES) => {}
+                    Err(e) => return Err(e),
+                }
+            }
+            return Ok(());
+        }
+        let kind = match (kind, format) {
+            (Some(Kind::Shm), libc::S_IFREG) => Kind::Shm,
+            (Some(_), _) => return Ok(()),
+            (None, libc::S_IFDIR) => Kind::Folder,
+            (None, libc::S_IFSOCK) => Kind::Socket,
+            (None, libc::S_IFREG) => {
+                let n = name.to_bytes();
+                Kind::File {
+                    monitor: n.ends_with(&self.monitor_suffix) || n.ends_with(OWNER_LOCK_SUFFIX),
+                }
+            }
+            // Symbolic links and anything else iceoryx2 does not make.
+            (None, _) => return Ok(()),
+        };
+        report.seen += 1;
+        let mode = st.st_mode & 0o7777;
+        let Some(want) = shared_mode(kind, mode) else {
+            report.pending += 1;
+            return Ok(());
+        };
+        if kind == Kind::Folder {
+            // Through a descriptor of the folder itself: nothing can be swapped in between.
+            let sub = match Dir::open_at(dir.0, name) {
+                Ok(d) => d,
+                Err(e) if gone(&e) => return Ok(()),
+                Err(e) => return Err(e),
+            };
+            let mut changed = false;
+            // The group first, then its bits: the old group never gets them.
+            if st.st_gid != self.gid {
+                // SAFETY: `sub` is an open folder descriptor.
+                if unsafe { libc::fchown(sub.0, u32::MAX, self.gid) } < 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                changed = true;
+            }
+            if mode != want {
+                // SAFETY: `sub` is an open folder descriptor.
+                if unsafe { libc::fchmod(sub.0, want) } < 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                changed = true;
+            }
+            report.changed += u32::from(changed);
+            return self.folder(&sub, report, depth + 1);
+        }
+        // Files, sockets and shared memory by name, never opened: closing a descriptor of a
+        // node's monitor file would drop the lock that tells peers this process is alive.
+        let mut changed = false;
+        if st.st_gid != self.gid {
+            // SAFETY: `name` is a valid C string; the call does not follow a symbolic link.
+            let r = unsafe {
+                libc::fchownat(
+                    dir.0,
+                    name.as_ptr(),
+                    u32::MAX,
+                    self.gid,
+                    libc::AT_SYMLINK_NOFOLLOW,
+                )
+            };
+            if r < 0 {
+                let e = std::io::Error::last_os_error();
+                return if gone(&e) { Ok(()) } else { Err(e) };
+            }
+            changed = true;
+        }
+        if mode != want {
+            // SAFETY: as above (glibc does this through an O_PATH descriptor, which holds no
+            // lock and so cannot drop one).
+            let r =
+                unsafe { libc::fchmodat(dir.0, name.as_ptr(), want, libc::AT_SYMLINK_NOFOLLOW) };
+            if r < 0 {
+                let e = std::io::Error::last_os_error();
+                return if gone(&e) { Ok(()) } else { Err(e) };
+            }
+            changed = true;
+        }
+        report.changed += u32::from(changed);
+        Ok(())
+    }
+}
+
+/// Runs sharing passes every [`SHARE_INTERVAL`] until dropped.
+struct ShareThread {
+    stop: Option<std::sync::mpsc::Sender<()>>,
+    handle: Option<std::thread::JoinHandle<()>>,
+}
+
+impl ShareThread {
+    fn start(share: Arc<Share>) -> Self {
+        let (stop, stopped) = std::sync::mpsc::channel::<()>();
+        let handle = std::thread::Builder::new()
+            .name("iox-share".into())
+            .spawn(move || {
+                let mut reported = false;
+                while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) =
+                    stopped.recv_timeout(SHARE_INTERVAL)
+                {
+                    match share.pass() {
+                        Ok(_) => reported = false,
+                        Err(e) if !reported => {
+                            eprintln!(
+                                "holder-msgs: iceoryx2 resources not handed to group id {}: {e}",
+                                share.gid
+                            );
+                            reported = true;
+                        }
+                        Err(_) => {}
+                    }
+                }
+            })
+            .ok();
+        Self {
+            stop: Some(stop),
+            handle,
+        }
+    }
+}
+
+impl Drop for ShareThread {
+    fn drop(&mut self) {
+        // Dropping the sender wakes the thread at once.
+        drop(self.stop.take());
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_group_gets_what_the_owner_has_once_iceoryx2_is_done() {
+        // Shared memory: 0200 while being set up, 0600 after; the node counter 0666.
+        assert_eq!(shared_mode(Kind::Shm, 0o200), None);
+        assert_eq!(shared_mode(Kind::Shm, 0o600), Some(0o660));
+        assert_eq!(shared_mode(Kind::Shm, 0o666), Some(0o660));
+        // Descriptions: 0600 while being written, 0400 after.
+        let desc = Kind::File { monitor: false };
+        assert_eq!(shared_mode(desc, 0o600), None);
+        assert_eq!(shared_mode(desc, 0o400), Some(0o440));
+        // Monitor files: 0200 while being set up, 0600 after.
+        let mon = Kind::File { monitor: true };
+        assert_eq!(shared_mode(mon, 0o200), None);
+        assert_eq!(shared_mode(mon, 0o600), Some(0o660));
+        // Sockets and folders; special bits stay, others lose everything.
+        assert_eq!(shared_mode(Kind::Socket, 0o600), Some(0o660));
+        assert_eq!(shared_mode(Kind::Folder, 0o750), Some(0o770));
+        assert_eq!(shared_mode(Kind::Folder, 0o2755), Some(0o2770));
+        assert_eq!(shared_mode(Kind::Folder, 0o777), Some(0o770));
+    }
 }

@@ -39,7 +39,7 @@ pub use error::MsgError;
 pub use header::{Header, LAYOUT_VERSION, MAX_JOINTS, Message, MessageKind, monotonic_ns};
 pub use ipc::{
     CleanupReport, Ipc, IpcConfig, IpcError, Listener, Notifier, PeerState, Publisher,
-    SUBSCRIBER_BUFFER, Subscriber, quiet_ipc_logging,
+    SHARE_INTERVAL, SUBSCRIBER_BUFFER, ShareReport, Subscriber, is_group_member, quiet_ipc_logging,
 };
 pub use joint::{JointCommand, JointCommandMode, JointState, joint_state_flags};
 pub use names::ServiceNames;
