@@ -1,13 +1,19 @@
 //! Who may reach the daemon's shared memory: checked at start, before any process is touched.
 //!
-//! iceoryx2 0.10 creates every service's shared memory readable and writable by its owner only,
-//! so a process of another user can neither command the arm nor feed it samples; what remains
-//! reachable is the instance's root folder (node and service descriptions, monitoring locks).
-//! holderd therefore refuses to start on an isolated root (`[ipc] root`) that other users can
-//! reach: the folder must belong to the daemon's user, its group must be `[ipc] group` when one
-//! is configured, and it must grant other users nothing unless a folder above it already keeps
-//! them out (a private temporary folder, for example). A missing root is created that way
-//! (mode 0750, the configured group).
+//! The daemon's user and the members of `[ipc] group` may command the arm; nobody else.
+//! iceoryx2 0.10 creates every resource readable and writable by its owner only; with a group
+//! configured, every holder process of the instance hands the resources it owns to the group
+//! (`holder_msgs::ipc`, "Sharing an instance with a group"), and other users get nothing. The
+//! instance's root folder (`[ipc] root`) holds the node and service descriptions, the
+//! monitoring locks and the event sockets, so holderd refuses to start on a root that other
+//! users can reach: the folder must belong to the daemon's user, its group must be
+//! `[ipc] group` when one is configured (and the daemon's user a member of it), and it must
+//! grant other users nothing unless a folder above it already keeps them out (a private
+//! temporary folder, for example). A missing root is created that way (mode 0750, the
+//! configured group). With a group the root becomes writable by the group (its members'
+//! processes create their event sockets in it) and gets its set-group-ID bit, which tells the
+//! other holder processes given the root (`holder ctl`, the sensor driver, the simulator) which
+//! group to share with: mode 2770. Without a group the set-group-ID bit is cleared.
 
 use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
@@ -26,6 +32,16 @@ pub enum AccessError {
     /// No such group.
     #[error("ipc.group: no group named {0:?}")]
     NoGroup(String),
+    /// The daemon's user cannot hand files to the group.
+    #[error(
+        "ipc.group: holderd runs as uid {uid}, which is not a member of group {group:?}, so it cannot share the iceoryx2 resources with it: add the user to the group (usermod -aG {group} USER) and start again"
+    )]
+    NotMember {
+        /// The configured group's name.
+        group: String,
+        /// The daemon's user.
+        uid: u32,
+    },
     /// Owned by someone else.
     #[error("ipc.root {path} belongs to uid {owner}; holderd runs as uid {uid}")]
     Owner {
@@ -77,8 +93,9 @@ fn reachable_by_others(path: &Path) -> bool {
         .all(|dir| std::fs::metadata(dir).is_ok_and(|m| m.permissions().mode() & 0o001 != 0))
 }
 
-/// Create (if missing) and check the iceoryx2 root folder as the module doc says.
-pub fn check_root(root: &Path, group: Option<&str>) -> Result<(), AccessError> {
+/// Create (if missing) and check the iceoryx2 root folder as the module doc says. Returns the
+/// configured group's id, to share the instance with.
+pub fn check_root(root: &Path, group: Option<&str>) -> Result<Option<u32>, AccessError> {
     let io = |e: std::io::Error| AccessError::Io {
         path: root.to_path_buf(),
         reason: e.to_string(),
@@ -87,6 +104,15 @@ pub fn check_root(root: &Path, group: Option<&str>) -> Result<(), AccessError> {
         Some(name) => Some(group_id(name).ok_or_else(|| AccessError::NoGroup(name.into()))?),
         None => None,
     };
+    if let (Some(name), Some(gid)) = (group, gid)
+        && !holder_msgs::is_group_member(gid)
+    {
+        return Err(AccessError::NotMember {
+            group: name.to_string(),
+            // SAFETY: geteuid has no preconditions and cannot fail.
+            uid: unsafe { libc::geteuid() },
+        });
+    }
     if !root.exists() {
         std::fs::DirBuilder::new()
             .recursive(true)
@@ -122,5 +148,16 @@ pub fn check_root(root: &Path, group: Option<&str>) -> Result<(), AccessError> {
     if mode & 0o007 != 0 && reachable_by_others(&root) {
         return Err(AccessError::Open { path: root, mode });
     }
-    Ok(())
+    // The set-group-ID bit says whether the instance is shared with the folder's group; the
+    // group's processes create their event sockets in the folder itself.
+    let sgid = libc::S_ISGID;
+    let want = if gid.is_some() {
+        mode | sgid | 0o070
+    } else {
+        mode & !sgid
+    };
+    if want != mode {
+        std::fs::set_permissions(&root, std::fs::Permissions::from_mode(want)).map_err(io)?;
+    }
+    Ok(gid)
 }

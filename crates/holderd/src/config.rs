@@ -339,8 +339,9 @@ pub struct IpcConfig {
     pub prefix: String,
     /// iceoryx2 root directory for isolation (absent = iceoryx2's default).
     pub root: Option<PathBuf>,
-    /// The group that owns the root directory besides the daemon's user (see
-    /// `holderd::access`).
+    /// The group whose members may command the arm besides the daemon's user: it owns the root
+    /// directory, and every holder process hands its iceoryx2 resources to it (see
+    /// `holderd::access`). Needs `root`.
     pub group: Option<String>,
     /// Node names of the peers watched for death.
     pub robot_node: String,
@@ -658,6 +659,12 @@ impl Loaded {
             return Err(self.invalid(
                 "ipc.prefix",
                 format!("\"{}\" is not a valid service prefix", c.ipc.prefix),
+            ));
+        }
+        if c.ipc.group.is_some() && c.ipc.root.is_none() {
+            return Err(self.invalid(
+                "ipc.group",
+                "needs ipc.root: only an isolated iceoryx2 instance can be shared with a group",
             ));
         }
         let g = &c.log;

@@ -208,15 +208,20 @@ fn run_n<const N: usize>(
     };
 
     holder_msgs::quiet_ipc_logging();
-    match &c.ipc.root {
-        Some(root) => crate::access::check_root(root, c.ipc.group.as_deref())?,
-        None => eprintln!(
-            "holderd: warning: shared memory in the system-wide iceoryx2 instance; set [ipc] root for access control"
-        ),
-    }
     let ipc_config = match &c.ipc.root {
-        Some(root) => IpcConfig::isolated(root.clone(), &c.ipc.prefix, "holderd"),
-        None => IpcConfig::new(&c.ipc.prefix, "holderd"),
+        Some(root) => {
+            let config = IpcConfig::isolated(root.clone(), &c.ipc.prefix, "holderd");
+            match crate::access::check_root(root, c.ipc.group.as_deref())? {
+                Some(gid) => config.with_group(gid),
+                None => config,
+            }
+        }
+        None => {
+            eprintln!(
+                "holderd: warning: shared memory in the system-wide iceoryx2 instance; set [ipc] root for access control"
+            );
+            IpcConfig::new(&c.ipc.prefix, "holderd")
+        }
     };
     let ipc = Ipc::open(ipc_config).context("cannot open shared memory")?;
     let cleaned = ipc.startup_cleanup();
@@ -235,6 +240,18 @@ fn run_n<const N: usize>(
     // The simulator's ground truth, when there is one: logged for analysis, never given to
     // the controller.
     let mut truth_sub = ipc.subscriber::<SimTruth>(&names.sim_truth())?;
+    if let (Some(group), Some(_)) = (&c.ipc.group, ipc.group()) {
+        // Every port handed its resources over when it was created; this pass only times one.
+        // Later passes run on holder-msgs' sharing thread, never in this loop.
+        let t0 = Instant::now();
+        let report = ipc.share()?;
+        eprintln!(
+            "holderd: iceoryx2 resources shared with group {group:?} ({} of this process; a pass takes {} us, every {} ms off the control thread)",
+            report.seen,
+            t0.elapsed().as_micros(),
+            holder_msgs::SHARE_INTERVAL.as_millis()
+        );
+    }
 
     // The log: its header makes every file self-contained.
     let (logger, log) = if c.log.enabled {
