@@ -4,6 +4,10 @@
 //! its reply service (matched by this process's client id and the request's sequence number).
 //! `deadman` is the enabling signal: heartbeats on the deadman service for as long as it runs,
 //! as a foot pedal held down would send them. `status` prints the daemon's latest status.
+//!
+//! A member of the daemon's `[ipc] group` may do all of this: the daemon marks its root folder
+//! with the set-group-ID bit, from which this process learns the group and hands the iceoryx2
+//! resources it creates to it (`holder_msgs::ipc`). Any other user is refused.
 
 use std::time::{Duration, Instant};
 

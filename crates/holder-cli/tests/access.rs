@@ -1,8 +1,10 @@
 //! Who may command the arm: holderd refuses an iceoryx2 root that other users can reach or that
-//! has the wrong owner or group, and a process of another user cannot reach a running daemon
-//! (neither its status nor an emergency stop). The processes run as unprivileged users created
-//! for the test (`useradd`), since root bypasses file permissions; without root the test says
-//! so and does nothing.
+//! has the wrong owner or group; with `[ipc] group` a member of the group (not the daemon's
+//! user) reads the status and commands the arm through `holder ctl`, while a process of any
+//! other user reaches nothing (neither the status nor an emergency stop), and no iceoryx2
+//! resource of the instance, in /dev/shm or under the root, is open to other users. The
+//! processes run as unprivileged users created for the test (`useradd`), since root bypasses
+//! file permissions; without root the test says so and does nothing.
 
 use std::os::unix::fs::{DirBuilderExt, PermissionsExt};
 use std::path::{Path, PathBuf};
@@ -10,6 +12,7 @@ use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 const DAEMON_USER: &str = "holder-acc-d";
+const MEMBER_USER: &str = "holder-acc-m";
 const OTHER_USER: &str = "holder-acc-x";
 const GROUP: &str = "holder-acc-g";
 
@@ -26,12 +29,16 @@ fn id(flag: &str, user: &str) -> u32 {
     String::from_utf8_lossy(&out.stdout).trim().parse().unwrap()
 }
 
-/// Create the group and the two users once (idempotent: a second run finds them).
+/// Create the group and the three users once (idempotent: a second run finds them).
 fn users() -> (u32, u32) {
     if !sh("getent", &["group", GROUP]).status.success() {
         assert!(sh("groupadd", &["--system", GROUP]).status.success());
     }
-    for (user, extra) in [(DAEMON_USER, Some(GROUP)), (OTHER_USER, None)] {
+    for (user, extra) in [
+        (DAEMON_USER, Some(GROUP)),
+        (MEMBER_USER, Some(GROUP)),
+        (OTHER_USER, None),
+    ] {
         if !sh("id", &["-u", user]).status.success() {
             let mut args = vec![
                 "--system",
@@ -123,7 +130,8 @@ fn folder(path: &Path, uid: u32, gid: u32, mode: u32) {
     std::fs::set_permissions(path, std::fs::Permissions::from_mode(mode)).unwrap();
 }
 
-struct Cleanup(PathBuf, Vec<std::process::Child>);
+/// The test's folder, its processes, and the /dev/shm prefix of its instance (once known).
+struct Cleanup(PathBuf, Vec<std::process::Child>, Option<String>);
 
 impl Drop for Cleanup {
     fn drop(&mut self) {
@@ -140,6 +148,49 @@ impl Drop for Cleanup {
             let _ = c.wait();
         }
         let _ = std::fs::remove_dir_all(&self.0);
+        if let Some(prefix) = &self.2 {
+            for (path, _) in shm_objects(prefix) {
+                let _ = std::fs::remove_file(path);
+            }
+        }
+    }
+}
+
+/// The /dev/shm prefix of the instance under `root`, as `holder_msgs::ipc` derives it (64-bit
+/// FNV-1a of the canonical path).
+fn shm_prefix(root: &Path) -> String {
+    use std::os::unix::ffi::OsStrExt;
+    let abs = std::fs::canonicalize(root).unwrap();
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in abs.as_os_str().as_bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("hx{h:016x}_")
+}
+
+/// The instance's objects in /dev/shm with their metadata.
+fn shm_objects(prefix: &str) -> Vec<(PathBuf, std::fs::Metadata)> {
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.filter_map(Result::ok)
+                .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
+                .filter_map(|e| Some((e.path(), std::fs::symlink_metadata(e.path()).ok()?)))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Everything under `dir`, with its metadata.
+fn walk(dir: &Path, out: &mut Vec<(PathBuf, std::fs::Metadata)>) {
+    for e in std::fs::read_dir(dir).unwrap().filter_map(Result::ok) {
+        let Ok(meta) = std::fs::symlink_metadata(e.path()) else {
+            continue;
+        };
+        if meta.is_dir() {
+            walk(&e.path(), out);
+        }
+        out.push((e.path(), meta));
     }
 }
 
@@ -165,7 +216,7 @@ fn daemon_refuses(cfg: &Path, timeout: Duration) -> Option<String> {
 }
 
 #[test]
-fn only_the_daemons_user_reaches_the_daemon_and_an_open_root_is_refused() {
+fn the_daemons_user_and_the_groups_members_reach_the_daemon_and_nobody_else() {
     // SAFETY: geteuid has no preconditions.
     if unsafe { libc::geteuid() } != 0 {
         eprintln!(
@@ -183,7 +234,7 @@ fn only_the_daemons_user_reaches_the_daemon_and_an_open_root_is_refused() {
         .create(&base)
         .unwrap();
     std::fs::set_permissions(&base, std::fs::Permissions::from_mode(0o755)).unwrap();
-    let mut cleanup = Cleanup(base.clone(), vec![]);
+    let mut cleanup = Cleanup(base.clone(), vec![], None);
     stage(&base);
 
     // An iceoryx2 root open to everyone: refused, naming the folder and its mode.
@@ -217,7 +268,8 @@ fn only_the_daemons_user_reaches_the_daemon_and_an_open_root_is_refused() {
     .expect("refused at start");
     assert!(text.contains("belongs to uid 0"), "{text}");
 
-    // A missing root: created 0750 with the configured group; the daemon runs.
+    // A missing root: created with the configured group, writable by it and marked with the
+    // set-group-ID bit (2770); the daemon runs.
     let home = base.join("home");
     folder(&home, uid, gid, 0o755);
     let iox = home.join("iox");
@@ -239,7 +291,10 @@ fn only_the_daemons_user_reaches_the_daemon_and_an_open_root_is_refused() {
     let meta = std::fs::metadata(&iox).unwrap();
     use std::os::unix::fs::MetadataExt;
     assert_eq!((meta.uid(), meta.gid()), (uid, group));
-    assert_eq!(meta.permissions().mode() & 0o777, 0o750);
+    // The set-group-ID bit tells the other holder processes which group to share with.
+    assert_eq!(meta.permissions().mode() & 0o7777, 0o2770);
+    let prefix = shm_prefix(&iox);
+    cleanup.2 = Some(prefix.clone());
     // The robot, as the daemon's user.
     let iox_arg = iox.to_str().unwrap().to_string();
     let sim = as_user(
@@ -291,6 +346,12 @@ fn only_the_daemons_user_reaches_the_daemon_and_an_open_root_is_refused() {
             "no status for the daemon's user: {text}"
         );
     }
+    // A member of the group, not the daemon's user, reads the status.
+    let (ok, text) = ctl(MEMBER_USER, &["status", "--timeout", "5"]);
+    assert!(
+        ok && text.contains("state: idle"),
+        "no status for a member of the group: {text}"
+    );
     // Another user reaches nothing: no status, no emergency stop; each attempt is refused
     // with the reason.
     let (ok, text) = ctl(OTHER_USER, &["status", "--timeout", "1"]);
@@ -302,8 +363,99 @@ fn only_the_daemons_user_reaches_the_daemon_and_an_open_root_is_refused() {
     let refused = text.trim().lines().last().unwrap_or("").to_string();
     let (ok, text) = ctl(OTHER_USER, &["estop"]);
     assert!(!ok, "another user stopped the arm: {text}");
+    assert!(text.contains("cannot open"), "{text}");
     // The arm was not stopped.
     let (ok, text) = ctl(DAEMON_USER, &["status", "--timeout", "2"]);
     assert!(ok && text.contains("state: idle"), "{text}");
-    println!("ACCESS | open, wrong-group and foreign roots refused | another user: {refused}");
+
+    // The member commands: an emergency stop brakes the arm (the daemon's reply and status say
+    // so), and a reset brings it back to idle.
+    let (ok, text) = ctl(MEMBER_USER, &["estop", "--timeout", "10"]);
+    assert!(
+        ok && text.contains("done: braking"),
+        "a member's emergency stop: {text}"
+    );
+    let (ok, text) = ctl(DAEMON_USER, &["status", "--timeout", "2"]);
+    assert!(ok && text.contains("state: fault"), "{text}");
+    let (ok, text) = ctl(MEMBER_USER, &["reset", "--timeout", "10"]);
+    assert!(
+        ok && text.contains("done: reset"),
+        "a member's reset: {text}"
+    );
+    let (ok, text) = ctl(MEMBER_USER, &["status", "--timeout", "5"]);
+    assert!(ok && text.contains("state: idle"), "{text}");
+    let member = text.lines().next().unwrap_or("").to_string();
+
+    // The member holds the enabling pedal: its heartbeats reach the daemon.
+    let pedal = as_user(
+        MEMBER_USER,
+        &[
+            "ctl",
+            "deadman",
+            "120",
+            "--prefix",
+            "acc",
+            "--iceoryx-root",
+            &iox_arg,
+        ],
+    )
+    .stdout(Stdio::null())
+    .stderr(Stdio::null())
+    .spawn()
+    .unwrap();
+    cleanup.1.push(pedal);
+    let until = Instant::now() + Duration::from_secs(30);
+    loop {
+        let (ok, text) = ctl(DAEMON_USER, &["status", "--timeout", "1"]);
+        if ok && text.contains("deadman yes") {
+            break;
+        }
+        assert!(
+            Instant::now() < until,
+            "the member's enabling signal did not reach the daemon: {text}"
+        );
+    }
+    // Let the sharing thread pass once more over what the pedal's connections made.
+    std::thread::sleep(holder_msgs::SHARE_INTERVAL * 3);
+
+    // No resource of the instance is open to other users; the ones in /dev/shm and the folders
+    // under the root belong to the group (the daemon, the simulator and the member made them).
+    let mut resources = shm_objects(&prefix);
+    let in_shm = resources.len();
+    assert!(in_shm > 0, "no shared memory under {prefix}");
+    walk(&iox, &mut resources);
+    let mut owners = std::collections::BTreeSet::new();
+    for (path, meta) in &resources {
+        let mode = meta.permissions().mode();
+        assert_eq!(
+            mode & 0o007,
+            0,
+            "{} is open to other users (mode {:o})",
+            path.display(),
+            mode & 0o7777
+        );
+        if path.starts_with("/dev/shm") || meta.is_dir() {
+            assert_eq!(meta.gid(), group, "{} is not the group's", path.display());
+        }
+        owners.insert(meta.uid());
+    }
+    assert!(
+        owners.contains(&id("-u", MEMBER_USER)),
+        "none of the resources is the member's: {owners:?}"
+    );
+    // And the system agrees: the other user may neither read nor write any of them.
+    let mut script = String::from("for f in");
+    for (path, _) in &resources {
+        script.push_str(&format!(" '{}'", path.display()));
+    }
+    script.push_str("; do if [ -r \"$f\" ] || [ -w \"$f\" ]; then echo \"$f\"; fi; done");
+    let out = sh("runuser", &["-u", OTHER_USER, "--", "sh", "-c", &script]);
+    assert!(out.status.success(), "{out:?}");
+    let open = String::from_utf8_lossy(&out.stdout);
+    assert!(open.trim().is_empty(), "open to another user: {open}");
+    println!(
+        "ACCESS | open, wrong-group and foreign roots refused | member: {member}, estop and reset done | another user: {refused} | {} resources ({in_shm} in /dev/shm) of {} users, none open to others",
+        resources.len(),
+        owners.len()
+    );
 }
