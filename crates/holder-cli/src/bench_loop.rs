@@ -279,11 +279,14 @@ fn reference(
         starts.push(monotonic_ns());
         msg.tick = tick;
         states.send(&msg)?;
-        // The simulator's pacing, as in its loop.
+        // The simulator's pacing, as in its loop (which restarts from now when more than two
+        // periods behind).
         next += period;
         let now = Instant::now();
         if next > now {
             std::thread::sleep(next - now);
+        } else if now - next > period * 2 {
+            next = now;
         }
     }
     msg.tick = STOP_TICK;

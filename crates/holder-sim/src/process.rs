@@ -419,22 +419,17 @@ pub fn run(
                 found
             }
             TimeMode::Realtime => {
-                // Block on the command service's event until this tick's answer or half a
-                // period: the daemon's notify wakes the loop as its command lands. The half
-                // period counts from the joint state's publication, not from the tick's
-                // schedule: after this process was held up (it has no real-time priority), the
-                // ticks that catch up with the schedule each still give the daemon its time to
-                // answer, instead of timing the robot out on answers it could not yet send.
+                // Poll for this tick's answer until half a period after the joint state's
+                // publication, as a drive checks for its setpoint in its own cycle. Polling, not
+                // blocking on the command service's event: a notify that wakes a blocked process
+                // costs the daemon several microseconds inside its send, between its sample and
+                // its command. The half period counts from the publication, not from the tick's
+                // schedule: ticks that catch up with the schedule after this process was held up
+                // (it has no real-time priority) each still give the daemon its time to answer.
                 let deadline = published + period / 2;
                 let mut found = None;
                 while found.is_none() {
-                    let left = deadline.saturating_duration_since(Instant::now());
-                    let got = if left.is_zero() {
-                        commands.recv()
-                    } else {
-                        commands.wait(left)
-                    };
-                    match got {
+                    match commands.recv() {
                         Ok(Some(c)) if c.tick == tick => found = Some(c),
                         Ok(Some(c)) if c.tick < tick => {
                             // The answer to an earlier tick came after its deadline.
@@ -442,7 +437,12 @@ pub fn run(
                             sim.note_late();
                         }
                         Ok(Some(_)) | Err(_) => {}
-                        Ok(None) => break,
+                        Ok(None) => {
+                            if Instant::now() >= deadline {
+                                break;
+                            }
+                            std::thread::sleep(Duration::from_micros(50));
+                        }
                     }
                 }
                 found
@@ -470,8 +470,11 @@ pub fn run(
             let now = Instant::now();
             if next > now {
                 std::thread::sleep(next - now);
-            } else if now - next > period * 100 {
-                // Far behind (a debugger, a suspended process): restart the pacing.
+            } else if now - next > period * 2 {
+                // Held up for more than two periods (this process has no real-time priority,
+                // or a debugger stopped it): restart the pacing from now rather than catch up
+                // with a burst of ticks no robot would send, which the daemon and the sensor
+                // path would have to answer faster than their own cycle.
                 next = now;
             }
         }
