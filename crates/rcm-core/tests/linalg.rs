@@ -30,21 +30,22 @@ fn check<const M: usize, const N: usize>(j: &SMatrix<f64, M, N>, expect_rank: us
     // Padded with zeros to a concrete 7 x 7 matrix: the same nonzero singular values.
     let mut padded = SMatrix::<f64, 7, 7>::zeros();
     padded.fixed_view_mut::<M, N>(0, 0).copy_from(j);
-    let mut reference: Vec<f64> = padded
-        .svd(false, false)
-        .singular_values
-        .iter()
-        .copied()
-        .collect();
+    let reference = padded.svd(false, false).singular_values;
+    assert_descending_match(
+        "singular value",
+        svd(j).s.as_slice(),
+        reference.as_slice(),
+        scale,
+    );
+}
+
+/// `got` (descending) against the first values of `reference` sorted descending, each within
+/// `1e-12 * scale`.
+fn assert_descending_match(what: &str, got: &[f64], reference: &[f64], scale: f64) {
+    let mut reference = reference.to_vec();
     reference.sort_by(|a, b| b.partial_cmp(a).unwrap());
-    let s = svd(j).s;
-    for k in 0..M {
-        assert!(
-            (s[k] - reference[k]).abs() < 1e-12 * scale,
-            "s[{k}] {} vs {}",
-            s[k],
-            reference[k]
-        );
+    for (k, (g, r)) in got.iter().zip(&reference).enumerate() {
+        assert!((g - r).abs() < 1e-12 * scale, "{what} {k}: {g} against {r}");
     }
 }
 
@@ -212,17 +213,8 @@ fn eigenvalues_of_symmetric_matrices_match_nalgebra() {
 /// Our eigenvalues of `g` against nalgebra's independent implementation's, `reference`.
 fn check_eigen<const M: usize>(g: &SMatrix<f64, M, M>, reference: &[f64]) {
     let got = sym_eigenvalues(g);
-    let mut reference = reference.to_vec();
-    reference.sort_by(|a, b| b.partial_cmp(a).unwrap());
-    let scale = g.norm().max(1.0);
-    for k in 0..M {
-        assert!(
-            (got[k] - reference[k]).abs() < 1e-12 * scale,
-            "eigenvalue {k}: {} against {}",
-            got[k],
-            reference[k]
-        );
-    }
+    assert_eq!(got.len(), reference.len());
+    assert_descending_match("eigenvalue", got.as_slice(), reference, g.norm().max(1.0));
 }
 
 #[test]
