@@ -387,6 +387,12 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
             None => clean = false,
         }
     }
+    // Every process of a run's own instance has ended: its objects in /dev/shm (iceoryx2's node
+    // counter, the segments of a process that was killed) would outlive the run folder.
+    drop(ipc);
+    if opts.iceoryx_root.is_none() {
+        let _ = holder_msgs::remove_instance_objects(&iox_root);
+    }
     // Let the output threads finish.
     std::thread::sleep(Duration::from_millis(100));
     let text = summary.lock().map(|s| s.clone()).unwrap_or_default();

@@ -772,10 +772,43 @@ fn isolate(config: &mut Config, root: &std::path::Path) -> Result<(PathBuf, Stri
     config.global.set_root_path(&path);
     // The shared-memory objects live in one system-wide namespace; a prefix derived from the
     // root keeps instances with different roots apart.
-    let prefix = format!("hx{:016x}_", fnv1a(abs.as_os_str().as_bytes()));
+    let prefix = shm_prefix(&abs);
     config.global.prefix =
         FileName::new(prefix.as_bytes()).map_err(|e| refuse(format!("{e:?}")))?;
     Ok((abs, prefix))
+}
+
+/// The prefix of the `/dev/shm` objects of the isolated instance with canonical root `abs`.
+fn shm_prefix(abs: &std::path::Path) -> String {
+    format!("hx{:016x}_", fnv1a(abs.as_os_str().as_bytes()))
+}
+
+/// The prefix of the `/dev/shm` objects of the isolated instance under `root` (an existing
+/// folder).
+pub fn instance_prefix(root: &std::path::Path) -> std::io::Result<String> {
+    Ok(shm_prefix(&std::fs::canonicalize(root)?))
+}
+
+/// Removes the `/dev/shm` objects this user owns of the isolated instance under `root`, once
+/// every process of the instance has ended: iceoryx2 0.10 leaves an instance's node counter
+/// there (and the segments of processes that were killed), which outlive the root folder.
+/// Call it before the root folder goes (the instance's prefix is derived from its canonical
+/// path). Returns how many objects were removed.
+pub fn remove_instance_objects(root: &std::path::Path) -> std::io::Result<u32> {
+    use std::os::unix::fs::MetadataExt;
+    let prefix = instance_prefix(root)?;
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    let uid = unsafe { libc::geteuid() };
+    let mut removed = 0;
+    for entry in std::fs::read_dir(SHM_DIR)? {
+        let entry = entry?;
+        let ours = entry.file_name().as_bytes().starts_with(prefix.as_bytes())
+            && entry.metadata().is_ok_and(|m| m.uid() == uid);
+        if ours && std::fs::remove_file(entry.path()).is_ok() {
+            removed += 1;
+        }
+    }
+    Ok(removed)
 }
 
 /// The 64-bit FNV-1a hash.

@@ -388,3 +388,47 @@ fn a_killed_peer_is_seen_dead_and_cleaned_up() {
         .unwrap();
     publisher.send(&WrenchSample::default()).unwrap();
 }
+
+/// The names in /dev/shm that start with `prefix`.
+fn shm_objects(prefix: &str) -> Vec<String> {
+    std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(prefix))
+        .collect()
+}
+
+#[test]
+fn an_ended_instance_leaves_nothing_in_dev_shm_once_removed() {
+    let root = tempfile::tempdir().unwrap();
+    let prefix = instance_prefix(root.path()).unwrap();
+    let other = tempfile::tempdir().unwrap();
+    let other_ipc = Ipc::open(config(&other, "bystander")).unwrap();
+    let _other_pub = other_ipc
+        .publisher::<WrenchSample>(&other_ipc.names().wrench())
+        .unwrap();
+    {
+        let ipc = Ipc::open(config(&root, "a")).unwrap();
+        let mut publisher = ipc
+            .publisher::<WrenchSample>(&ipc.names().wrench())
+            .unwrap();
+        let mut sub = ipc
+            .subscriber::<WrenchSample>(&ipc.names().wrench())
+            .unwrap();
+        publisher.send(&WrenchSample::default()).unwrap();
+        assert!(sub.wait(Duration::from_secs(5)).unwrap().is_some());
+    }
+    // iceoryx2 leaves at least the instance's node counter behind.
+    let left = shm_objects(&prefix);
+    assert!(!left.is_empty(), "iceoryx2 left nothing to remove");
+    let removed = remove_instance_objects(root.path()).unwrap();
+    assert_eq!(removed as usize, left.len(), "{left:?}");
+    assert!(shm_objects(&prefix).is_empty());
+    // Another instance, still running, keeps its objects.
+    let other_prefix = instance_prefix(other.path()).unwrap();
+    assert!(!shm_objects(&other_prefix).is_empty());
+    drop(_other_pub);
+    drop(other_ipc);
+    remove_instance_objects(other.path()).unwrap();
+}
