@@ -102,7 +102,9 @@ fn unwrap(points: &mut [(f64, f64)]) {
     }
 }
 
-fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+/// The axis range of `values`: their finite minimum and maximum, padded by 5 % (at least
+/// 1e-9) on each side; (0, 1) when none is finite.
+pub fn axis_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in values.filter(|v| v.is_finite()) {
         lo = lo.min(v);
@@ -123,13 +125,13 @@ fn draw_on<DB: DrawingBackend>(
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let areas = root.split_evenly((panels.len(), 1));
     for (panel, area) in panels.iter().zip(areas) {
-        let (t0, t1) = range(
+        let (t0, t1) = axis_range(
             panel
                 .curves
                 .iter()
                 .flat_map(|c| c.points.iter().map(|p| p.0)),
         );
-        let (y0, y1) = range(
+        let (y0, y1) = axis_range(
             panel
                 .curves
                 .iter()

@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use holder_replay::metrics::{Motion, RunLog, steady_response, touch_window};
+use holder_replay::plot::axis_range;
 use nalgebra::Vector3;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -46,19 +47,6 @@ struct Panel {
     line: Option<(f64, &'static str)>,
 }
 
-fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for v in values.filter(|v| v.is_finite()) {
-        lo = lo.min(v);
-        hi = hi.max(v);
-    }
-    if !lo.is_finite() {
-        return (0.0, 1.0);
-    }
-    let pad = ((hi - lo) * 0.05).max(1e-9);
-    (lo - pad, hi + pad)
-}
-
 fn draw_on<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     panels: &[Panel],
@@ -71,13 +59,13 @@ fn draw_on<DB: DrawingBackend>(
             .curves
             .iter()
             .flat_map(|c| c.points.iter().map(|p| p.0));
-        let (x0, x1) = range(xs);
+        let (x0, x1) = axis_range(xs);
         let ys = panel
             .curves
             .iter()
             .flat_map(|c| c.points.iter().map(|p| p.1))
             .chain(panel.line.map(|l| l.0));
-        let (y0, y1) = range(ys);
+        let (y0, y1) = axis_range(ys);
         let mut builder = ChartBuilder::on(&area);
         builder.margin(10);
         if text {
