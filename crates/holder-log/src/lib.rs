@@ -28,7 +28,7 @@ pub mod writer;
 pub use error::LogError;
 pub use reader::{ChannelInfo, ChunkWarning, LogMessage, LogReader, MAX_CHUNK_BYTES, Recovery};
 pub use record::{
-    CommandMode, ControllerInputRecord, ControllerStateRecord, FixedText, JointArray,
+    CommandMode, ControllerInputRecord, ControllerStateRecord, CycleRecords, FixedText, JointArray,
     JointCommandRecord, JointStateRecord, MAX_JOINTS, PoseRecord, Record, SNAPSHOT_BYTES,
     SimTruthRecord, SnapshotRecord, TEXT_BYTES, TransformRecord, WrenchFrame, WrenchRecord,
 };

@@ -363,6 +363,65 @@ impl Record {
     }
 }
 
+/// Everything one control cycle logs, handed to the logger as one queue entry
+/// ([`crate::LoggerHandle::push_cycle`]): one copy of about 1.3 kB and one queue operation,
+/// where pushing the same records one by one costs a copy of a whole [`Record`] (800 bytes)
+/// and a queue operation each. The logger writes them in the order of the fields.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CycleRecords {
+    /// `/controller/input` (critical).
+    pub input: ControllerInputRecord,
+    /// `/joint_command` (critical).
+    pub command: JointCommandRecord,
+    /// `/joint_states` (droppable).
+    pub joint_state: JointStateRecord,
+    /// The wrench in the load cell's frame (droppable; its topic follows its `frame`).
+    pub wrench_sensor: WrenchRecord,
+    /// The wrench in the world frame (droppable; its topic follows its `frame`).
+    pub wrench_world: WrenchRecord,
+    /// `/tool_pose` (droppable).
+    pub tool_pose: PoseRecord,
+    /// `/controller/state` (droppable).
+    pub state: ControllerStateRecord,
+    /// `/sim/truth` (droppable), when the cycle has one.
+    pub truth: Option<SimTruthRecord>,
+}
+
+impl CycleRecords {
+    /// The number of critical records in a cycle (the input and the command).
+    pub const CRITICAL: u64 = 2;
+
+    /// The number of records the cycle holds.
+    pub fn len(&self) -> usize {
+        7 + usize::from(self.truth.is_some())
+    }
+
+    /// Always false: a cycle holds at least its seven records.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// The number of droppable records the cycle holds.
+    pub fn droppable(&self) -> u64 {
+        self.len() as u64 - Self::CRITICAL
+    }
+
+    /// The records, in the order they are written.
+    pub fn records(&self) -> impl Iterator<Item = Record> + '_ {
+        [
+            Record::ControllerInput(self.input),
+            Record::JointCommand(self.command),
+            Record::JointState(self.joint_state),
+            Record::Wrench(self.wrench_sensor),
+            Record::Wrench(self.wrench_world),
+            Record::ToolPose(self.tool_pose),
+            Record::ControllerState(self.state),
+        ]
+        .into_iter()
+        .chain(self.truth.map(Record::SimTruth))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -391,6 +450,13 @@ mod tests {
         assert!(SnapshotRecord::new(0, 0, &[1; SNAPSHOT_BYTES + 1]).is_none());
         let s = SnapshotRecord::new(5, 7, &[1, 2, 3]).expect("fits");
         assert_eq!(s.data(), &[1, 2, 3]);
+    }
+
+    #[test]
+    fn a_cycle_is_far_smaller_than_its_records_one_by_one() {
+        let cycle = core::mem::size_of::<CycleRecords>();
+        assert!(cycle <= 1400, "{cycle}");
+        assert!(cycle * 4 < 8 * core::mem::size_of::<Record>(), "{cycle}");
     }
 
     #[test]

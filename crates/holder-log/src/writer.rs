@@ -1,9 +1,10 @@
 //! The logger: a lock-free hand-off from the control thread and a logging thread that writes
 //! chunked, compressed MCAP files.
 //!
-//! The control thread calls [`LoggerHandle::push`], which copies a fixed-size [`Record`] into a
-//! preallocated bounded queue (`crossbeam_queue::ArrayQueue`) and returns at once: no lock, no
-//! allocation, no system call. The logging thread polls the queue, encodes CDR, and writes
+//! The control thread calls [`LoggerHandle::push_cycle`] with a cycle's records together
+//! ([`CycleRecords`], one queue entry) or [`LoggerHandle::push`] with one [`Record`], which copy
+//! the entry into a preallocated bounded queue (`crossbeam_queue::ArrayQueue`) and return at
+//! once: no lock, no allocation, no system call. The logging thread polls the queue, encodes CDR, and writes
 //! through mcap's [`mcap::Writer`] with chunk, message and metadata indexes and a summary.
 //!
 //! Guarantees:
@@ -26,7 +27,7 @@
 use crate::codec::{encode_into, encode_record, topic_of};
 use crate::error::LogError;
 use crate::msg::{self, schemas, topic};
-use crate::record::{Record, SnapshotRecord};
+use crate::record::{CycleRecords, Record, SnapshotRecord};
 use crossbeam_queue::ArrayQueue;
 use mcap::records::{MessageHeader, Metadata};
 use std::collections::{BTreeMap, HashMap};
@@ -69,8 +70,9 @@ pub struct LoggerConfig {
     pub rotate_bytes: Option<u64>,
     /// Rotate once a file spans this much log time (s), at the next snapshot as above.
     pub rotate_duration: Option<Duration>,
-    /// The number of records the hand-off queue holds; 16384 by default (16 s of a 1 kHz loop
-    /// with one record per cycle, about 2 s with eight).
+    /// The number of entries the hand-off queue holds, each one cycle's records
+    /// ([`LoggerHandle::push_cycle`]) or one record ([`LoggerHandle::push`]); 4096 by default
+    /// (about 4 s of a 1 kHz loop, 5.3 MB).
     pub queue_capacity: usize,
     /// Refuse to write past this many bytes per file, as a full disk would (for tests).
     pub file_size_limit: Option<u64>,
@@ -107,7 +109,7 @@ impl LoggerConfig {
             chunk_max_bytes: 1024 * 1024,
             rotate_bytes: None,
             rotate_duration: None,
-            queue_capacity: 16384,
+            queue_capacity: 4096,
             file_size_limit: None,
             sink: None,
         }
@@ -226,8 +228,17 @@ struct Detail {
     files: Vec<PathBuf>,
 }
 
+/// One hand-off queue entry.
+// A cycle is the common entry; a lone record (a snapshot, a second truth) takes a slot of the
+// same size.
+#[allow(clippy::large_enum_variant)]
+enum Entry {
+    One(Record),
+    Cycle(CycleRecords),
+}
+
 struct Shared {
-    queue: ArrayQueue<Record>,
+    queue: ArrayQueue<Entry>,
     written: AtomicU64,
     dropped: AtomicU64,
     refused: AtomicU64,
@@ -265,10 +276,61 @@ impl LoggerHandle {
         if shared.stop.load(Ordering::Acquire) {
             return self.refuse(critical, PushError::Closed);
         }
-        match shared.queue.push(record) {
+        match shared.queue.push(Entry::One(record)) {
             Ok(()) => Ok(()),
             Err(_) => self.refuse(critical, PushError::Full),
         }
+    }
+
+    /// Hands a cycle's records to the logging thread as one queue entry, without blocking or
+    /// allocating. A cycle holds critical records, so when it does not fit it is refused: its
+    /// input and command count as refused, the rest as dropped, and the error is returned.
+    pub fn push_cycle(&self, cycle: CycleRecords) -> Result<(), PushError> {
+        let shared = &*self.shared;
+        if shared.failed.load(Ordering::Acquire) {
+            return self.refuse_cycle(&cycle, PushError::Failed);
+        }
+        if shared.stop.load(Ordering::Acquire) {
+            return self.refuse_cycle(&cycle, PushError::Closed);
+        }
+        match shared.queue.push(Entry::Cycle(cycle)) {
+            Ok(()) => Ok(()),
+            Err(_) => self.refuse_cycle(&cycle, PushError::Full),
+        }
+    }
+
+    /// As [`LoggerHandle::push_cycle`], but waits while the queue is full, as
+    /// [`LoggerHandle::push_waiting`] does. Never call it from a real-time loop.
+    pub fn push_cycle_waiting(
+        &self,
+        cycle: CycleRecords,
+        timeout: Duration,
+    ) -> Result<(), PushError> {
+        let shared = &*self.shared;
+        let until = Instant::now() + timeout;
+        loop {
+            if shared.failed.load(Ordering::Acquire) {
+                return self.refuse_cycle(&cycle, PushError::Failed);
+            }
+            if shared.stop.load(Ordering::Acquire) {
+                return self.refuse_cycle(&cycle, PushError::Closed);
+            }
+            if shared.queue.push(Entry::Cycle(cycle)).is_ok() {
+                return Ok(());
+            }
+            if Instant::now() >= until {
+                return self.refuse_cycle(&cycle, PushError::Full);
+            }
+            std::thread::sleep(Duration::from_micros(100));
+        }
+    }
+
+    fn refuse_cycle(&self, cycle: &CycleRecords, error: PushError) -> Result<(), PushError> {
+        let s = &*self.shared;
+        s.refused
+            .fetch_add(CycleRecords::CRITICAL, Ordering::Relaxed);
+        s.dropped.fetch_add(cycle.droppable(), Ordering::Relaxed);
+        Err(error)
     }
 
     /// As [`LoggerHandle::push`], but waits (sleeping in steps of 100 us, up to `timeout`) while
@@ -286,7 +348,7 @@ impl LoggerHandle {
             if shared.stop.load(Ordering::Acquire) {
                 return self.refuse(critical, PushError::Closed);
             }
-            if shared.queue.push(record).is_ok() {
+            if shared.queue.push(Entry::One(record)).is_ok() {
                 return Ok(());
             }
             if Instant::now() >= until {
@@ -510,18 +572,14 @@ impl WriterState {
         let mut written_since_check = 0u32;
         loop {
             let mut idle = true;
-            while let Some(record) = self.shared.queue.pop() {
+            while let Some(entry) = self.shared.queue.pop() {
                 idle = false;
-                if self.file.is_some() {
-                    if let Err(e) = self.write_record(&record) {
-                        self.discard(&record);
-                        self.fail(e);
-                    }
-                } else {
-                    self.discard(&record);
+                match entry {
+                    Entry::One(record) => self.take(&record),
+                    Entry::Cycle(cycle) => cycle.records().for_each(|r| self.take(&r)),
                 }
                 written_since_check += 1;
-                if written_since_check >= 64 {
+                if written_since_check >= 16 {
                     written_since_check = 0;
                     self.close_chunk_if_due();
                 }
@@ -535,6 +593,18 @@ impl WriterState {
             }
         }
         self.close_file();
+    }
+
+    /// Writes a record taken from the queue, or counts it when it cannot be written.
+    fn take(&mut self, record: &Record) {
+        if self.file.is_some() {
+            if let Err(e) = self.write_record(record) {
+                self.discard(record);
+                self.fail(e);
+            }
+        } else {
+            self.discard(record);
+        }
     }
 
     /// Counts a record the logger could not write: critical ones as refused, others as dropped.

@@ -1,6 +1,6 @@
-//! `LoggerHandle::push` and `LoggerHandle::health` allocate nothing: a counting global
-//! allocator counts the pushing thread's allocations over 100,000 pushes while the logging
-//! thread encodes, compresses and writes.
+//! `LoggerHandle::push`, `LoggerHandle::push_cycle` and `LoggerHandle::health` allocate
+//! nothing: a counting global allocator counts the pushing thread's allocations over 100,000
+//! pushes (and 20,000 cycles) while the logging thread encodes, compresses and writes.
 
 mod common;
 
@@ -112,4 +112,48 @@ fn one_hundred_thousand_pushes_allocate_zero_bytes() {
     // The logging thread really was busy writing while we pushed.
     assert!(summary.written > 80_000, "{summary:?}");
     assert_eq!(summary.written + summary.dropped + refused, 100_000 + 2);
+}
+
+#[test]
+fn twenty_thousand_cycle_pushes_allocate_zero_bytes() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut c = config(dir.path(), "alloc_cycles");
+    c.queue_capacity = 1024;
+    let (logger, handle) = Logger::start(c, header(b"c")).expect("starts");
+    let mut g = Gen::new(5);
+    let cycles: Vec<CycleRecords> = (1..=64)
+        .map(|t| cycle_at(&mut g, t, t * 1000, t % 2 == 0))
+        .collect();
+
+    COUNTING.with(|c| c.set(true));
+    let mut refused = 0u64;
+    let mut records = 0u64;
+    for k in 0..20_000usize {
+        let cycle = cycles[k % cycles.len()];
+        if handle.push_cycle(cycle).is_err() {
+            refused += 1;
+        }
+        records += cycle.len() as u64;
+        // Keep pace for the first 18,000, then run flat out into a full queue.
+        if k < 18_000 {
+            let health = handle.health();
+            while records > handle.health().written + health.dropped + 8 * 256 {
+                std::thread::yield_now();
+            }
+        }
+    }
+    COUNTING.with(|c| c.set(false));
+
+    assert_eq!(
+        ALLOCATIONS.load(Ordering::Relaxed),
+        0,
+        "allocations on the pushing thread"
+    );
+    let summary = logger.finish().expect("finishes");
+    assert!(summary.written > 100_000, "{summary:?}");
+    assert_eq!(summary.refused, 2 * refused);
+    assert_eq!(
+        summary.written + summary.dropped + summary.refused,
+        records + 2
+    );
 }

@@ -162,7 +162,7 @@ fn run<const N: usize>(
     lc.compression = session.compression;
     lc.chunk_max_bytes = session.chunk_bytes;
     lc.chunk_max_duration = Duration::from_secs(1);
-    lc.queue_capacity = 1 << 16;
+    lc.queue_capacity = 1 << 13;
     let mut meta = BTreeMap::new();
     meta.insert("level".to_string(), c.controller.level.clone());
     meta.insert("joints".to_string(), N.to_string());
@@ -249,7 +249,7 @@ fn run<const N: usize>(
         };
         let out = controller.step(&input);
 
-        let batch = records::cycle_records(
+        let cycle = records::cycle_records(
             &input,
             &out,
             t,
@@ -262,11 +262,9 @@ fn run<const N: usize>(
         while pushed.saturating_sub(log.health().written + log.health().dropped) > 32_768 {
             std::thread::sleep(Duration::from_micros(200));
         }
-        for r in batch {
-            log.push(r)
-                .map_err(|e| ReplayError::Option(format!("log push: {e}")))?;
-            pushed += 1;
-        }
+        log.push_cycle(cycle)
+            .map_err(|e| ReplayError::Option(format!("log push: {e}")))?;
+        pushed += cycle.len() as u64;
 
         // The ideal position servo.
         match out.mode {

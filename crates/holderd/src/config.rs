@@ -379,7 +379,8 @@ pub struct LogConfig {
     pub rotate_mb: f64,
     /// Rotate after this many s (0 = never).
     pub rotate_s: f64,
-    /// Records the control thread can hand over before the logger falls behind.
+    /// Entries the control thread can hand over before the logger falls behind: one per control
+    /// cycle (its records together), one per snapshot.
     pub queue: usize,
     /// Stop writing past this many bytes per file (0 = no limit); a full disk in tests.
     pub file_size_limit: u64,
@@ -399,7 +400,7 @@ impl Default for LogConfig {
             chunk_ms: 500.0,
             rotate_mb: 0.0,
             rotate_s: 0.0,
-            queue: 16384,
+            queue: 4096,
             file_size_limit: 0,
             session: Default::default(),
         }
@@ -680,7 +681,7 @@ impl Loaded {
         non_negative("log.rotate_mb", g.rotate_mb)?;
         non_negative("log.rotate_s", g.rotate_s)?;
         if g.queue < 1024 {
-            return Err(self.invalid("log.queue", "must be at least 1024 records"));
+            return Err(self.invalid("log.queue", "must be at least 1024 entries"));
         }
         let r = &c.realtime;
         if !matches!(r.wake.as_str(), "wait" | "spin") {

@@ -18,8 +18,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use hdrhistogram::Histogram;
 use holder_log::{
-    Compression, LogHeader, Logger, LoggerConfig, Record, SNAPSHOT_BYTES, SimTruthRecord,
-    SnapshotRecord,
+    Compression, CycleRecords, LogHeader, Logger, LoggerConfig, Record, SNAPSHOT_BYTES,
+    SimTruthRecord, SnapshotRecord,
 };
 use holder_model::{LoadOptions, Model, joint_count, load_str};
 use holder_msgs::{
@@ -185,6 +185,23 @@ fn wrench_in(s: &WrenchSample) -> WrenchIn {
     }
 }
 
+/// The simulator's truth as logged: the hand's moment about the tool origin.
+fn truth_record(truth: &SimTruth) -> SimTruthRecord {
+    let p = truth.tool_pose;
+    let f = nalgebra::Vector3::from(truth.hand_force);
+    let about =
+        nalgebra::Vector3::from(truth.hand_point) - nalgebra::Vector3::new(p[0], p[1], p[2]);
+    let m = nalgebra::Vector3::from(truth.hand_torque) + about.cross(&f);
+    SimTruthRecord {
+        time_ns: truth.sim_time_ns,
+        hand_force: truth.hand_force,
+        hand_torque: m.into(),
+        body_wall_force: truth.body_wall_force,
+        tool_position: [p[0], p[1], p[2]],
+        tool_orientation: [p[3], p[4], p[5], p[6]],
+    }
+}
+
 fn run_n<const N: usize>(
     loaded: &Loaded,
     urdf: &str,
@@ -204,6 +221,13 @@ fn run_n<const N: usize>(
             log.push_waiting(r, Duration::from_secs(1))
         } else {
             log.push(r)
+        }
+    };
+    let push_cycle = |log: &holder_log::LoggerHandle, cycle: CycleRecords| {
+        if lockstep {
+            log.push_cycle_waiting(cycle, Duration::from_secs(1))
+        } else {
+            log.push_cycle(cycle)
         }
     };
 
@@ -361,30 +385,10 @@ fn run_n<const N: usize>(
         if shutdown.load(Ordering::Relaxed) {
             break;
         }
-        // Wait for the robot.
-        let js = if spin {
-            let mut got = None;
-            let until = Instant::now() + Duration::from_millis(20);
-            while Instant::now() < until {
-                if let Some(s) = joint_sub.recv().ok().flatten() {
-                    got = Some(s);
-                    break;
-                }
-                std::hint::spin_loop();
-            }
-            got
-        } else {
-            match joint_sub.wait(Duration::from_millis(20)) {
-                Ok(s) => s,
-                Err(e) => {
-                    eprintln!("holderd: refused joint state: {e}");
-                    None
-                }
-            }
-        };
-        let now = Instant::now();
+        // The peers' liveness, every 250 ms, before the wait rather than between a sample and
+        // its command: listing the nodes takes long enough to show in the wake-up latency.
         if last_peer_check.elapsed() > Duration::from_millis(250) {
-            last_peer_check = now;
+            last_peer_check = Instant::now();
             let watch = [
                 (c.ipc.robot_node.as_str(), robot_seen),
                 (c.ipc.sensor_node.as_str(), sensor_seen),
@@ -406,6 +410,27 @@ fn run_n<const N: usize>(
                 }
             }
         }
+        // Wait for the robot.
+        let js = if spin {
+            let mut got = None;
+            let until = Instant::now() + Duration::from_millis(20);
+            while Instant::now() < until {
+                if let Some(s) = joint_sub.recv().ok().flatten() {
+                    got = Some(s);
+                    break;
+                }
+                std::hint::spin_loop();
+            }
+            got
+        } else {
+            match joint_sub.wait(Duration::from_millis(20)) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("holderd: refused joint state: {e}");
+                    None
+                }
+            }
+        };
         let Some(js) = js else {
             if robot_seen
                 && last_joint_at.elapsed() > joint_deadline
@@ -425,7 +450,7 @@ fn run_n<const N: usize>(
         };
         let wake_ns = monotonic_ns();
         let cpu0 = thread_cpu_ns();
-        last_joint_at = now;
+        last_joint_at = Instant::now();
         robot_seen = true;
         if js.n as usize != N {
             eprintln!(
@@ -573,7 +598,7 @@ fn run_n<const N: usize>(
         first_time.get_or_insert(t);
         last_time = t;
         if let Some(log) = &log {
-            let batch = records::cycle_records(
+            let mut cycle = records::cycle_records(
                 &input,
                 &out,
                 t,
@@ -582,29 +607,14 @@ fn run_n<const N: usize>(
                 timing.overruns_wall,
                 log.health().dropped,
             );
-            let mut failed = false;
-            for r in batch {
-                // Only the critical records (the input and the command) report a full queue.
-                failed |= push(log, r).is_err();
-            }
+            // The simulator's truth goes with the cycle; a second one (after a stall) follows
+            // it alone.
+            cycle.truth = truth_sub.recv().ok().flatten().map(|t| truth_record(&t));
+            // One queue entry for the cycle: only its critical records (the input and the
+            // command) make a full queue an error.
+            let failed = push_cycle(log, cycle).is_err();
             while let Ok(Some(truth)) = truth_sub.recv() {
-                let p = truth.tool_pose;
-                // The log gives the hand's moment about the tool origin.
-                let f = nalgebra::Vector3::from(truth.hand_force);
-                let about = nalgebra::Vector3::from(truth.hand_point)
-                    - nalgebra::Vector3::new(p[0], p[1], p[2]);
-                let m = nalgebra::Vector3::from(truth.hand_torque) + about.cross(&f);
-                let _ = push(
-                    log,
-                    Record::SimTruth(SimTruthRecord {
-                        time_ns: truth.sim_time_ns,
-                        hand_force: truth.hand_force,
-                        hand_torque: m.into(),
-                        body_wall_force: truth.body_wall_force,
-                        tool_position: [p[0], p[1], p[2]],
-                        tool_orientation: [p[3], p[4], p[5], p[6]],
-                    }),
-                );
+                let _ = push(log, Record::SimTruth(truth_record(&truth)));
             }
             if (failed || log.health().failed) && controller.state() != State::Fault {
                 pending.get_or_insert(Fault::LogFailure);

@@ -3,8 +3,8 @@
 //! inputs, bit for bit (f64 values travel as float64).
 
 use holder_log::{
-    CommandMode as LogMode, ControllerInputRecord, ControllerStateRecord, FixedText, JointArray,
-    JointCommandRecord, JointStateRecord, PoseRecord, Record, WrenchFrame, WrenchRecord,
+    CommandMode as LogMode, ControllerInputRecord, ControllerStateRecord, CycleRecords, FixedText,
+    JointArray, JointCommandRecord, JointStateRecord, PoseRecord, WrenchFrame, WrenchRecord,
 };
 use nalgebra::SVector;
 
@@ -153,10 +153,11 @@ pub fn state_record<const N: usize>(
 }
 
 /// Everything one cycle logs, at the robot's time `time_ns`: the controller's input and command
-/// first (critical: replay needs every one), then the joint state, the wrench in the sensor and
-/// world frames, the tool pose and the controller state (droppable). `timing` is the wake-up,
-/// sample-to-command and compute time, ns. The daemon and every tool that writes logs the
-/// daemon's way build them here.
+/// (critical: replay needs every one), the joint state, the wrench in the sensor and world
+/// frames, the tool pose and the controller state (droppable); no simulator truth (the caller
+/// sets `truth` when the cycle has one). `timing` is the wake-up, sample-to-command and compute time, ns. The daemon and every
+/// tool that writes logs the daemon's way build them here, and hand them over as one entry
+/// ([`holder_log::LoggerHandle::push_cycle`]).
 pub fn cycle_records<const N: usize>(
     input: &CycleInput<N>,
     out: &CycleOutput<N>,
@@ -165,36 +166,37 @@ pub fn cycle_records<const N: usize>(
     timing: [u64; 3],
     overruns: u64,
     log_drops: u64,
-) -> [Record; 7] {
+) -> CycleRecords {
     let t = time_ns;
     let w_world = out.status.external;
     let q = out.tool_pose.rotation.coords;
-    [
-        Record::ControllerInput(input_record(input)),
-        Record::JointCommand(command_record(out, t)),
-        Record::JointState(JointStateRecord {
+    CycleRecords {
+        input: input_record(input),
+        command: command_record(out, t),
+        joint_state: JointStateRecord {
             time_ns: t,
             position: JointArray::from_slice(input.q.as_slice()),
             velocity: JointArray::from_slice(input.qd.as_slice()),
             effort: JointArray::from_slice(input.tau.as_slice()),
-        }),
-        Record::Wrench(WrenchRecord {
+        },
+        wrench_sensor: WrenchRecord {
             time_ns: t,
             frame: WrenchFrame::Sensor,
             force: input.wrench.force,
             torque: input.wrench.torque,
-        }),
-        Record::Wrench(WrenchRecord {
+        },
+        wrench_world: WrenchRecord {
             time_ns: t,
             frame: WrenchFrame::World,
             force: w_world.force.into(),
             torque: w_world.torque.into(),
-        }),
-        Record::ToolPose(PoseRecord {
+        },
+        tool_pose: PoseRecord {
             time_ns: t,
             position: out.tool_pose.translation.vector.into(),
             orientation: [q.x, q.y, q.z, q.w],
-        }),
-        Record::ControllerState(state_record(out, t, level, timing, overruns, log_drops)),
-    ]
+        },
+        state: state_record(out, t, level, timing, overruns, log_drops),
+        truth: None,
+    }
 }

@@ -90,11 +90,11 @@ pub fn plant_sets(plant: &str) -> Vec<String> {
     }
 }
 
-/// The daemon's log queue for a comparison's runs, records: a lockstep run goes as fast as the
+/// The daemon's log queue for a comparison's runs, entries: a lockstep run goes as fast as the
 /// CPU allows, and on a loaded machine the log writer can fall behind the control loop by more
-/// than the default queue (16384 records, about 2 s of cycles), which faults the run with a
-/// logger failure. 131072 records hold a whole 10 s run at 1 kHz.
-pub const LOG_QUEUE: &str = "log.queue=131072";
+/// than the default queue (4096 entries, about 4 s of cycles), which faults the run with a
+/// logger failure. 16384 entries (one per cycle) hold a whole 10 s run at 1 kHz.
+pub const LOG_QUEUE: &str = "log.queue=16384";
 
 /// The daemon's wall-clock watchdogs widened for lockstep runs on a shared machine: they guard
 /// a real robot's and sensor's cycle, which a lockstep simulator does not keep; with a few

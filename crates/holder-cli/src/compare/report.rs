@@ -388,7 +388,7 @@ pub fn write(
          against the hold gains), reading up to 0.016 rad/s on joint 6 of a still arm, and the \
          default threshold (0.01 rad/s) refuses the operator's tare. Every run widens the \
          daemon's wall-clock watchdogs (robot, deadman, sensor pairing: 2 s) and its log queue \
-         (131072 records): they guard a real robot's cycle, which a lockstep simulator on a \
+         (16384 entries, one per cycle): they guard a real robot's cycle, which a lockstep simulator on a \
          shared machine does not keep, and without them a descheduled process faults a run \
          that lost no tick.\n"
     );

@@ -291,3 +291,33 @@ pub fn config(dir: &Path, name: &str) -> LoggerConfig {
     c.queue_capacity = 1 << 16;
     c
 }
+
+/// One control cycle's records as the daemon hands them over, from [`records_at`] (whose
+/// transform a cycle does not hold), with or without the simulator's truth.
+#[allow(dead_code)]
+pub fn cycle_at(g: &mut Gen, tick: u64, t_ns: u64, truth: bool) -> CycleRecords {
+    let r = records_at(g, tick, t_ns);
+    let (
+        Record::ControllerInput(input),
+        Record::JointState(joint_state),
+        Record::Wrench(wrench_sensor),
+        Record::Wrench(wrench_world),
+        Record::ToolPose(tool_pose),
+        Record::JointCommand(command),
+        Record::ControllerState(state),
+        Record::SimTruth(sim_truth),
+    ) = (r[0], r[1], r[2], r[3], r[4], r[6], r[7], r[8])
+    else {
+        panic!("records_at changed its order");
+    };
+    CycleRecords {
+        input,
+        command,
+        joint_state,
+        wrench_sensor,
+        wrench_world,
+        tool_pose,
+        state,
+        truth: truth.then_some(sim_truth),
+    }
+}
