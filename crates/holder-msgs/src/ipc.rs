@@ -68,6 +68,11 @@ pub const SUBSCRIBER_BUFFER: usize = 4;
 const MAX_PUBLISHERS: usize = 4;
 const MAX_SUBSCRIBERS: usize = 8;
 const MAX_NODES: usize = 16;
+/// The largest event id of our event services. Every notify uses the default id 0; iceoryx2
+/// keeps one bit per possible id and a listener's every wake-up clears them one byte at a
+/// time, so 255 possible ids (its default) cost 32 atomic swaps and 256 bit tests per wake-up
+/// where 8 cost one.
+const EVENT_ID_MAX: usize = 7;
 const MAX_NOTIFIERS: usize = 8;
 const MAX_LISTENERS: usize = 8;
 const CLEANUP_TIMEOUT: Duration = Duration::from_millis(500);
@@ -506,6 +511,7 @@ impl Ipc {
         self.node
             .service_builder(&name)
             .event()
+            .event_id_max_value(EVENT_ID_MAX)
             .max_notifiers(MAX_NOTIFIERS)
             .max_listeners(MAX_LISTENERS)
             .max_nodes(MAX_NODES)
@@ -681,6 +687,9 @@ impl Notifier {
     }
 }
 
+/// The shortest wait handed to iceoryx2 (see [`Listener::wait`]).
+const MIN_WAIT: Duration = Duration::from_micros(1);
+
 /// Blocks until an event service is notified.
 pub struct Listener {
     service: Arc<str>,
@@ -692,8 +701,11 @@ impl Listener {
     /// notification. Returns whether a notification arrived.
     pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
         let mut woke = false;
+        // iceoryx2 hands the timeout to the socket in whole microseconds, and a zero there
+        // means no timeout at all: a wait shorter than 1 us would block until the next
+        // notification, however late. It waits at least 1 us instead.
         self.listener
-            .timed_wait(|_| woke = true, timeout)
+            .timed_wait(|_| woke = true, timeout.max(MIN_WAIT))
             .map_err(|e| IpcError::Transfer {
                 service: self.service.clone(),
                 operation: "wait",

@@ -2,8 +2,8 @@
 //!
 //! Covers: every message type across two threads, refusal of a sample written with another
 //! layout version, refusal of a service created with another type name, instance isolation,
-//! the overflow behaviour of the subscriber buffer, blocking waits, and dead-node detection of a
-//! process killed with SIGKILL.
+//! the overflow behaviour of the subscriber buffer, blocking waits (also shorter than a
+//! microsecond), and dead-node detection of a process killed with SIGKILL.
 
 use std::time::{Duration, Instant};
 
@@ -296,6 +296,45 @@ fn wait_times_out_and_wakes_on_a_sample() {
     robot.join().unwrap();
     assert!(got.is_some());
     assert!(woke_after < Duration::from_secs(2), "{woke_after:?}");
+}
+
+#[test]
+fn a_wait_shorter_than_a_microsecond_times_out() {
+    // iceoryx2 passes the timeout to the socket in whole microseconds, where zero means "no
+    // timeout": without a floor such a wait would block until the next notification.
+    let root = tempfile::tempdir().unwrap();
+    let cfg = config(&root, "node");
+    let (tx, rx) = std::sync::mpsc::channel();
+    // In a thread of its own, so that a wait that never returns fails the test instead of
+    // hanging it.
+    std::thread::spawn(move || {
+        let ipc = Ipc::open(cfg).unwrap();
+        let listener = ipc.listener("test/short").unwrap();
+        let _notifier = ipc.notifier("test/short").unwrap();
+        let mut sub = ipc
+            .subscriber::<JointState>(&ipc.names().joint_state())
+            .unwrap();
+        let mut results = Vec::new();
+        for nanos in [0, 1, 500, 999] {
+            let t0 = Instant::now();
+            let woke = listener.wait(Duration::from_nanos(nanos)).unwrap();
+            results.push((woke, t0.elapsed()));
+        }
+        for nanos in [1, 999, 1500] {
+            let t0 = Instant::now();
+            let got = sub.wait(Duration::from_nanos(nanos)).unwrap();
+            results.push((got.is_some(), t0.elapsed()));
+        }
+        let _ = tx.send(results);
+    });
+    let results = rx
+        .recv_timeout(Duration::from_secs(10))
+        .expect("every short wait returns");
+    assert_eq!(results.len(), 7);
+    for (woke, took) in results {
+        assert!(!woke);
+        assert!(took < Duration::from_secs(1), "{took:?}");
+    }
 }
 
 #[test]
