@@ -85,7 +85,8 @@ fn absorb(h: &mut Sha256, out: &Result<Output<6>, rcm_core::CoreError>) -> bool 
     }
 }
 
-fn setup() -> (Params<6>, Trocar) {
+/// The golden runs' parameters and trocar.
+pub fn setup() -> (Params<6>, Trocar) {
     let params = Params::new(common::ra605(), common::tool(), common::admittance());
     let shaft = Shaft::new(&forward(&params.chain, &common::ra605_pose()), &params.tool);
     (
