@@ -4,7 +4,7 @@
 mod common;
 
 use common::Rng;
-use nalgebra::{SMatrix, SVector};
+use nalgebra::{Matrix4, SMatrix, SVector, Vector4};
 use proptest::prelude::*;
 use rcm_core::linalg::{GramSolver, PinvConfig, pinv, svd, sym_eigenvalues};
 
@@ -237,4 +237,281 @@ fn a_rank_deficient_gram_matrix_has_no_solution_and_an_infinite_condition() {
         zero.solve(&SVector::<f64, 4>::new(1.0, 2.0, 3.0, 4.0)),
         SVector::<f64, 4>::zeros()
     );
+}
+
+/// A random orthogonal 4 x 4 matrix: the Q factor of a random matrix.
+fn random_orthogonal(rng: &mut Rng) -> Matrix4<f64> {
+    random::<4, 4>(rng).qr().q()
+}
+
+/// The symmetric matrix `Q diag(values) Q^T` for a random orthogonal `Q`.
+fn with_spectrum(values: [f64; 4], rng: &mut Rng) -> Matrix4<f64> {
+    let q = random_orthogonal(rng);
+    let g = q * Matrix4::from_diagonal(&Vector4::from(values)) * q.transpose();
+    (g + g.transpose()) * 0.5
+}
+
+/// `a + b` as the rounded sum and its rounding error.
+fn two_sum(a: f64, b: f64) -> (f64, f64) {
+    let s = a + b;
+    let bb = s - a;
+    (s, (a - (s - bb)) + (b - bb))
+}
+
+/// The Rayleigh quotient `v^T G v / v^T v` with the sums and products carried in two parts
+/// (error about `eps |v^T G v|` rather than `eps |G|`). For a vector `v` within `delta` of an
+/// eigenvector it is within `delta^2 |G|` of the eigenvalue: with nalgebra's eigenvector it is
+/// a reference to about `eps |lambda|`.
+fn rayleigh(g: &Matrix4<f64>, v: &Vector4<f64>) -> f64 {
+    let (mut hi, mut lo) = (0.0, 0.0);
+    for i in 0..4 {
+        for j in 0..4 {
+            let p = v[i] * g[(i, j)];
+            let pe = v[i].mul_add(g[(i, j)], -p);
+            let q = p * v[j];
+            let qe = p.mul_add(v[j], -q);
+            let (s, se) = two_sum(hi, q);
+            hi = s;
+            lo += se + qe + pe * v[j];
+        }
+    }
+    let (mut nh, mut nl) = (0.0, 0.0);
+    for i in 0..4 {
+        let p = v[i] * v[i];
+        let pe = v[i].mul_add(v[i], -p);
+        let (s, se) = two_sum(nh, p);
+        nh = s;
+        nl += se + pe;
+    }
+    (hi + lo) / (nh + nl)
+}
+
+/// Our eigenvalues of `g` against nalgebra's `SymmetricEigen`, in units of `eps |G|_2`: every
+/// value within 16 of nalgebra's (each of the two errs by a few), and the largest and the
+/// smallest within 6 of the Rayleigh quotients of nalgebra's eigenvectors. For the largest
+/// that is a relative error of a few eps, for the smallest one of a few `eps cond` with
+/// `cond = |G|_2 / |l_min|`. Returns the largest error against the Rayleigh quotients.
+fn check_against_nalgebra(what: &str, g: &Matrix4<f64>) -> f64 {
+    let got = sym_eigenvalues(g);
+    let eigen = g.symmetric_eigen();
+    let mut order = [0usize, 1, 2, 3];
+    order.sort_by(|&a, &b| {
+        eigen.eigenvalues[b]
+            .partial_cmp(&eigen.eigenvalues[a])
+            .unwrap()
+    });
+    let reference = order.map(|k| eigen.eigenvalues[k]);
+    let norm = reference[0].abs().max(reference[3].abs());
+    let unit = f64::EPSILON * norm;
+    for k in 0..4 {
+        let error = (got[k] - reference[k]).abs();
+        assert!(
+            error <= 16.0 * unit,
+            "{what}: value {k} {} against nalgebra's {} ({} eps |G|)\n{g}",
+            got[k],
+            reference[k],
+            error / unit
+        );
+    }
+    let mut worst = 0.0f64;
+    for k in [0, 3] {
+        let quotient = rayleigh(g, &eigen.eigenvectors.column(order[k]).into_owned());
+        let error = (got[k] - quotient).abs();
+        assert!(
+            error <= 6.0 * unit,
+            "{what}: value {k} {} against the Rayleigh quotient {quotient} ({} eps |G|)\n{g}",
+            got[k],
+            error / unit
+        );
+        if unit > 0.0 {
+            worst = worst.max(error / unit);
+        }
+    }
+    worst
+}
+
+#[test]
+fn eigenvalues_of_4x4_matrices_are_exact_to_round_off() {
+    let mut rng = Rng(2024);
+    let mut worst = 0.0f64;
+    for _ in 0..300 {
+        // Gram matrices, positive definite and (4 x 3) of rank 3.
+        let b = random::<4, 6>(&mut rng);
+        worst = worst.max(check_against_nalgebra("SPD", &(b * b.transpose())));
+        let b = random::<4, 4>(&mut rng);
+        worst = worst.max(check_against_nalgebra("SPD 4 x 4", &(b * b.transpose())));
+        let b = random::<4, 3>(&mut rng);
+        worst = worst.max(check_against_nalgebra("rank 3", &(b * b.transpose())));
+        // Indefinite.
+        let c = random::<4, 4>(&mut rng);
+        worst = worst.max(check_against_nalgebra("indefinite", &(c + c.transpose())));
+        // Repeated and nearly repeated eigenvalues.
+        let (a, b, c) = (rng.unit(), rng.unit(), rng.unit());
+        for values in [
+            [a, a, b, c],
+            [a, a, a, b],
+            [a, a, b, b],
+            [a, a, a, a],
+            [a, a * (1.0 + 1e-9), b, c],
+            [1.0, 1.0 + 1e-12, 1.0 - 1e-12, a],
+        ] {
+            worst = worst.max(check_against_nalgebra(
+                "repeated",
+                &with_spectrum(values, &mut rng),
+            ));
+        }
+        // Graded: eigenvalues from 1 down to 1e-12, and a positive definite matrix with rows
+        // and columns scaled from 1 down to 1e-6 (eigenvalues down to about 1e-12).
+        worst = worst.max(check_against_nalgebra(
+            "graded spectrum",
+            &with_spectrum([1.0, 1e-4, 1e-8, 1e-12], &mut rng),
+        ));
+        let b = random::<4, 6>(&mut rng);
+        let d = Matrix4::from_diagonal(&Vector4::new(1.0, 1e-2, 1e-4, 1e-6));
+        worst = worst.max(check_against_nalgebra(
+            "graded rows",
+            &(d * b * b.transpose() * d),
+        ));
+    }
+    println!("largest error: {worst:.2} eps |G|");
+}
+
+#[test]
+fn eigenvalues_of_diagonal_matrices_are_the_diagonal_sorted() {
+    let mut rng = Rng(8);
+    for _ in 0..100 {
+        let v = Vector4::from_fn(|_, _| rng.unit() * 10f64.powi((rng.unit() * 8.0) as i32));
+        let got = sym_eigenvalues(&Matrix4::from_diagonal(&v));
+        let mut sorted: Vec<f64> = v.iter().copied().collect();
+        sorted.sort_by(|a, b| b.partial_cmp(a).unwrap());
+        assert_eq!(got.as_slice(), sorted.as_slice());
+    }
+}
+
+#[test]
+fn eigenvalues_scale_exactly_with_powers_of_two_down_to_subnormal_and_up_to_huge() {
+    let mut rng = Rng(77);
+    for _ in 0..100 {
+        let b = random::<4, 6>(&mut rng);
+        let g = b * b.transpose();
+        let base = sym_eigenvalues(&g);
+        for k in [-1000, -600, -401, -400, 400, 401, 600, 1000] {
+            let f = 2f64.powi(k);
+            assert_eq!(sym_eigenvalues(&(g * f)), base * f, "scaled by 2^{k}");
+        }
+        // Entries near the largest f64: the values are finite (at most 4 times the largest
+        // entry) or infinite when they exceed the range, never NaN.
+        let huge = sym_eigenvalues(&(g * (f64::MAX / 8.0)));
+        assert!(huge.iter().all(|v| !v.is_nan()));
+        assert!((huge[0] / (base[0] * (f64::MAX / 8.0)) - 1.0).abs() < 1e-14);
+        // Subnormal entries: the matrix itself has lost most bits, but its values are sane.
+        let tiny = sym_eigenvalues(&(g * 2f64.powi(-1060)));
+        assert!(tiny.iter().all(|v| v.is_finite()));
+        assert!((tiny[0] / (base[0] * 2f64.powi(-1060)) - 1.0).abs() < 1e-3);
+    }
+    assert_eq!(sym_eigenvalues(&Matrix4::zeros()), Vector4::zeros());
+}
+
+#[test]
+fn non_finite_matrices_give_infinite_bounds_and_an_infinite_condition() {
+    let mut rng = Rng(13);
+    let b = random::<4, 6>(&mut rng);
+    let g = b * b.transpose();
+    for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        for (i, j) in [(0, 0), (1, 2), (3, 3), (0, 3)] {
+            let mut m = g;
+            m[(i, j)] = bad;
+            m[(j, i)] = bad;
+            let values = sym_eigenvalues(&m);
+            assert_eq!(
+                values,
+                Vector4::new(
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                    f64::NEG_INFINITY,
+                    f64::NEG_INFINITY
+                )
+            );
+            let solver = GramSolver::new(&m);
+            assert_eq!(solver.condition, f64::INFINITY);
+            let x = solver.solve(&Vector4::new(1.0, 2.0, 3.0, 4.0));
+            assert_eq!(x, Vector4::zeros());
+        }
+    }
+}
+
+#[test]
+fn an_indefinite_gram_matrix_has_an_infinite_condition() {
+    let mut rng = Rng(21);
+    for _ in 0..100 {
+        let g = with_spectrum([2.0, 1.0, 0.5, -1e-3 * rng.unit().abs() - 1e-9], &mut rng);
+        let solver = GramSolver::new(&g);
+        assert_eq!(solver.condition, f64::INFINITY);
+        assert!(
+            solver
+                .solve(&Vector4::new(1.0, 2.0, 3.0, 4.0))
+                .iter()
+                .all(|v| v.is_finite())
+        );
+    }
+}
+
+#[test]
+fn eigenvalues_of_other_sizes_match_nalgebra() {
+    let mut rng = Rng(31);
+    for _ in 0..100 {
+        let a2 = random::<2, 2>(&mut rng);
+        let g2 = a2 + a2.transpose();
+        check_eigen(&g2, g2.symmetric_eigen().eigenvalues.as_slice());
+        let a3 = random::<3, 3>(&mut rng);
+        let g3 = a3 + a3.transpose();
+        check_eigen(&g3, g3.symmetric_eigen().eigenvalues.as_slice());
+        let b5 = random::<5, 7>(&mut rng);
+        let g5 = b5 * b5.transpose();
+        check_eigen(&g5, g5.symmetric_eigen().eigenvalues.as_slice());
+    }
+    let one = SMatrix::<f64, 1, 1>::new(-2.5);
+    assert_eq!(sym_eigenvalues(&one)[0], -2.5);
+}
+
+proptest! {
+    #[test]
+    fn eigenvalues_of_graded_symmetric_matrices_match_nalgebra(
+        vals in proptest::collection::vec(-1.0f64..1.0, 10),
+        grades in proptest::collection::vec(-6i32..=0, 4),
+    ) {
+        let mut s = Matrix4::zeros();
+        let mut n = 0;
+        for i in 0..4 {
+            for j in i..4 {
+                s[(i, j)] = vals[n];
+                s[(j, i)] = vals[n];
+                n += 1;
+            }
+        }
+        let d = Matrix4::from_diagonal(&Vector4::from_fn(|i, _| 10f64.powi(grades[i])));
+        check_against_nalgebra("graded symmetric", &(d * s * d));
+        // And positive semi-definite: s s^T graded.
+        check_against_nalgebra("graded Gram", &(d * s * s.transpose() * d));
+    }
+
+    #[test]
+    fn any_bits_give_no_panic_and_no_nan(vals in proptest::collection::vec(any::<f64>(), 10)) {
+        let mut g = Matrix4::zeros();
+        let mut n = 0;
+        for i in 0..4 {
+            for j in i..4 {
+                g[(i, j)] = vals[n];
+                g[(j, i)] = vals[n];
+                n += 1;
+            }
+        }
+        let values = sym_eigenvalues(&g);
+        prop_assert!(values.iter().all(|v| !v.is_nan()));
+        prop_assert!((0..3).all(|k| values[k] >= values[k + 1]));
+        let solver = GramSolver::new(&g);
+        prop_assert!(!solver.condition.is_nan());
+        prop_assert!(solver.condition >= 1.0 || solver.condition.is_infinite());
+        prop_assert!(solver.solve(&Vector4::new(1.0, 2.0, 3.0, 4.0)).iter().all(|v| !v.is_nan()));
+    }
 }
