@@ -483,8 +483,10 @@ fn turn_pairs_4<const P: usize, const Q: usize, const R: usize, const S: usize>(
 /// The six index pairs fall into three pairings of two disjoint pairs each; every round rotates
 /// both pairs of one pairing at once (independent of each other, so their square roots and
 /// divisions overlap), choosing the pairing whose entries still to be rotated have the largest
-/// sum of squares. Each round removes at least a third of what is left of that sum, and near
-/// the end the iteration converges quadratically as cyclic Jacobi does.
+/// sum of squares. The rotations leave the sum of squares of the other off-diagonal entries
+/// unchanged, so each round takes from the off-diagonal sum of squares at least a third of the
+/// part that still needs rotations; near the end the iteration converges quadratically, as
+/// cyclic Jacobi does.
 fn jacobi_4(g: &mut [[f64; 4]; 4], tol: f64) {
     for _ in 0..3 * MAX_SWEEPS {
         let weight = |p: usize, q: usize| {
