@@ -389,6 +389,12 @@ pub fn run(
         }
         states.send(&state)?;
         let published = Instant::now();
+        if config.mode == TimeMode::Realtime {
+            // Give the core up at once, as a robot controller's cycle does once its state is out:
+            // the kernel wakes the daemon on this process's core (the socket's wake-up says its
+            // sender sleeps soon), where it would otherwise wait for this loop's next sleep.
+            std::thread::yield_now();
+        }
         if RobotFaults::hits(faults.repeat_at, time, dt) {
             states.send(&state)?;
         }
