@@ -364,7 +364,7 @@ impl Record {
 }
 
 /// Everything one control cycle logs, handed to the logger as one queue entry
-/// ([`crate::LoggerHandle::push_cycle`]): one copy of about 1.3 kB and one queue operation,
+/// ([`crate::LoggerHandle::push_cycle`]): one copy of about 1.2 kB and one queue operation,
 /// where pushing the same records one by one costs a copy of a whole [`Record`] (800 bytes)
 /// and a queue operation each. The logger writes them in the order of the fields.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -72,7 +72,7 @@ pub struct LoggerConfig {
     pub rotate_duration: Option<Duration>,
     /// The number of entries the hand-off queue holds, each one cycle's records
     /// ([`LoggerHandle::push_cycle`]) or one record ([`LoggerHandle::push`]); 4096 by default
-    /// (about 4 s of a 1 kHz loop, 5.3 MB).
+    /// (about 4 s of a 1 kHz loop, 5.1 MB).
     pub queue_capacity: usize,
     /// Refuse to write past this many bytes per file, as a full disk would (for tests).
     pub file_size_limit: Option<u64>,
