@@ -4,8 +4,9 @@
 //! The control thread calls [`LoggerHandle::push_cycle`] with a cycle's records together
 //! ([`CycleRecords`], one queue entry) or [`LoggerHandle::push`] with one [`Record`], which copy
 //! the entry into a preallocated bounded queue (`crossbeam_queue::ArrayQueue`) and return at
-//! once: no lock, no allocation, no system call. The logging thread polls the queue, encodes CDR, and writes
-//! through mcap's [`mcap::Writer`] with chunk, message and metadata indexes and a summary.
+//! once: no lock, no allocation, no system call. The logging thread polls the queue, encodes
+//! CDR, and writes through mcap's [`mcap::Writer`] with chunk, message and metadata indexes and a
+//! summary.
 //!
 //! Guarantees:
 //! - A chunk is closed (and the file flushed) at most `chunk_max_duration` of wall time after its

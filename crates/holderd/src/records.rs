@@ -155,9 +155,9 @@ pub fn state_record<const N: usize>(
 /// Everything one cycle logs, at the robot's time `time_ns`: the controller's input and command
 /// (critical: replay needs every one), the joint state, the wrench in the sensor and world
 /// frames, the tool pose and the controller state (droppable); no simulator truth (the caller
-/// sets `truth` when the cycle has one). `timing` is the wake-up, sample-to-command and compute time, ns. The daemon and every
-/// tool that writes logs the daemon's way build them here, and hand them over as one entry
-/// ([`holder_log::LoggerHandle::push_cycle`]).
+/// sets `truth` when the cycle has one). `timing` is the wake-up, sample-to-command and compute
+/// time, ns. The daemon and every tool that writes logs the daemon's way build them here, and
+/// hand them over as one entry ([`holder_log::LoggerHandle::push_cycle`]).
 pub fn cycle_records<const N: usize>(
     input: &CycleInput<N>,
     out: &CycleOutput<N>,
