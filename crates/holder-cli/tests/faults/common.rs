@@ -412,6 +412,13 @@ pub fn kill9(child: &mut Child) {
     let _ = child.wait();
 }
 
+/// Freeze a child (SIGSTOP): the process stays alive, so its iceoryx2 node does not read as
+/// dead, but it sends nothing more.
+pub fn freeze(child: &Child) {
+    // SAFETY: sends a signal to a child process this test started.
+    unsafe { libc::kill(child.id() as i32, libc::SIGSTOP) };
+}
+
 /// Wait for a child, killing it after `timeout`.
 pub fn wait(child: &mut Child, timeout: Duration) -> std::process::ExitStatus {
     let until = Instant::now() + timeout;

@@ -155,8 +155,10 @@ fn a_200_newton_spike_neither_faults_nor_moves_the_tool() {
 }
 
 /// Non-finite samples cannot travel in RDT (integer counts); they come from a faulty driver.
-/// The real driver is killed mid-push and the test takes its place on the wrench service,
-/// answering each joint state with a sample holding `value`.
+/// Mid-push the test joins the wrench service, answering each joint state with a sample holding
+/// `value`, and then freezes the real driver so that only its own samples arrive. Freezing, not
+/// killing: a dead driver is a fault of its own (the daemon's peer check, every 250 ms), which
+/// would race the first faulty sample on a loaded machine.
 fn non_finite(name: &str, value: f64) {
     let _one = serial();
     let dir = tempfile::tempdir().unwrap();
@@ -195,13 +197,14 @@ fn non_finite(name: &str, value: f64) {
     };
     sys.start_sim(&scenario, "lockstep", 1000.0, &[]);
     until_tick(&seen, tick_at(FAULT_AT));
-    kill9(&mut sys.ft);
     go_tx.send(()).unwrap();
+    freeze(&sys.ft);
     let until = Instant::now() + Duration::from_secs(20);
     while !seen.lock().unwrap().status.iter().any(|s| s.1 == 5) {
         assert!(Instant::now() < until, "no fault: {}", sys.daemon_text());
         std::thread::sleep(Duration::from_millis(5));
     }
+    kill9(&mut sys.ft);
     // Let the run end (the scenario's operator shuts the daemon down).
     let exit = wait(&mut sys.daemon, Duration::from_secs(30));
     stop.store(true, Ordering::Relaxed);
