@@ -19,7 +19,11 @@
 //! service's event) and `spin` (busy-poll the subscriber). Samples are paced at
 //! `HOLDER_IPC_BENCH_RATE` Hz (default 1000) so that every one finds its reader asleep (wait)
 //! or polling (spin), as in the control loop; `HOLDER_IPC_BENCH_SAMPLES` (default 5000) sets the
-//! count per case. Run with `cargo bench -p holder-msgs --bench ipc`.
+//! count per case. The one-way event and the wait-mode wrench sample run alternately in
+//! `HOLDER_IPC_BENCH_ROUNDS` rounds (default 4), and their p50 ratio is printed for each round
+//! and over all samples. The wrench sample runs twice per round: with a publisher that sleeps
+//! to its next period right after the sample (a timer-paced driver), and with one that first
+//! gives up its core (`yield_now`, as the simulator does after its joint state). Run with `cargo bench -p holder-msgs --bench ipc`.
 
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
@@ -33,6 +37,7 @@ use holder_msgs::{
 const PEER_ENV: &str = "HOLDER_IPC_BENCH_PEER";
 const ROOT_ENV: &str = "HOLDER_IPC_BENCH_ROOT";
 const SAMPLES_ENV: &str = "HOLDER_IPC_BENCH_SAMPLES";
+const ROUNDS_ENV: &str = "HOLDER_IPC_BENCH_ROUNDS";
 const PREFIX: &str = "bench";
 const PEER_NODE: &str = "bench-peer";
 const PING: &str = "bench/ping";
@@ -74,7 +79,8 @@ fn peer(role: &str) {
     let samples = env_u64(SAMPLES_ENV, 5000);
     let rate = env_u64("HOLDER_IPC_BENCH_RATE", 1000);
     match role {
-        "wrench" => {
+        "wrench" | "wrench-yield" => {
+            let yielding = role == "wrench-yield";
             let mut publisher = ipc
                 .publisher::<WrenchSample>(&names.wrench())
                 .expect("publisher");
@@ -88,6 +94,9 @@ fn peer(role: &str) {
                 let mut s = WrenchSample::new([0.0; 3], [0.0; 3]);
                 s.rdt_sequence = k as u32;
                 publisher.send(&s).expect("send");
+                if yielding {
+                    std::thread::yield_now();
+                }
             }
             // Keep the samples alive until the reader has taken them.
             std::thread::sleep(Duration::from_millis(300));
@@ -173,13 +182,19 @@ fn finish(mut child: Child) {
     assert!(status.success(), "the peer process failed: {status}");
 }
 
-/// Sensor-driver side to daemon side: a wrench sample, from its publisher's stamp.
-fn wrench(root: &std::path::Path, spin: bool, samples: u64) -> Histogram<u64> {
+/// Sensor-driver side to daemon side: a wrench sample, from its publisher's stamp. With
+/// `yielding` the publisher gives up its core right after each sample, as the simulator does
+/// after its joint state.
+fn wrench(root: &std::path::Path, spin: bool, yielding: bool, samples: u64) -> Histogram<u64> {
     let ipc = open(root, "bench-main");
     let mut sub = ipc
         .subscriber::<WrenchSample>(&ipc.names().wrench())
         .expect("subscriber");
-    let child = spawn_peer(root, "wrench", samples);
+    let child = spawn_peer(
+        root,
+        if yielding { "wrench-yield" } else { "wrench" },
+        samples,
+    );
     let mut h = histogram();
     let until = Instant::now() + Duration::from_secs(30 + samples / 100);
     while h.len() < samples && Instant::now() < until {
@@ -333,15 +348,38 @@ fn main() {
             h.len()
         );
     };
-    {
+    // The bare event and the wait-mode wrench sample, alternated round by round, so that their
+    // ratio compares the two under the same state of the machine (on a shared virtual machine
+    // the wake-up latency moves by 2x from one minute to the next).
+    let rounds = if benching {
+        env_u64(ROUNDS_ENV, 4).clamp(1, samples)
+    } else {
+        1
+    };
+    let (mut one_way, mut half) = (histogram(), histogram());
+    let (mut sleeping, mut yielding) = (histogram(), histogram());
+    let mut ratios = Vec::new();
+    let p50 = |h: &Histogram<u64>| h.value_at_quantile(0.5) as f64;
+    for _ in 0..rounds {
         let dir = tempfile::tempdir().expect("temp dir");
-        let [one_way, half] = event(dir.path(), samples, rate);
-        row("event wake-up, one way", &one_way);
-        row("event wake-up, half round trip", &half);
+        let [o, h] = event(dir.path(), samples / rounds, rate);
+        let dir = tempfile::tempdir().expect("temp dir");
+        let s = wrench(dir.path(), false, false, samples / rounds);
+        let dir = tempfile::tempdir().expect("temp dir");
+        let y = wrench(dir.path(), false, true, samples / rounds);
+        let base = p50(&o).max(1.0);
+        ratios.push((p50(&s) / base, p50(&y) / base));
+        one_way.add(&o).expect("same histogram bounds");
+        half.add(&h).expect("same histogram bounds");
+        sleeping.add(&s).expect("same histogram bounds");
+        yielding.add(&y).expect("same histogram bounds");
     }
-    let cases: [(&str, &Case<'_>); 4] = [
-        ("wrench, wait", &|r| wrench(r, false, samples)),
-        ("wrench, spin", &|r| wrench(r, true, samples)),
+    row("event wake-up, one way", &one_way);
+    row("event wake-up, half round trip", &half);
+    row("wrench, wait", &sleeping);
+    row("wrench, wait, publisher yields", &yielding);
+    let cases: [(&str, &Case<'_>); 3] = [
+        ("wrench, spin", &|r| wrench(r, true, false, samples)),
         ("state->command, wait", &|r| {
             state_to_command(r, false, samples, rate)
         }),
@@ -352,5 +390,21 @@ fn main() {
     for (name, run) in cases {
         let dir = tempfile::tempdir().expect("temp dir");
         row(name, &run(dir.path()));
+    }
+    let base = p50(&one_way).max(1.0);
+    for (name, h, pick) in [
+        ("wrench, wait", &sleeping, 0),
+        ("wrench, wait, publisher yields", &yielding, 1),
+    ] {
+        let by_round: Vec<String> = ratios
+            .iter()
+            .map(|r| format!("{:.2}", if pick == 0 { r.0 } else { r.1 }))
+            .collect();
+        println!(
+            "{name}: p50 {:.2}x the one-way event over all samples; by round ({rounds} {}, alternated): {}",
+            p50(h) / base,
+            if rounds == 1 { "round" } else { "rounds" },
+            by_round.join(", ")
+        );
     }
 }
