@@ -13,7 +13,7 @@
 //!
 //! The reference part then runs the bare loop for the same time: a pacer thread with the
 //! simulator's pacing (sleep to an absolute deadline on the monotonic clock, publish a joint
-//! state over iceoryx2) and a waiter thread with the daemon's wake-up (the same `wait` or `spin`
+//! state over iceoryx2, give the core up) and a waiter thread with the daemon's wake-up (the same `wait` or `spin`
 //! on the same subscriber type, after the same real-time settings, `holderd::rt::apply` with
 //! the configuration's `[realtime]` section), doing nothing else. Its jitter and wake-up latency
 //! are what the machine allows; the system's figures are read against them.
@@ -121,8 +121,34 @@ pub struct LoopReport {
     pub overruns_wall: u64,
     /// Cycles whose own CPU time exceeded the budget.
     pub overruns_cpu: u64,
+    /// CPU time the host took from this virtual machine (all its cores, the `steal` column of
+    /// `/proc/stat`) during the system run and during the reference loop; `None` where the
+    /// kernel does not report it.
+    pub steal: [Option<Duration>; 2],
     /// The daemon's summary lines.
     pub summary: String,
+}
+
+/// The `steal` column (the eighth value) of the aggregate `cpu` line of a `/proc/stat` text, in
+/// clock ticks; `None` for a text without one.
+fn steal_ticks(stat: &str) -> Option<u64> {
+    let line = stat
+        .lines()
+        .find(|l| l.split_whitespace().next() == Some("cpu"))?;
+    line.split_whitespace().nth(8)?.parse().ok()
+}
+
+/// The machine's total steal time so far, from `/proc/stat`.
+fn host_steal() -> Option<Duration> {
+    let ticks = steal_ticks(&std::fs::read_to_string("/proc/stat").ok()?)?;
+    // SAFETY: sysconf reads a constant of the system.
+    let per_second = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    (per_second > 0).then(|| Duration::from_secs_f64(ticks as f64 / per_second as f64))
+}
+
+/// The steal time between two readings.
+fn steal_between(before: Option<Duration>, after: Option<Duration>) -> Option<Duration> {
+    Some(after?.saturating_sub(before?))
 }
 
 fn histogram() -> Result<Histogram<u64>> {
@@ -279,6 +305,9 @@ fn reference(
         starts.push(monotonic_ns());
         msg.tick = tick;
         states.send(&msg)?;
+        // The simulator gives its core up right after the joint state (its real-time loop):
+        // the waiter is woken on this core and otherwise waits for the sleep below.
+        std::thread::yield_now();
         // The simulator's pacing, as in its loop (which restarts from now when more than two
         // periods behind).
         next += period;
@@ -355,7 +384,9 @@ pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopRepor
         verbose: opts.verbose,
         iceoryx_root: None,
     };
+    let steal_start = host_steal();
     let run = up(&up_opts, stop.clone())?;
+    let steal_run = host_steal();
     if !run.clean {
         bail!("the system run did not end cleanly:\n{}", run.summary);
     }
@@ -368,7 +399,9 @@ pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopRepor
         bail!("the system run recorded no cycles");
     }
 
+    let steal_ref = host_steal();
     let bare = reference(opts.rate, ref_seconds, &realtime, &stop)?;
+    let steal_end = host_steal();
     if bare.wake.is_empty() {
         bail!("the reference loop recorded no wake-ups");
     }
@@ -403,6 +436,10 @@ pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopRepor
         ],
         overruns_wall,
         overruns_cpu,
+        steal: [
+            steal_between(steal_start, steal_run),
+            steal_between(steal_ref, steal_end),
+        ],
         summary: run.summary,
     })
 }
@@ -460,6 +497,16 @@ pub fn render(r: &LoopReport) -> String {
         "  overruns: {} by the wall clock, {} by CPU time, of {} cycles\n",
         r.overruns_wall, r.overruns_cpu, r.cycles
     ));
+    let ms = |d: Option<Duration>| {
+        d.map_or("not reported".to_string(), |d| {
+            format!("{:.0} ms", d.as_secs_f64() * 1e3)
+        })
+    };
+    out.push_str(&format!(
+        "  host steal (all cores): {} during the system run, {} during the reference\n",
+        ms(r.steal[0]),
+        ms(r.steal[1])
+    ));
     out.push_str(&format!(
         "  reference waiter CPU: {:.1} % of one core ({})\n",
         r.waiter_cpu_share * 100.0,
@@ -500,6 +547,25 @@ pub fn run_cli(opts: &LoopOptions) -> Result<std::process::ExitCode> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn steal_is_the_eighth_value_of_the_cpu_line() {
+        let stat = "cpu  4705 150 1120 16250 520 0 12 377 0 0\n\
+                    cpu0 2000 75 560 8125 260 0 6 190 0 0\n\
+                    intr 1234 5\n";
+        assert_eq!(steal_ticks(stat), Some(377));
+        // An old kernel's line without the column, and a text without the line.
+        assert_eq!(steal_ticks("cpu  4705 150 1120 16250 520 0 12\n"), None);
+        assert_eq!(steal_ticks("cpu0 1 2 3 4 5 6 7 8 9\n"), None);
+        assert_eq!(
+            steal_between(
+                Some(Duration::from_millis(30)),
+                Some(Duration::from_millis(80))
+            ),
+            Some(Duration::from_millis(50))
+        );
+        assert_eq!(steal_between(None, Some(Duration::from_millis(80))), None);
+    }
 
     #[test]
     fn jitter_is_the_distance_of_each_period_from_the_nominal_one() {

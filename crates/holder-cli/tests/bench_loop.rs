@@ -117,6 +117,24 @@ fn a_30_second_run_reports_every_figure_and_draws_the_histograms() {
         .expect("the waiter's CPU share");
     assert!(cpu > 0.0 && cpu < 90.0, "waiter CPU {cpu} %");
     assert!(stdout.contains("daemon faults: "), "{stdout}");
+    // The host's steal time for both parts: whole milliseconds, or said to be missing.
+    let steal = stdout
+        .lines()
+        .find_map(|l| l.trim_start().strip_prefix("host steal (all cores): "))
+        .expect("the steal line");
+    let parts: Vec<&str> = steal.split(", ").collect();
+    assert_eq!(parts.len(), 2, "{steal}");
+    for (part, during) in parts.iter().zip(["the system run", "the reference"]) {
+        let (amount, rest) = part.split_once(" during ").expect("two parts");
+        assert_eq!(rest, during, "{steal}");
+        assert!(
+            amount == "not reported"
+                || amount
+                    .strip_suffix(" ms")
+                    .is_some_and(|v| v.parse::<u64>().is_ok()),
+            "{steal}"
+        );
+    }
 
     let png = std::fs::read(&plot).expect("the plot is written");
     assert_eq!(&png[..4], b"\x89PNG");
