@@ -2,12 +2,13 @@
 //!
 //! Per tick k: (1) the load cell's record for tick k goes out over RDT (`rdt_sequence = k`),
 //! (2) the joint state with `tick = k` and the ground truth are published over iceoryx2,
-//! (3) the command answering tick k is taken, (4) the world steps to tick k + 1.
+//! (3) the command answering tick k is taken, (4) the world steps to tick k + 1. In real time
+//! (1) comes after the joint state, once the daemon has had the core (see the loop).
 //!
 //! Pairing rule: the controller's step for joint state k uses the newest wrench with
-//! `rdt_sequence <= k`. The record for tick k is sent before the joint state for tick k, so in
-//! lockstep the pair is always complete; the controller waits a bounded time for it in lockstep
-//! and not at all in real time.
+//! `rdt_sequence <= k`. In lockstep the record for tick k is sent before the joint state for
+//! tick k and the controller waits a bounded time for it, so the pair is always complete; in
+//! real time the controller does not wait and mostly pairs the record of tick k - 1.
 //!
 //! Time modes: in real time each tick starts on a wall-clock period and the command must arrive
 //! within half a period; in lockstep the simulator waits up to `lockstep_wait` for the command
@@ -378,7 +379,12 @@ pub fn run(
                 0x5115,
             ))?;
         }
-        device.publish(out.state.time, tick, out.reading.counts)?;
+        let realtime = config.mode == TimeMode::Realtime;
+        // In lockstep the load cell's record goes out first: the daemon waits for the record of
+        // its tick before it answers.
+        if !realtime {
+            device.publish(out.state.time, tick, out.reading.counts)?;
+        }
         let faults = &config.robot;
         if RobotFaults::hits(faults.pause_at, time, dt) {
             std::thread::sleep(Duration::from_secs_f64(faults.pause_ms.max(0.0) * 1e-3));
@@ -389,11 +395,18 @@ pub fn run(
         }
         states.send(&state)?;
         let published = Instant::now();
-        if config.mode == TimeMode::Realtime {
+        if realtime {
             // Give the core up at once, as a robot controller's cycle does once its state is out:
             // the kernel wakes the daemon on this process's core (the socket's wake-up says its
             // sender sleeps soon), where it would otherwise wait for this loop's next sleep.
             std::thread::yield_now();
+            // Then the load cell's record. Sent before the joint state, it woke the sensor
+            // driver on this core ahead of the daemon, whose wake-up then waited for the
+            // driver's work as well (`holder bench loop`, wait mode: wake-up p50 22.5 and 12.9
+            // us before, 9.4 and 8.8 us after). In real time the daemon pairs the newest record
+            // it holds, so it now mostly takes the previous tick's, 1 ms older, as it would
+            // from a load cell streaming on its own clock.
+            device.publish(out.state.time, tick, out.reading.counts)?;
         }
         if RobotFaults::hits(faults.repeat_at, time, dt) {
             states.send(&state)?;
