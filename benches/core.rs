@@ -8,7 +8,7 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_main};
-use holder_harness::model_path;
+use holder_harness::{BENCH_Q_ARM7, BENCH_Q_RA605, model_path};
 use holder_model::{LoadOptions, load_file};
 use nalgebra::{SVector, Unit, Vector3};
 use rcm_core::dynamics;
@@ -172,16 +172,8 @@ fn bench_arm<const N: usize>(c: &mut Criterion, file: &str, q: SVector<f64, N>) 
 }
 
 fn benches(c: &mut Criterion) {
-    bench_arm::<6>(
-        c,
-        "ra605_710.urdf",
-        SVector::from([0.1, 0.35, 0.45, 0.15, -1.1, 0.2]),
-    );
-    bench_arm::<7>(
-        c,
-        "arm7.urdf",
-        SVector::from([0.1, 0.5, 0.1, -1.2, 0.2, 0.8, 0.3]),
-    );
+    bench_arm::<6>(c, "ra605_710.urdf", SVector::from(BENCH_Q_RA605));
+    bench_arm::<7>(c, "arm7.urdf", SVector::from(BENCH_Q_ARM7));
 }
 
 /// The criterion group, in a private module so that the function the macro generates is not

@@ -13,7 +13,7 @@
 
 use std::hint::black_box;
 
-use holder_harness::model_path;
+use holder_harness::{BENCH_Q_RA605, model_path};
 use holder_model::{LoadOptions, load_file};
 use nalgebra::{SVector, Unit, Vector3};
 use rcm_core::kinematics::forward;
@@ -40,7 +40,7 @@ fn main() {
         });
     let params = Params::new(model.chain, model.tool, Admittance::default_holder());
     // The configuration of the criterion benches (benches/core.rs).
-    let q = SVector::from([0.1, 0.35, 0.45, 0.15, -1.1, 0.2]);
+    let q = SVector::from(BENCH_Q_RA605);
     let qd = SVector::<f64, 6>::from_fn(|i, _| 0.3 - 0.1 * i as f64);
     let fk = forward(&params.chain, &q);
     let shaft = Shaft::new(&fk, &params.tool);

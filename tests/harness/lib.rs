@@ -13,6 +13,14 @@ pub fn model_path(name: &str) -> PathBuf {
     workspace_root().join("models").join(name)
 }
 
+/// The RA605-710's configuration that the criterion benches (`benches/core.rs`) and the
+/// instruction counts (`examples/step_count.rs`) time, rad: away from singularities and limits,
+/// the scope pointing down.
+pub const BENCH_Q_RA605: [f64; 6] = [0.1, 0.35, 0.45, 0.15, -1.1, 0.2];
+
+/// The same for the seven-joint arm (`models/arm7.urdf`), rad.
+pub const BENCH_Q_ARM7: [f64; 7] = [0.1, 0.5, 0.1, -1.2, 0.2, 0.8, 0.3];
+
 /// The entry functions of the fuzz targets (`fuzz/`): each takes arbitrary bytes, feeds them to
 /// one of the places where outside input enters, and checks what must hold for any input. A
 /// refusal is fine; a panic, or an accepted input that breaks its own invariant, is the bug the
