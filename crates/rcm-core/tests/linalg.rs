@@ -474,21 +474,27 @@ fn eigenvalues_of_other_sizes_match_nalgebra() {
     assert_eq!(sym_eigenvalues(&one)[0], -2.5);
 }
 
+/// The symmetric 4 x 4 matrix whose upper triangle, row by row, is `vals` (10 values).
+fn symmetric_from_upper(vals: &[f64]) -> Matrix4<f64> {
+    let mut g = Matrix4::zeros();
+    let mut n = 0;
+    for i in 0..4 {
+        for j in i..4 {
+            g[(i, j)] = vals[n];
+            g[(j, i)] = vals[n];
+            n += 1;
+        }
+    }
+    g
+}
+
 proptest! {
     #[test]
     fn eigenvalues_of_graded_symmetric_matrices_match_nalgebra(
         vals in proptest::collection::vec(-1.0f64..1.0, 10),
         grades in proptest::collection::vec(-6i32..=0, 4),
     ) {
-        let mut s = Matrix4::zeros();
-        let mut n = 0;
-        for i in 0..4 {
-            for j in i..4 {
-                s[(i, j)] = vals[n];
-                s[(j, i)] = vals[n];
-                n += 1;
-            }
-        }
+        let s = symmetric_from_upper(&vals);
         let d = Matrix4::from_diagonal(&Vector4::from_fn(|i, _| 10f64.powi(grades[i])));
         check_against_nalgebra("graded symmetric", &(d * s * d));
         // And positive semi-definite: s s^T graded.
@@ -497,15 +503,7 @@ proptest! {
 
     #[test]
     fn any_bits_give_no_panic_and_no_nan(vals in proptest::collection::vec(any::<f64>(), 10)) {
-        let mut g = Matrix4::zeros();
-        let mut n = 0;
-        for i in 0..4 {
-            for j in i..4 {
-                g[(i, j)] = vals[n];
-                g[(j, i)] = vals[n];
-                n += 1;
-            }
-        }
+        let g = symmetric_from_upper(&vals);
         let values = sym_eigenvalues(&g);
         prop_assert!(values.iter().all(|v| !v.is_nan()));
         prop_assert!((0..3).all(|k| values[k] >= values[k + 1]));
