@@ -23,7 +23,8 @@
 //! `HOLDER_IPC_BENCH_ROUNDS` rounds (default 4), and their p50 ratio is printed for each round
 //! and over all samples. The wrench sample runs twice per round: with a publisher that sleeps
 //! to its next period right after the sample (a timer-paced driver), and with one that first
-//! gives up its core (`yield_now`, as the simulator does after its joint state). Run with `cargo bench -p holder-msgs --bench ipc`.
+//! gives up its core (`yield_now`, as the simulator does after its joint state). Run with
+//! `cargo bench -p holder-msgs --bench ipc`.
 
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
@@ -358,7 +359,7 @@ fn main() {
     };
     let (mut one_way, mut half) = (histogram(), histogram());
     let (mut sleeping, mut yielding) = (histogram(), histogram());
-    let mut ratios = Vec::new();
+    let (mut sleeping_ratios, mut yielding_ratios) = (Vec::new(), Vec::new());
     let p50 = |h: &Histogram<u64>| h.value_at_quantile(0.5) as f64;
     for _ in 0..rounds {
         let dir = tempfile::tempdir().expect("temp dir");
@@ -368,7 +369,8 @@ fn main() {
         let dir = tempfile::tempdir().expect("temp dir");
         let y = wrench(dir.path(), false, true, samples / rounds);
         let base = p50(&o).max(1.0);
-        ratios.push((p50(&s) / base, p50(&y) / base));
+        sleeping_ratios.push(p50(&s) / base);
+        yielding_ratios.push(p50(&y) / base);
         one_way.add(&o).expect("same histogram bounds");
         half.add(&h).expect("same histogram bounds");
         sleeping.add(&s).expect("same histogram bounds");
@@ -392,14 +394,15 @@ fn main() {
         row(name, &run(dir.path()));
     }
     let base = p50(&one_way).max(1.0);
-    for (name, h, pick) in [
-        ("wrench, wait", &sleeping, 0),
-        ("wrench, wait, publisher yields", &yielding, 1),
+    for (name, h, ratios) in [
+        ("wrench, wait", &sleeping, &sleeping_ratios),
+        (
+            "wrench, wait, publisher yields",
+            &yielding,
+            &yielding_ratios,
+        ),
     ] {
-        let by_round: Vec<String> = ratios
-            .iter()
-            .map(|r| format!("{:.2}", if pick == 0 { r.0 } else { r.1 }))
-            .collect();
+        let by_round: Vec<String> = ratios.iter().map(|r| format!("{r:.2}")).collect();
         println!(
             "{name}: p50 {:.2}x the one-way event over all samples; by round ({rounds} {}, alternated): {}",
             p50(h) / base,
