@@ -346,6 +346,7 @@ pub fn run(
         0
     });
     let mut previous_state: Option<JointStateMsg> = None;
+    let realtime = config.mode == TimeMode::Realtime;
     for _ in 0..steps {
         if stop.load(Ordering::Relaxed) {
             break;
@@ -379,7 +380,6 @@ pub fn run(
                 0x5115,
             ))?;
         }
-        let realtime = config.mode == TimeMode::Realtime;
         // In lockstep the load cell's record goes out first: the daemon waits for the record of
         // its tick before it answers.
         if !realtime {
@@ -484,7 +484,7 @@ pub fn run(
         }
         out = sim.step();
         summary.steps += 1;
-        if config.mode == TimeMode::Realtime {
+        if realtime {
             next += period;
             let now = Instant::now();
             if next > now {
