@@ -13,9 +13,9 @@
 //!
 //! The reference part then runs the bare loop for the same time: a pacer thread with the
 //! simulator's pacing (sleep to an absolute deadline on the monotonic clock, publish a joint
-//! state over iceoryx2, give the core up) and a waiter thread with the daemon's wake-up (the same `wait` or `spin`
-//! on the same subscriber type, after the same real-time settings, `holderd::rt::apply` with
-//! the configuration's `[realtime]` section), doing nothing else. Its jitter and wake-up latency
+//! state over iceoryx2, give the core up) and a waiter thread with the daemon's wake-up (the
+//! same `wait` or `spin` on the same subscriber type, after the same real-time settings,
+//! `holderd::rt::apply` with the configuration's `[realtime]` section), doing nothing else. Its jitter and wake-up latency
 //! are what the machine allows; the system's figures are read against them.
 
 use std::path::{Path, PathBuf};
