@@ -31,6 +31,7 @@ fn ctl(iox: &std::path::Path, args: &[&str]) -> (bool, String) {
 fn an_operator_drives_the_procedure_with_holder_ctl() {
     let dir = tempfile::tempdir().unwrap();
     let iox = dir.path().join("iox");
+    let _cleanup = holder_msgs::InstanceCleanup::new(&iox);
     let mut up = Command::new(env!("CARGO_BIN_EXE_holder"))
         .current_dir(root())
         // 250 Hz: a shared test machine keeps a 4 ms real-time cycle without command timeouts.

@@ -14,6 +14,7 @@ const BIN: &str = env!("CARGO_BIN_EXE_holder-ft");
 #[test]
 fn streams_publishes_and_stops_cleanly_on_sigterm() {
     let root = tempfile::tempdir().unwrap();
+    let _cleanup = holder_msgs::InstanceCleanup::new(root.path());
     let mut server = RdtServer::bind("127.0.0.1:0").unwrap();
     let ipc = Ipc::open(IpcConfig::isolated(root.path(), "bin", "controller")).unwrap();
     let mut wrench = ipc
@@ -113,6 +114,7 @@ fn bad_arguments_give_one_line_and_a_non_zero_exit() {
 #[test]
 fn record_to_sample_latency_through_the_process() {
     let root = tempfile::tempdir().unwrap();
+    let _cleanup = holder_msgs::InstanceCleanup::new(root.path());
     let mut server = RdtServer::bind("127.0.0.1:0").unwrap();
     let ipc = Ipc::open(IpcConfig::isolated(root.path(), "lat", "controller")).unwrap();
     let mut wrench = ipc

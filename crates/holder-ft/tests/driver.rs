@@ -16,6 +16,8 @@ struct Rig {
     driver: FtDriver,
     wrench: Subscriber<WrenchSample>,
     _ipc: Ipc,
+    // Dropped after the handles above and before the folder (fields drop in order).
+    _cleanup: holder_msgs::InstanceCleanup,
     _root: tempfile::TempDir,
 }
 
@@ -40,6 +42,7 @@ fn rig(silence: Duration) -> Rig {
         driver,
         wrench,
         _ipc: ipc,
+        _cleanup: holder_msgs::InstanceCleanup::new(root.path()),
         _root: root,
     };
     let events = server_events(&mut rig.server, 1);

@@ -363,10 +363,13 @@ fn main() {
     let p50 = |h: &Histogram<u64>| h.value_at_quantile(0.5) as f64;
     for _ in 0..rounds {
         let dir = tempfile::tempdir().expect("temp dir");
+        let _cleanup = holder_msgs::InstanceCleanup::new(dir.path());
         let [o, h] = event(dir.path(), samples / rounds, rate);
         let dir = tempfile::tempdir().expect("temp dir");
+        let _cleanup = holder_msgs::InstanceCleanup::new(dir.path());
         let s = wrench(dir.path(), false, false, samples / rounds);
         let dir = tempfile::tempdir().expect("temp dir");
+        let _cleanup = holder_msgs::InstanceCleanup::new(dir.path());
         let y = wrench(dir.path(), false, true, samples / rounds);
         let base = p50(&o).max(1.0);
         sleeping_ratios.push(p50(&s) / base);
@@ -391,6 +394,7 @@ fn main() {
     ];
     for (name, run) in cases {
         let dir = tempfile::tempdir().expect("temp dir");
+        let _cleanup = holder_msgs::InstanceCleanup::new(dir.path());
         row(name, &run(dir.path()));
     }
     let base = p50(&one_way).max(1.0);

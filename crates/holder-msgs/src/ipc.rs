@@ -823,6 +823,31 @@ pub fn remove_instance_objects(root: &std::path::Path) -> std::io::Result<u32> {
     Ok(removed)
 }
 
+/// Removes the `/dev/shm` objects of the isolated instance under a root when dropped (see
+/// [`remove_instance_objects`]): for a test or a tool that starts an instance in a folder of its
+/// own. Declare it after the folder's guard and before the instance's processes and handles, so
+/// that it is dropped after them and before the folder.
+#[derive(Debug)]
+pub struct InstanceCleanup {
+    root: PathBuf,
+}
+
+impl InstanceCleanup {
+    /// The clean-up of the instance under `root` (which need not exist yet).
+    pub fn new(root: &std::path::Path) -> Self {
+        Self {
+            root: root.to_owned(),
+        }
+    }
+}
+
+impl Drop for InstanceCleanup {
+    fn drop(&mut self) {
+        // A root that never came to exist has no objects.
+        let _ = remove_instance_objects(&self.root);
+    }
+}
+
 /// The 64-bit FNV-1a hash.
 fn fnv1a(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;

@@ -38,9 +38,9 @@ mod wrench;
 pub use error::MsgError;
 pub use header::{Header, LAYOUT_VERSION, MAX_JOINTS, Message, MessageKind, monotonic_ns};
 pub use ipc::{
-    CleanupReport, Ipc, IpcConfig, IpcError, Listener, Notifier, PeerState, Publisher,
-    SHARE_INTERVAL, SUBSCRIBER_BUFFER, ShareReport, Subscriber, instance_prefix, is_group_member,
-    quiet_ipc_logging, remove_instance_objects,
+    CleanupReport, InstanceCleanup, Ipc, IpcConfig, IpcError, Listener, Notifier, PeerState,
+    Publisher, SHARE_INTERVAL, SUBSCRIBER_BUFFER, ShareReport, Subscriber, instance_prefix,
+    is_group_member, quiet_ipc_logging, remove_instance_objects,
 };
 pub use joint::{JointCommand, JointCommandMode, JointState, joint_state_flags};
 pub use names::ServiceNames;

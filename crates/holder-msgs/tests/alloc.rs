@@ -57,6 +57,7 @@ fn allocations_in(f: impl FnOnce()) -> u64 {
 #[test]
 fn receiving_allocates_nothing_and_sending_one_small_block() {
     let root = tempfile::tempdir().unwrap();
+    let _cleanup_root = InstanceCleanup::new(root.path());
     let ipc = Ipc::open(IpcConfig::isolated(root.path(), "alloc", "node")).unwrap();
     let names = ipc.names().clone();
     let mut state_pub = ipc.publisher::<JointState>(&names.joint_state()).unwrap();

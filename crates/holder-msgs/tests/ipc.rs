@@ -44,6 +44,7 @@ fn round_trip<T: Message + PartialEq + Send>(
 #[test]
 fn every_message_type_crosses_threads() {
     let root = tempfile::tempdir().unwrap();
+    let _cleanup_root = InstanceCleanup::new(root.path());
 
     let mut w = WrenchSample::new([1.5, -2.25, 9.81], [0.125, -0.5, 0.0625]);
     w.counts = [1_500_000, -2_250_000, 9_810_000, 125_000, -500_000, 62_500];
@@ -136,6 +137,7 @@ fn a_sample_of_another_layout_version_is_refused() {
         core::mem::size_of::<WrenchSample>()
     );
     let root = tempfile::tempdir().unwrap();
+    let _cleanup_root = InstanceCleanup::new(root.path());
     let ipc = Ipc::open(config(&root, "node")).unwrap();
     let name = ipc.names().wrench();
     let mut sub = ipc.subscriber::<WrenchSample>(&name).unwrap();
@@ -195,6 +197,7 @@ impl Message for WrenchV2 {
 #[test]
 fn a_service_of_another_type_name_is_refused_at_open() {
     let root = tempfile::tempdir().unwrap();
+    let _cleanup_root = InstanceCleanup::new(root.path());
     let ipc = Ipc::open(config(&root, "node")).unwrap();
     let name = ipc.names().wrench();
     let _v2 = ipc.publisher::<WrenchV2>(&name).unwrap();
@@ -215,7 +218,9 @@ fn a_service_of_another_type_name_is_refused_at_open() {
 #[test]
 fn instances_with_different_roots_do_not_meet() {
     let a = tempfile::tempdir().unwrap();
+    let _cleanup_a = InstanceCleanup::new(a.path());
     let b = tempfile::tempdir().unwrap();
+    let _cleanup_b = InstanceCleanup::new(b.path());
     let ipc_a = Ipc::open(config(&a, "a")).unwrap();
     let ipc_b = Ipc::open(config(&b, "b")).unwrap();
     let mut sub_b = ipc_b
@@ -237,6 +242,7 @@ fn instances_with_different_roots_do_not_meet() {
 #[test]
 fn a_slow_subscriber_keeps_the_newest_samples() {
     let root = tempfile::tempdir().unwrap();
+    let _cleanup_root = InstanceCleanup::new(root.path());
     let ipc = Ipc::open(config(&root, "node")).unwrap();
     let name = ipc.names().joint_state();
     let mut sub = ipc.subscriber::<JointState>(&name).unwrap();
@@ -267,6 +273,7 @@ fn a_slow_subscriber_keeps_the_newest_samples() {
 #[test]
 fn wait_times_out_and_wakes_on_a_sample() {
     let root = tempfile::tempdir().unwrap();
+    let _cleanup_root = InstanceCleanup::new(root.path());
     let ipc = Ipc::open(config(&root, "node")).unwrap();
     let name = ipc.names().joint_state();
     let mut sub = ipc.subscriber::<JointState>(&name).unwrap();
@@ -303,6 +310,7 @@ fn a_wait_shorter_than_a_microsecond_times_out() {
     // iceoryx2 passes the timeout to the socket in whole microseconds, where zero means "no
     // timeout": without a floor such a wait would block until the next notification.
     let root = tempfile::tempdir().unwrap();
+    let _cleanup_root = InstanceCleanup::new(root.path());
     let cfg = config(&root, "node");
     let (tx, rx) = std::sync::mpsc::channel();
     // In a thread of its own, so that a wait that never returns fails the test instead of
@@ -340,6 +348,7 @@ fn a_wait_shorter_than_a_microsecond_times_out() {
 #[test]
 fn an_invalid_message_is_not_sent() {
     let root = tempfile::tempdir().unwrap();
+    let _cleanup_root = InstanceCleanup::new(root.path());
     let ipc = Ipc::open(config(&root, "node")).unwrap();
     let mut publisher = ipc
         .publisher::<JointCommand>(&ipc.names().joint_command())
@@ -359,6 +368,7 @@ fn an_invalid_message_is_not_sent() {
 #[test]
 fn a_bad_prefix_is_refused_at_open() {
     let root = tempfile::tempdir().unwrap();
+    let _cleanup_root = InstanceCleanup::new(root.path());
     let err = Ipc::open(IpcConfig::isolated(root.path(), "bad prefix", "n")).unwrap_err();
     assert!(matches!(err, IpcError::InvalidPrefix { .. }), "{err:?}");
 }
@@ -384,6 +394,7 @@ fn child_process_entry() {
 #[test]
 fn a_killed_peer_is_seen_dead_and_cleaned_up() {
     let root = tempfile::tempdir().unwrap();
+    let _cleanup_root = InstanceCleanup::new(root.path());
     let ipc = Ipc::open(config(&root, "watcher")).unwrap();
     assert_eq!(ipc.peer_state("doomed").unwrap(), PeerState::Absent);
 
@@ -470,4 +481,28 @@ fn an_ended_instance_leaves_nothing_in_dev_shm_once_removed() {
     drop(_other_pub);
     drop(other_ipc);
     remove_instance_objects(other.path()).unwrap();
+}
+
+#[test]
+fn the_clean_up_guard_removes_an_instance_after_its_handles_and_before_its_folder() {
+    let root = tempfile::tempdir().unwrap();
+    let prefix = instance_prefix(root.path()).unwrap();
+    {
+        let _cleanup = InstanceCleanup::new(root.path());
+        let ipc = Ipc::open(config(&root, "guarded")).unwrap();
+        let mut publisher = ipc
+            .publisher::<WrenchSample>(&ipc.names().wrench())
+            .unwrap();
+        publisher.send(&WrenchSample::default()).unwrap();
+        assert!(!shm_objects(&prefix).is_empty(), "the instance has objects");
+        // Dropped in reverse order: the publisher, the instance, then the guard.
+    }
+    assert!(
+        shm_objects(&prefix).is_empty(),
+        "{:?}",
+        shm_objects(&prefix)
+    );
+    assert!(root.path().exists(), "the folder is the caller's to remove");
+    // A root that never existed is no error.
+    drop(InstanceCleanup::new(&root.path().join("never-made")));
 }

@@ -14,6 +14,7 @@ fn a_log_plays_onto_the_services_in_order_at_its_pace() {
     let log = support::session_log(dir.path(), "session", 300);
     let root = dir.path().join("iox");
     std::fs::create_dir_all(&root).expect("iceoryx root");
+    let _cleanup = holder_msgs::InstanceCleanup::new(&root);
     holder_msgs::quiet_ipc_logging();
     let ipc = Ipc::open(IpcConfig::isolated(&root, "playtest", "consumer")).expect("ipc");
     let names = ipc.names().clone();

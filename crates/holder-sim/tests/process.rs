@@ -29,6 +29,7 @@ fn parse_record(b: &[u8]) -> Option<(u32, [i32; 6])> {
 
 fn lockstep_run(tag: &str, faults: RdtFaults) -> ([u8; 32], Vec<u32>) {
     let root = tempfile::tempdir().unwrap();
+    let _cleanup = holder_msgs::InstanceCleanup::new(root.path());
     let prefix = format!("simtest-{tag}");
     let ipc = Ipc::open(IpcConfig::isolated(root.path(), &prefix, "holderd")).unwrap();
     let mut states = ipc

@@ -447,6 +447,8 @@ impl Drop for System {
             let _ = c.kill();
             let _ = c.wait();
         }
+        // The killed processes' objects in /dev/shm would outlive the folder.
+        let _ = holder_msgs::remove_instance_objects(&self.iox);
     }
 }
 

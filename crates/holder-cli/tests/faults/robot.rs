@@ -114,6 +114,7 @@ fn log_fails(name: &str, sets: &[&str], remove_folder_at: Option<u64>) {
     let _one = serial();
     let dir = tempfile::tempdir().unwrap();
     let iox = private_dir(&dir.path().join("iox"));
+    let _cleanup = holder_msgs::InstanceCleanup::new(&iox);
     let logs = dir.path().join("logs");
     std::fs::create_dir_all(&logs).unwrap();
     let path = logs.join("run.mcap");
