@@ -15,8 +15,13 @@
 //! simulator's pacing (sleep to an absolute deadline on the monotonic clock, publish a joint
 //! state over iceoryx2, give the core up) and a waiter thread with the daemon's wake-up (the
 //! same `wait` or `spin` on the same subscriber type, after the same real-time settings,
-//! `holderd::rt::apply` with the configuration's `[realtime]` section), doing nothing else. Its jitter and wake-up latency
-//! are what the machine allows; the system's figures are read against them.
+//! `holderd::rt::apply` with the configuration's `[realtime]` section). On each wake-up the
+//! waiter spends the daemon's mean compute time of the system run, spinning on its own thread
+//! CPU clock, and does nothing else. Its jitter and wake-up latency are what the machine allows;
+//! the system's figures are read against them. Its CPU time per cycle and its overruns, with the
+//! same exposure as the daemon's cycle but none of our code, show what the machine itself adds
+//! to a cycle's thread CPU time (a host that holds a virtual CPU without reporting it as steal,
+//! interrupts charged to the running thread).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -26,7 +31,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use hdrhistogram::Histogram;
 use holder_log::{LogReader, Record};
-use holder_msgs::{Ipc, IpcConfig, JointCommandMode, JointState, monotonic_ns};
+use holder_msgs::{InstanceCleanup, Ipc, IpcConfig, JointCommandMode, JointState, monotonic_ns};
 use holderd::config::{Loaded, RealtimeConfig};
 use holderd::daemon::thread_cpu_ns;
 use holderd::rt;
@@ -97,6 +102,9 @@ pub struct Metric {
     pub system: Histogram<u64>,
     /// The reference loop's values, ns.
     pub reference: Option<Histogram<u64>>,
+    /// Whether the system's value over the reference's is a figure of merit (the reference's
+    /// compute time is the system's mean by construction: no ratio).
+    pub ratio: bool,
 }
 
 /// What `holder bench loop` measured.
@@ -121,6 +129,9 @@ pub struct LoopReport {
     pub overruns_wall: u64,
     /// Cycles whose own CPU time exceeded the budget.
     pub overruns_cpu: u64,
+    /// The reference loop's cycles and its overruns by the same rule: `[cycles, by the wall
+    /// clock, by CPU time]`.
+    pub reference_overruns: [u64; 3],
     /// CPU time the host took from this virtual machine (all its cores, the `steal` column of
     /// `/proc/stat`) during the system run and during the reference loop; `None` where the
     /// kernel does not report it.
@@ -210,23 +221,52 @@ fn read_log(path: &Path, period_ns: u64) -> Result<(u64, [Histogram<u64>; 3], u6
 struct Reference {
     jitter: Histogram<u64>,
     wake: Histogram<u64>,
+    /// The waiter's thread CPU time per cycle.
+    compute: Histogram<u64>,
+    /// `[cycles, by the wall clock, by CPU time]`.
+    overruns: [u64; 3],
     applied: rt::Applied,
     waiter_cpu_share: f64,
+}
+
+/// What the reference's waiter measured.
+struct Waited {
+    wake: Histogram<u64>,
+    compute: Histogram<u64>,
+    overruns: [u64; 3],
+    applied: rt::Applied,
+    share: f64,
+}
+
+/// Spin until this thread has used `ns` of CPU time since `start` (its CPU clock's reading);
+/// the thread CPU time used, which is more than `ns` when the machine held the thread.
+fn spend_cpu(start: u64, ns: u64) -> u64 {
+    loop {
+        let used = thread_cpu_ns().saturating_sub(start);
+        if used >= ns {
+            return used;
+        }
+        std::hint::spin_loop();
+    }
 }
 
 /// A joint state with this tick ends the reference loop.
 const STOP_TICK: u64 = u64::MAX;
 
 /// The bare reference loop: the simulator's pacing in one thread, the daemon's wake-up in
-/// another, over iceoryx2, for `seconds`.
+/// another, over iceoryx2, for `seconds`; the waiter spends `work_ns` of thread CPU time on each
+/// wake-up.
 fn reference(
     rate: f64,
     seconds: f64,
+    work_ns: u64,
     realtime: &RealtimeConfig,
     stop: &Arc<AtomicBool>,
 ) -> Result<Reference> {
     let dir = tempfile::tempdir().context("a folder for the reference loop's iceoryx2")?;
     let root = dir.path().to_path_buf();
+    // After the waiter and the pacer's handles, the instance's objects in /dev/shm go.
+    let _cleanup = InstanceCleanup::new(&root);
     let period = Duration::from_secs_f64(1.0 / rate);
     let nominal_ns = period.as_nanos() as u64;
     let ticks = (seconds * rate).round().max(2.0) as u64;
@@ -236,12 +276,14 @@ fn reference(
     let waiter_root = root.clone();
     let rt_config = realtime.clone();
     let waiter_stop = stop.clone();
-    let waiter = std::thread::spawn(move || -> Result<(Histogram<u64>, rt::Applied, f64)> {
+    let waiter = std::thread::spawn(move || -> Result<Waited> {
         let ipc = Ipc::open(IpcConfig::isolated(&waiter_root, "reference", "ref-waiter"))?;
         let mut sub = ipc.subscriber::<JointState>(&ipc.names().joint_state())?;
         let applied = rt::apply(&rt_config);
         let _ = ready_tx.send(());
         let mut wake = histogram()?;
+        let mut compute = histogram()?;
+        let mut overruns = [0u64; 3];
         let mut idle = Instant::now();
         let mut first: Option<(Instant, u64)> = None;
         let mut last = (Instant::now(), thread_cpu_ns());
@@ -271,9 +313,18 @@ fn reference(
             if js.tick == STOP_TICK {
                 break;
             }
+            let cpu0 = thread_cpu_ns();
+            let used = spend_cpu(cpu0, work_ns);
+            let done = monotonic_ns();
             idle = Instant::now();
             wake.record(woke.saturating_sub(js.header.stamp_ns).max(1))?;
-            last = (idle, thread_cpu_ns());
+            compute.record(used.max(1))?;
+            let [late, long] =
+                holderd::daemon::overran(done.saturating_sub(js.header.stamp_ns), used, nominal_ns);
+            overruns[0] += 1;
+            overruns[1] += u64::from(late);
+            overruns[2] += u64::from(long);
+            last = (idle, cpu0 + used);
             first.get_or_insert(last);
         }
         // CPU time from the first wake-up to the last, over that wall time.
@@ -285,7 +336,13 @@ fn reference(
                 0.0
             }
         });
-        Ok((wake, applied, share))
+        Ok(Waited {
+            wake,
+            compute,
+            overruns,
+            applied,
+            share,
+        })
     });
     ready_rx
         .recv_timeout(Duration::from_secs(20))
@@ -320,16 +377,18 @@ fn reference(
     }
     msg.tick = STOP_TICK;
     states.send(&msg)?;
-    let (wake, applied, waiter_cpu_share) = waiter
+    let waited = waiter
         .join()
         .map_err(|_| anyhow::anyhow!("the reference loop's waiter panicked"))??;
     let mut jitter = histogram()?;
     record_jitter(&starts, nominal_ns, &mut jitter)?;
     Ok(Reference {
         jitter,
-        wake,
-        applied,
-        waiter_cpu_share,
+        wake: waited.wake,
+        compute: waited.compute,
+        overruns: waited.overruns,
+        applied: waited.applied,
+        waiter_cpu_share: waited.share,
     })
 }
 
@@ -400,7 +459,14 @@ pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopRepor
     }
 
     let steal_ref = host_steal();
-    let bare = reference(opts.rate, ref_seconds, &realtime, &stop)?;
+    // The reference's waiter spends the daemon's mean compute time on each wake-up.
+    let bare = reference(
+        opts.rate,
+        ref_seconds,
+        compute.mean().round() as u64,
+        &realtime,
+        &stop,
+    )?;
     let steal_end = host_steal();
     if bare.wake.is_empty() {
         bail!("the reference loop recorded no wake-ups");
@@ -417,25 +483,30 @@ pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopRepor
                 name: "robot cycle-period jitter",
                 system: jitter,
                 reference: Some(bare.jitter),
+                ratio: true,
             },
             Metric {
                 name: "holderd wake-up latency",
                 system: wake,
                 reference: Some(bare.wake),
+                ratio: true,
             },
             Metric {
                 name: "sample-to-command",
                 system: latency,
                 reference: None,
+                ratio: false,
             },
             Metric {
                 name: "compute (thread CPU time)",
                 system: compute,
-                reference: None,
+                reference: Some(bare.compute),
+                ratio: false,
             },
         ],
         overruns_wall,
         overruns_cpu,
+        reference_overruns: bare.overruns,
         steal: [
             steal_between(steal_start, steal_run),
             steal_between(steal_ref, steal_end),
@@ -484,6 +555,9 @@ pub fn render(r: &LoopReport) -> String {
         if let Some(h) = &m.reference {
             let rs = Stats::of(h);
             out.push_str(&row("  bare reference loop", &rs));
+            if !m.ratio {
+                continue;
+            }
             let ratio = |a: u64, b: u64| a as f64 / b.max(1) as f64;
             ratios.push(format!(
                 "{} p50 x{:.2}, p99 x{:.2}",
@@ -496,6 +570,10 @@ pub fn render(r: &LoopReport) -> String {
     out.push_str(&format!(
         "  overruns: {} by the wall clock, {} by CPU time, of {} cycles\n",
         r.overruns_wall, r.overruns_cpu, r.cycles
+    ));
+    let [n, late, long] = r.reference_overruns;
+    out.push_str(&format!(
+        "  overruns of the bare reference loop: {late} by the wall clock, {long} by CPU time, of {n} cycles\n"
     ));
     let ms = |d: Option<Duration>| {
         d.map_or("not reported".to_string(), |d| {
@@ -565,6 +643,21 @@ mod tests {
             Some(Duration::from_millis(50))
         );
         assert_eq!(steal_between(None, Some(Duration::from_millis(80))), None);
+    }
+
+    #[test]
+    fn the_reference_cycle_spends_the_cpu_time_it_is_given() {
+        for ns in [0, 20_000, 300_000] {
+            let wall = Instant::now();
+            let before = thread_cpu_ns();
+            let used = spend_cpu(before, ns);
+            let after = thread_cpu_ns();
+            assert!(used >= ns, "{used} ns for {ns}");
+            // The thread's own clock moved by what was reported, and the wall clock by at
+            // least that much.
+            assert!(after - before >= used, "{} < {used}", after - before);
+            assert!(wall.elapsed().as_nanos() as u64 >= used);
+        }
     }
 
     #[test]

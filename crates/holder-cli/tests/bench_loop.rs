@@ -58,7 +58,7 @@ fn a_30_second_run_reports_every_figure_and_draws_the_histograms() {
     );
     println!("{stdout}");
 
-    // The rows in report order; a reference row follows each of the first two.
+    // The rows in report order; a reference row follows each but sample-to-command.
     let labels = [
         "robot cycle-period jitter",
         "bare reference loop",
@@ -81,18 +81,27 @@ fn a_30_second_run_reports_every_figure_and_draws_the_histograms() {
     }
     // The simulator paced every tick of the 30 s: 30000 starts, 29999 periods.
     assert_eq!(row(&stdout, "robot cycle-period jitter").1, 29_999);
-    // Both reference rows measured the 5 s reference loop.
-    let refs: Vec<u64> = stdout
+    // The three reference rows measured the 5 s reference loop.
+    let refs: Vec<([f64; 5], u64)> = stdout
         .lines()
         .filter(|l| l.trim_start().starts_with("bare reference loop"))
-        .map(|l| row(l, "bare reference loop").1)
+        .map(|l| row(l, "bare reference loop"))
         .collect();
-    assert_eq!(refs.len(), 2, "{stdout}");
-    assert_eq!(refs[0], 4_999, "the reference pacer's periods");
+    assert_eq!(refs.len(), 3, "{stdout}");
+    assert_eq!(refs[0].1, 4_999, "the reference pacer's periods");
     assert!(
-        refs[1] > 4_000 && refs[1] <= 5_000,
+        refs[1].1 > 4_000 && refs[1].1 <= 5_000,
         "reference wake-ups: {}",
-        refs[1]
+        refs[1].1
+    );
+    assert_eq!(refs[2].1, refs[1].1, "one compute time per wake-up");
+    // Each reference cycle spends at least the daemon's mean compute time (printed to 0.1 us).
+    let (compute, _) = row(&stdout, "compute (thread CPU time)");
+    assert!(
+        refs[2].0[0] >= compute[4] - 0.1,
+        "reference compute p50 {} us under the daemon's mean {} us",
+        refs[2].0[0],
+        compute[4]
     );
     // Every logged cycle is counted, and overruns are whole counts no larger than the cycles.
     let over = stdout
@@ -106,6 +115,22 @@ fn a_30_second_run_reports_every_figure_and_draws_the_histograms() {
         .collect();
     assert_eq!(nums.len(), 3, "{over}");
     assert!(nums[2] > 29_000 && nums[2] <= 30_000, "{over}");
+    assert!(nums[0] <= nums[2] && nums[1] <= nums[2], "{over}");
+    // The reference's overruns, by the same rule, over its own cycles (one per wake-up).
+    let over = stdout
+        .lines()
+        .find_map(|l| {
+            l.trim_start()
+                .strip_prefix("overruns of the bare reference loop: ")
+        })
+        .expect("the reference's overruns line");
+    let nums: Vec<u64> = over
+        .split(|c: char| !c.is_ascii_digit())
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse().unwrap())
+        .collect();
+    assert_eq!(nums.len(), 3, "{over}");
+    assert_eq!(nums[2], refs[1].1, "{over}");
     assert!(nums[0] <= nums[2] && nums[1] <= nums[2], "{over}");
     assert!(stdout.contains("against the reference:"), "{stdout}");
     // The waiting reference loop sleeps between samples: well under a whole core.
