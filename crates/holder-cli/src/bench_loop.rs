@@ -365,15 +365,8 @@ fn reference(
         // The simulator gives its core up right after the joint state (its real-time loop):
         // the waiter is woken on this core and otherwise waits for the sleep below.
         std::thread::yield_now();
-        // The simulator's pacing, as in its loop (which restarts from now when more than two
-        // periods behind).
-        next += period;
-        let now = Instant::now();
-        if next > now {
-            std::thread::sleep(next - now);
-        } else if now - next > period * 2 {
-            next = now;
-        }
+        // The simulator's own pacing.
+        holder_sim::process::pace(&mut next, period);
     }
     msg.tick = STOP_TICK;
     states.send(&msg)?;

@@ -30,6 +30,14 @@ fn row(report: &str, label: &str) -> ([f64; 5], u64) {
     ([v[0], v[1], v[2], v[3], v[4]], n)
 }
 
+/// The whole numbers in a line, in order.
+fn counts(line: &str) -> Vec<u64> {
+    line.split(|c: char| !c.is_ascii_digit())
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse().unwrap())
+        .collect()
+}
+
 #[test]
 fn a_30_second_run_reports_every_figure_and_draws_the_histograms() {
     let dir = tempfile::tempdir().unwrap();
@@ -108,11 +116,7 @@ fn a_30_second_run_reports_every_figure_and_draws_the_histograms() {
         .lines()
         .find(|l| l.contains("overruns:"))
         .expect("overruns line");
-    let nums: Vec<u64> = over
-        .split(|c: char| !c.is_ascii_digit())
-        .filter(|s| !s.is_empty())
-        .map(|s| s.parse().unwrap())
-        .collect();
+    let nums = counts(over);
     assert_eq!(nums.len(), 3, "{over}");
     assert!(nums[2] > 29_000 && nums[2] <= 30_000, "{over}");
     assert!(nums[0] <= nums[2] && nums[1] <= nums[2], "{over}");
@@ -124,11 +128,7 @@ fn a_30_second_run_reports_every_figure_and_draws_the_histograms() {
                 .strip_prefix("overruns of the bare reference loop: ")
         })
         .expect("the reference's overruns line");
-    let nums: Vec<u64> = over
-        .split(|c: char| !c.is_ascii_digit())
-        .filter(|s| !s.is_empty())
-        .map(|s| s.parse().unwrap())
-        .collect();
+    let nums = counts(over);
     assert_eq!(nums.len(), 3, "{over}");
     assert_eq!(nums[2], refs[1].1, "{over}");
     assert!(nums[0] <= nums[2] && nums[1] <= nums[2], "{over}");

@@ -127,6 +127,21 @@ pub struct ProcessConfig {
     pub pacing_log: Option<PathBuf>,
 }
 
+/// The real-time loop's pacing: advance the deadline `next` by one `period` and sleep until it
+/// (on the monotonic clock). Held up for more than two periods (this process has no real-time
+/// priority, or a debugger stopped it), the pacing restarts from now rather than catch up with a
+/// burst of ticks no robot would send, which the daemon and the sensor path would have to
+/// answer faster than their own cycle. `holder bench loop`'s reference pacer runs the same.
+pub fn pace(next: &mut Instant, period: Duration) {
+    *next += period;
+    let now = Instant::now();
+    if *next > now {
+        std::thread::sleep(*next - now);
+    } else if now - *next > period * 2 {
+        *next = now;
+    }
+}
+
 /// What a run did.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct RunSummary {
@@ -485,17 +500,7 @@ pub fn run(
         out = sim.step();
         summary.steps += 1;
         if realtime {
-            next += period;
-            let now = Instant::now();
-            if next > now {
-                std::thread::sleep(next - now);
-            } else if now - next > period * 2 {
-                // Held up for more than two periods (this process has no real-time priority,
-                // or a debugger stopped it): restart the pacing from now rather than catch up
-                // with a burst of ticks no robot would send, which the daemon and the sensor
-                // path would have to answer faster than their own cycle.
-                next = now;
-            }
+            pace(&mut next, period);
         }
     }
     summary.records_sent = device.server.records_sent();
@@ -506,4 +511,33 @@ pub fn run(
             .with_context(|| format!("writing the pacing log {}", path.display()))?;
     }
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pacing_sleeps_to_each_deadline_and_restarts_after_a_hold_up() {
+        let period = Duration::from_millis(5);
+        let start = Instant::now();
+        let mut next = start;
+        pace(&mut next, period);
+        assert_eq!(next, start + period);
+        assert!(Instant::now() >= start + period, "slept to the deadline");
+
+        // A period and a half behind: no sleep, and the schedule is kept (the next ticks
+        // catch up).
+        let now = Instant::now();
+        let mut next = now - period * 5 / 2;
+        pace(&mut next, period);
+        assert_eq!(next, now - period * 3 / 2);
+        assert!(Instant::now() - now < period, "no sleep while behind");
+
+        // Held up for more than two periods past the new deadline: restart from now.
+        let now = Instant::now();
+        let mut next = now - period * 4;
+        pace(&mut next, period);
+        assert!(next >= now && next - now < period, "restarted from now");
+    }
 }
