@@ -430,11 +430,17 @@ pub fn inverse_dynamics<const N: usize>(
 
 /// [`inverse_dynamics`] at the positions `fk` was computed for (`fk = forward(chain, q)`), from
 /// its link frames instead of computing them again: the same torques up to rounding.
+///
+/// `external` is a wrench applied ON the last link by its surroundings, in world axes: a force
+/// (N) and its moment about the world origin (N m). It enters as in [`rnea_with_external`]:
+/// `tau - J(p)^T [f; m_p]` for the wrench's moment `m_p` about any point `p` of the last link,
+/// here in the RNEA's backward pass, without forming the Jacobian.
 pub fn inverse_dynamics_fk<const N: usize>(
     chain: &Chain<N>,
     fk: &Fk<N>,
     qd: &SVector<f64, N>,
     qdd: &SVector<f64, N>,
+    external: Option<(Vector3<f64>, Vector3<f64>)>,
 ) -> SVector<f64, N> {
     let mut frames = [LinkFrame::base(); N];
     for (i, frame) in frames.iter_mut().enumerate() {
@@ -452,7 +458,7 @@ pub fn inverse_dynamics_fk<const N: usize>(
         &chain.gravity,
         qd,
         qdd,
-        None,
+        external,
     );
     for i in 0..N {
         tau[i] += chain.joints[i].armature * qdd[i];

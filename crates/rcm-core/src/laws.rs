@@ -36,7 +36,7 @@ use crate::linalg::{self, PinvConfig};
 use crate::mass_damper::Admittance;
 use crate::rcm::{self, Shaft, Trocar};
 use crate::wrench::{self, Wrench};
-use nalgebra::{Isometry3, SVector, Translation3, UnitQuaternion, Vector2, Vector3, Vector6};
+use nalgebra::{Isometry3, SVector, Translation3, UnitQuaternion, Vector2, Vector3};
 
 /// Status flag: a Cartesian speed limit scaled the commanded motion down.
 pub const FLAG_SPEED_LIMITED: u32 = 1 << 0;
@@ -846,11 +846,11 @@ impl<const N: usize> CommandState<N> {
 fn rcm_status<const N: usize>(
     params: &Params<N>,
     fk: &Fk<N>,
+    shaft: &Shaft,
     input: &Input<N>,
     bias: &Wrench,
     trocar: &Trocar,
 ) -> (Status, Wrench, Vector3<f64>) {
-    let shaft = Shaft::new(fk, &params.tool);
     let ext = external_wrench_world(params, fk, &input.wrench, bias, &trocar.point);
     let z = nalgebra::Unit::new_unchecked(shaft.z);
     let parts = wrench::rcm_decompose(&ext, &z);
@@ -859,7 +859,7 @@ fn rcm_status<const N: usize>(
     status.depth = shaft.depth(&trocar.point);
     status.pivot_angle = shaft.pivot_angle(&trocar.axis);
     status.external = ext;
-    let wall = trocar_force_estimate(params, &shaft, trocar, &parts);
+    let wall = trocar_force_estimate(params, shaft, trocar, &parts);
     status.trocar_force = wall.norm();
     (status, ext, wall)
 }
@@ -919,8 +919,15 @@ pub fn command_step<const N: usize>(
     check_input(&params.chain, input)?;
     let dt = input.dt;
     let fk = kinematics::forward(&params.chain, &input.q);
-    let (mut status, ext, wall) =
-        rcm_status(params, &fk, input, &state.bias, &state.reference.trocar);
+    let shaft = Shaft::new(&fk, &params.tool);
+    let (mut status, ext, wall) = rcm_status(
+        params,
+        &fk,
+        &shaft,
+        input,
+        &state.bias,
+        &state.reference.trocar,
+    );
     let mut reference = state.reference;
     let relieved = relieve(&params.relief, &mut reference, &wall, dt);
     let (mut flags, v_origin, v_tip) = advance_reference(
@@ -1024,8 +1031,9 @@ pub fn servo_step<const N: usize>(
     let g = &params.servo;
     let fk = kinematics::forward(&params.chain, &input.q);
     let trocar = state.reference.trocar;
-    let (mut status, ext, wall) = rcm_status(params, &fk, input, &state.bias, &trocar);
-    let rk = rcm::rcm_kinematics(&fk, &params.tool, &trocar.point, &input.qd);
+    let shaft = Shaft::new(&fk, &params.tool);
+    let (mut status, ext, wall) = rcm_status(params, &fk, &shaft, input, &state.bias, &trocar);
+    let rk = rcm::rcm_kinematics_of(&fk, shaft, &trocar.point, &input.qd);
 
     // The task reference from the same admittance as the command level.
     let mut reference = state.reference;
@@ -1158,22 +1166,18 @@ pub fn servo_step<const N: usize>(
         }
     }
 
-    // Inverse dynamics (eq. 9/15 with the pseudoinverse in place of J^-1).
-    let mut tau = dynamics::inverse_dynamics_fk(&params.chain, &fk, &input.qd, &qdd);
-    if g.external_feedforward > 0.0 {
-        let sensor = fk.frame(&params.tool.sensor).translation.vector;
-        let js = fk.jacobian(&sensor);
-        let w_s = ext.moved(&trocar.point, &sensor);
-        let w = Vector6::new(
-            w_s.force.x,
-            w_s.force.y,
-            w_s.force.z,
-            w_s.torque.x,
-            w_s.torque.y,
-            w_s.torque.z,
-        );
-        tau -= js.transpose() * w * g.external_feedforward;
-    }
+    // Inverse dynamics (eq. 9/15 with the pseudoinverse in place of J^-1), less
+    // `k_ext J_s^T w_ext`: the external wrench, on the tool and so on the last link, enters the
+    // RNEA's backward pass with its moment about the world origin, which gives the same torques
+    // as the sensor Jacobian's transpose without forming it.
+    let external = (g.external_feedforward > 0.0).then(|| {
+        let w = ext.moved(&trocar.point, &Vector3::zeros());
+        (
+            w.force * g.external_feedforward,
+            w.torque * g.external_feedforward,
+        )
+    });
+    let mut tau = dynamics::inverse_dynamics_fk(&params.chain, &fk, &input.qd, &qdd, external);
     for i in 0..N {
         let e = params.chain.joints[i].effort;
         if tau[i].abs() > e {

@@ -122,7 +122,16 @@ pub fn rcm_kinematics<const N: usize>(
     trocar: &Vector3<f64>,
     qd: &SVector<f64, N>,
 ) -> RcmKinematics<N> {
-    let shaft = Shaft::new(fk, tool);
+    rcm_kinematics_of(fk, Shaft::new(fk, tool), trocar, qd)
+}
+
+/// [`rcm_kinematics`] for the shaft `shaft = Shaft::new(fk, tool)` already at hand.
+pub fn rcm_kinematics_of<const N: usize>(
+    fk: &Fk<N>,
+    shaft: Shaft,
+    trocar: &Vector3<f64>,
+    qd: &SVector<f64, N>,
+) -> RcmKinematics<N> {
     let j = fk.jacobian(trocar);
     let motion: Motion = fk.motion(qd);
     let v_b = motion.velocity(trocar);

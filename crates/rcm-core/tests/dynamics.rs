@@ -694,11 +694,24 @@ fn check_dynamics_from_fk<const N: usize>(chain: &Chain<N>, seed: u64) {
         let qdd = rng.vector::<N>(3.0);
         let fk = rcm_core::kinematics::forward(chain, &q);
         let a = inverse_dynamics(chain, &q, &qd, &qdd);
-        let b = inverse_dynamics_fk(chain, &fk, &qd, &qdd);
+        let b = inverse_dynamics_fk(chain, &fk, &qd, &qdd, None);
         assert!(
             max_abs(&(a - b)) < 1e-11 * (1.0 + a.norm()),
             "{a} against {b}"
         );
+        // A wrench on the last link at a point of it (its moment about that point), handed over
+        // with its moment about the world origin: the torques less the point's Jacobian
+        // transposed times the wrench.
+        let (f, m) = (rng.vector3(20.0), rng.vector3(2.0));
+        let p = fk.links[N - 1] * nalgebra::Point3::from(rng.vector3(0.3));
+        let c = inverse_dynamics_fk(chain, &fk, &qd, &qdd, Some((f, m + p.coords.cross(&f))));
+        let w = nalgebra::Vector6::new(f.x, f.y, f.z, m.x, m.y, m.z);
+        let expected = a - fk.jacobian(&p.coords).transpose() * w;
+        assert!(
+            max_abs(&(c - expected)) < 1e-11 * (1.0 + a.norm() + w.norm()),
+            "{c} against {expected}"
+        );
+        assert!(max_abs(&(c - b)) > 1e-3, "the wrench changed the torques");
     }
 }
 

@@ -17,7 +17,7 @@ use sha2::{Digest, Sha256};
 pub const EXPECTED: [&str; 3] = [
     "48f79dba58e4667f6a9e2e15997d5d28d0008046999d0cf46d2e9438d8291b81",
     "c987d0d39ac258eec165259c87b368658e22e05f178c15bd48b41d4d1036caea",
-    "33b80abb9938bb2f622ec3e35d093574eb412744aecf9a192fa68ecbab5935d0",
+    "209c28ca821f3674e5d52272a7dd23b55ffb7a4f95b3f61d2932c189f72f722b",
 ];
 
 /// Steps per golden run.
