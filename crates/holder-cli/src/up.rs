@@ -91,9 +91,13 @@ pub fn config_text(root: &Path, name: &str, folder: &str) -> Result<String> {
     std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))
 }
 
-fn free_udp_port() -> Result<u16> {
+/// A free loopback UDP port for the simulator's load cell, held by the returned socket. Keep it
+/// until just before the simulator binds the port: the sensor driver, started first, binds an
+/// ephemeral port of its own, which could otherwise be this one.
+fn reserve_udp_port() -> Result<(std::net::UdpSocket, u16)> {
     let s = std::net::UdpSocket::bind("127.0.0.1:0").context("no free loopback UDP port")?;
-    Ok(s.local_addr()?.port())
+    let port = s.local_addr()?.port();
+    Ok((s, port))
 }
 
 struct Proc {
@@ -198,7 +202,7 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
             .with_context(|| format!("cannot create {}", iox_root.display()))?;
     }
     let prefix = "holder";
-    let port = free_udp_port()?;
+    let (reserved, port) = reserve_udp_port()?;
     let urdf = opts.root.join("models/ra605_710.urdf");
     let log_dir = opts
         .log
@@ -341,6 +345,7 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
         sim_args.extend(os(&["--duration", &d.to_string()]));
     }
     sim_args.extend(opts.sim_args.iter().map(OsString::from));
+    drop(reserved);
     let mut sim = spawn("holder-sim", sim_args, opts.verbose, None)?;
 
     let mut clean = true;

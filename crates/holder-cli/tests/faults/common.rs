@@ -228,6 +228,8 @@ pub struct System {
     pub dir: PathBuf,
     pub iox: PathBuf,
     pub port: u16,
+    /// Holds `port` until the simulator starts, so that the driver's own socket cannot take it.
+    reserved: Option<std::net::UdpSocket>,
     pub log: PathBuf,
     pub daemon: Child,
     pub daemon_out: Arc<Mutex<String>>,
@@ -270,11 +272,8 @@ impl System {
     /// Start the daemon and the driver (the simulator comes with [`System::start_sim`]).
     pub fn start(dir: &Path, sets: &[&str]) -> System {
         let iox = private_dir(&dir.join("iox"));
-        let port = std::net::UdpSocket::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
+        let reserved = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let port = reserved.local_addr().unwrap().port();
         let urdf = root().join("models/ra605_710.urdf");
         let base = holderd::config::Loaded::from_str(
             &format!("[robot]\nurdf = {:?}\n", urdf.display().to_string()),
@@ -316,6 +315,7 @@ impl System {
             dir: dir.to_path_buf(),
             iox,
             port,
+            reserved: Some(reserved),
             log: dir.join("run.mcap"),
             daemon,
             daemon_out,
@@ -337,6 +337,7 @@ impl System {
 
     /// Start the simulator: `mode` realtime or lockstep, `rate` Hz.
     pub fn start_sim(&mut self, scenario: &Path, mode: &str, rate: f64, extra: &[&str]) {
+        self.reserved = None;
         let sim = Command::new(env!("CARGO_BIN_EXE_holder"))
             .current_dir(root())
             .arg("sim")
