@@ -97,6 +97,23 @@ fn panels(r: &LoopReport) -> Vec<Panel> {
         .collect()
 }
 
+/// A tick label of the log-scaled share axis: the power of ten it stands for (`1`, `0.1`,
+/// `0.01`, then `1e-3`, `1e-4`, ...), which the axis computes with rounding errors, or another
+/// value to two significant digits.
+fn share_label(v: f64) -> String {
+    let e = v.log10().round();
+    let power = 10f64.powf(e);
+    if (v / power - 1.0).abs() < 1e-6 {
+        if e >= -2.0 {
+            format!("{power}")
+        } else {
+            format!("1e{}", e as i32)
+        }
+    } else {
+        format!("{v:.1e}")
+    }
+}
+
 fn draw_on<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     panels: &[Panel],
@@ -122,7 +139,9 @@ fn draw_on<DB: DrawingBackend>(
             .map_err(|e| e.to_string())?;
         let mut mesh = chart.configure_mesh();
         if text {
-            mesh.x_desc("us").y_desc("share of cycles");
+            mesh.x_desc("us")
+                .y_desc("share of cycles")
+                .y_label_formatter(&|v| share_label(*v));
         } else {
             mesh.x_labels(0).y_labels(0);
         }
@@ -175,6 +194,19 @@ pub fn draw(r: &LoopReport, path: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn share_ticks_read_as_powers_of_ten() {
+        // What the log axis hands over for 1e-4 and 1e-5, and exact powers.
+        assert_eq!(share_label(9.99999999e-5), "1e-4");
+        assert_eq!(share_label(1.0000000001e-5), "1e-5");
+        assert_eq!(share_label(1.0), "1");
+        assert_eq!(share_label(0.1), "0.1");
+        assert_eq!(share_label(0.0099999999), "0.01");
+        assert_eq!(share_label(0.001), "1e-3");
+        // Anything else keeps two significant digits.
+        assert_eq!(share_label(0.25), "2.5e-1");
+    }
 
     #[test]
     fn bins_count_every_value_and_clamp_the_tail_into_the_last_bin() {
