@@ -94,7 +94,7 @@ pub fn config_text(root: &Path, name: &str, folder: &str) -> Result<String> {
 /// A free loopback UDP port for the simulator's load cell, held by the returned socket. Keep it
 /// until just before the simulator binds the port: the sensor driver, started first, binds an
 /// ephemeral port of its own, which could otherwise be this one.
-fn reserve_udp_port() -> Result<(std::net::UdpSocket, u16)> {
+pub fn reserve_udp_port() -> Result<(std::net::UdpSocket, u16)> {
     let s = std::net::UdpSocket::bind("127.0.0.1:0").context("no free loopback UDP port")?;
     let port = s.local_addr()?.port();
     Ok((s, port))
