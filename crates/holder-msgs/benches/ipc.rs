@@ -319,6 +319,14 @@ fn event(root: &std::path::Path, samples: u64, rate: u64) -> [Histogram<u64>; 2]
 /// One measured case: runs on an iceoryx2 root of its own.
 type Case<'a> = dyn Fn(&std::path::Path) -> Histogram<u64> + 'a;
 
+/// Run `case` on an isolated iceoryx2 instance in a folder of its own, whose objects in
+/// /dev/shm are removed once the case's processes have ended.
+fn isolated<T>(case: impl FnOnce(&std::path::Path) -> T) -> T {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let _cleanup = holder_msgs::InstanceCleanup::new(dir.path());
+    case(dir.path())
+}
+
 fn main() {
     if let Ok(role) = std::env::var(PEER_ENV) {
         peer(&role);
@@ -362,15 +370,9 @@ fn main() {
     let (mut sleeping_ratios, mut yielding_ratios) = (Vec::new(), Vec::new());
     let p50 = |h: &Histogram<u64>| h.value_at_quantile(0.5) as f64;
     for _ in 0..rounds {
-        let dir = tempfile::tempdir().expect("temp dir");
-        let _cleanup = holder_msgs::InstanceCleanup::new(dir.path());
-        let [o, h] = event(dir.path(), samples / rounds, rate);
-        let dir = tempfile::tempdir().expect("temp dir");
-        let _cleanup = holder_msgs::InstanceCleanup::new(dir.path());
-        let s = wrench(dir.path(), false, false, samples / rounds);
-        let dir = tempfile::tempdir().expect("temp dir");
-        let _cleanup = holder_msgs::InstanceCleanup::new(dir.path());
-        let y = wrench(dir.path(), false, true, samples / rounds);
+        let [o, h] = isolated(|r| event(r, samples / rounds, rate));
+        let s = isolated(|r| wrench(r, false, false, samples / rounds));
+        let y = isolated(|r| wrench(r, false, true, samples / rounds));
         let base = p50(&o).max(1.0);
         sleeping_ratios.push(p50(&s) / base);
         yielding_ratios.push(p50(&y) / base);
@@ -393,9 +395,7 @@ fn main() {
         }),
     ];
     for (name, run) in cases {
-        let dir = tempfile::tempdir().expect("temp dir");
-        let _cleanup = holder_msgs::InstanceCleanup::new(dir.path());
-        row(name, &run(dir.path()));
+        row(name, &isolated(run));
     }
     let base = p50(&one_way).max(1.0);
     for (name, h, ratios) in [
