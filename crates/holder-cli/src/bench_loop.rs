@@ -217,24 +217,21 @@ fn read_log(path: &Path, period_ns: u64) -> Result<(u64, [Histogram<u64>; 3], u6
     Ok((cycles, h, wall, cpu))
 }
 
-/// What the bare reference loop measured.
+/// What the bare reference loop measured: the pacer's jitter and what its waiter measured.
 struct Reference {
     jitter: Histogram<u64>,
+    waited: Waited,
+}
+
+/// What the reference's waiter measured.
+struct Waited {
     wake: Histogram<u64>,
     /// The waiter's thread CPU time per cycle.
     compute: Histogram<u64>,
     /// `[cycles, by the wall clock, by CPU time]`.
     overruns: [u64; 3],
     applied: rt::Applied,
-    waiter_cpu_share: f64,
-}
-
-/// What the reference's waiter measured.
-struct Waited {
-    wake: Histogram<u64>,
-    compute: Histogram<u64>,
-    overruns: [u64; 3],
-    applied: rt::Applied,
+    /// Its CPU time over its wall time, as a share of one core.
     share: f64,
 }
 
@@ -375,14 +372,7 @@ fn reference(
         .map_err(|_| anyhow::anyhow!("the reference loop's waiter panicked"))??;
     let mut jitter = histogram()?;
     record_jitter(&starts, nominal_ns, &mut jitter)?;
-    Ok(Reference {
-        jitter,
-        wake: waited.wake,
-        compute: waited.compute,
-        overruns: waited.overruns,
-        applied: waited.applied,
-        waiter_cpu_share: waited.share,
-    })
+    Ok(Reference { jitter, waited })
 }
 
 /// Run the system in real time, then the reference loop, and gather the figures.
@@ -461,15 +451,15 @@ pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopRepor
         &stop,
     )?;
     let steal_end = host_steal();
-    if bare.wake.is_empty() {
+    if bare.waited.wake.is_empty() {
         bail!("the reference loop recorded no wake-ups");
     }
     Ok(LoopReport {
         rate: opts.rate,
         seconds: [opts.seconds, ref_seconds],
         wake: opts.wake.clone(),
-        applied: bare.applied,
-        waiter_cpu_share: bare.waiter_cpu_share,
+        applied: bare.waited.applied,
+        waiter_cpu_share: bare.waited.share,
         cycles,
         metrics: [
             Metric {
@@ -481,7 +471,7 @@ pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopRepor
             Metric {
                 name: "holderd wake-up latency",
                 system: wake,
-                reference: Some(bare.wake),
+                reference: Some(bare.waited.wake),
                 ratio: true,
             },
             Metric {
@@ -493,13 +483,13 @@ pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopRepor
             Metric {
                 name: "compute (thread CPU time)",
                 system: compute,
-                reference: Some(bare.compute),
+                reference: Some(bare.waited.compute),
                 ratio: false,
             },
         ],
         overruns_wall,
         overruns_cpu,
-        reference_overruns: bare.overruns,
+        reference_overruns: bare.waited.overruns,
         steal: [
             steal_between(steal_start, steal_run),
             steal_between(steal_ref, steal_end),
