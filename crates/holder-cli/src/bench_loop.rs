@@ -11,9 +11,11 @@
 //!   (the cycle's own thread CPU time), from the `/controller/state` records of its MCAP log;
 //! - overruns both ways, per cycle, by the daemon's own rule ([`holderd::daemon::overran`]).
 //!
-//! The reference part then runs the bare loop for the same time: a pacer thread with the
-//! simulator's pacing (sleep to an absolute deadline on the monotonic clock, publish a joint
-//! state over iceoryx2, give the core up) and a waiter thread with the daemon's wake-up (the
+//! The reference part then runs the bare loop for the same time: a pacer process with the
+//! simulator's pacing (`holder bench pacer`: sleep to an absolute deadline on the monotonic
+//! clock, publish a joint state over iceoryx2, give the core up; a process of its own, as the
+//! simulator is, so that each wake-up crosses between address spaces as the daemon's does) and a
+//! waiter thread with the daemon's wake-up (the
 //! same `wait` or `spin` on the same subscriber type, after the same real-time settings,
 //! `holderd::rt::apply` with the configuration's `[realtime]` section). On each wake-up the
 //! waiter spends the daemon's mean compute time of the system run, spinning on its own thread
@@ -177,8 +179,8 @@ fn record_jitter(starts: &[u64], nominal_ns: u64, h: &mut Histogram<u64>) -> Res
 
 /// The tick start times of a pacing log (little-endian u64, ns).
 fn read_pacing(path: &Path) -> Result<Vec<u64>> {
-    let bytes = std::fs::read(path)
-        .with_context(|| format!("the simulator's pacing log {}", path.display()))?;
+    let bytes =
+        std::fs::read(path).with_context(|| format!("the pacing log {}", path.display()))?;
     if bytes.len() % 8 != 0 {
         bail!(
             "{}: {} bytes is not a whole number of u64 time stamps",
@@ -250,8 +252,8 @@ fn spend_cpu(start: u64, ns: u64) -> u64 {
 /// A joint state with this tick ends the reference loop.
 const STOP_TICK: u64 = u64::MAX;
 
-/// The bare reference loop: the simulator's pacing in one thread, the daemon's wake-up in
-/// another, over iceoryx2, for `seconds`; the waiter spends `work_ns` of thread CPU time on each
+/// The bare reference loop: the simulator's pacing in a process of its own, the daemon's
+/// wake-up in a thread of this one, over iceoryx2, for `seconds`; the waiter spends `work_ns` of thread CPU time on each
 /// wake-up.
 fn reference(
     rate: f64,
@@ -345,7 +347,20 @@ fn reference(
         .recv_timeout(Duration::from_secs(20))
         .context("the reference loop's waiter did not start")?;
 
-    let ipc = Ipc::open(IpcConfig::isolated(&root, "reference", "ref-pacer"))?;
+    let starts = pacer_process(&root, rate, ticks, stop)?;
+    let waited = waiter
+        .join()
+        .map_err(|_| anyhow::anyhow!("the reference loop's waiter panicked"))??;
+    let mut jitter = histogram()?;
+    record_jitter(&starts, nominal_ns, &mut jitter)?;
+    Ok(Reference { jitter, waited })
+}
+
+/// The reference's pacer: the simulator's pacing and publish, `ticks` times, then the stop
+/// tick; returns the monotonic time each tick started.
+fn pace_reference(root: &Path, rate: f64, ticks: u64, stop: &AtomicBool) -> Result<Vec<u64>> {
+    let period = Duration::from_secs_f64(1.0 / rate);
+    let ipc = Ipc::open(IpcConfig::isolated(root, "reference", "ref-pacer"))?;
     let mut states = ipc.publisher::<JointState>(&ipc.names().joint_state())?;
     // Let the subscriber see the new publisher before the first sample.
     std::thread::sleep(Duration::from_millis(200));
@@ -367,12 +382,55 @@ fn reference(
     }
     msg.tick = STOP_TICK;
     states.send(&msg)?;
-    let waited = waiter
-        .join()
-        .map_err(|_| anyhow::anyhow!("the reference loop's waiter panicked"))??;
-    let mut jitter = histogram()?;
-    record_jitter(&starts, nominal_ns, &mut jitter)?;
-    Ok(Reference { jitter, waited })
+    Ok(starts)
+}
+
+/// `holder bench pacer`: [`pace_reference`] in a process of its own, the tick starts written to
+/// `out` as a pacing log.
+pub fn run_pacer(root: &Path, rate: f64, ticks: u64, out: &Path) -> Result<()> {
+    if !(rate.is_finite() && rate > 0.0) {
+        bail!("--rate must be positive, not {rate}");
+    }
+    let stop = AtomicBool::new(false);
+    let starts = pace_reference(root, rate, ticks, &stop)?;
+    let bytes: Vec<u8> = starts.iter().flat_map(|t| t.to_le_bytes()).collect();
+    std::fs::write(out, bytes).with_context(|| format!("writing {}", out.display()))
+}
+
+/// Runs the pacer as a child process (`holder bench pacer`), as the simulator is one, and reads
+/// its tick starts back.
+fn pacer_process(root: &Path, rate: f64, ticks: u64, stop: &AtomicBool) -> Result<Vec<u64>> {
+    let out = root.join("pacing.bin");
+    let exe = std::env::current_exe().context("cannot find the holder executable")?;
+    let mut child = std::process::Command::new(exe)
+        .args(["bench", "pacer", "--iceoryx-root"])
+        .arg(root)
+        .args([
+            "--rate",
+            &rate.to_string(),
+            "--ticks",
+            &ticks.to_string(),
+            "--out",
+        ])
+        .arg(&out)
+        .stdin(std::process::Stdio::null())
+        .spawn()
+        .context("cannot start the reference's pacer")?;
+    let status = loop {
+        if let Some(s) = child.try_wait()? {
+            break s;
+        }
+        if stop.load(Ordering::Relaxed) {
+            let _ = child.kill();
+            let _ = child.wait();
+            bail!("stopped");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    if !status.success() {
+        bail!("the reference's pacer failed ({status})");
+    }
+    read_pacing(&out)
 }
 
 /// Run the system in real time, then the reference loop, and gather the figures.
@@ -703,5 +761,18 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains(".png or .svg"), "{e}");
+    }
+
+    #[test]
+    fn the_pacer_refuses_a_rate_it_cannot_keep_and_writes_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("pacing.bin");
+        for rate in [0.0, -5.0, f64::NAN, f64::INFINITY] {
+            let e = run_pacer(dir.path(), rate, 10, &out)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("--rate"), "{e}");
+        }
+        assert!(!out.exists());
     }
 }

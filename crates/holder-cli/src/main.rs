@@ -181,6 +181,22 @@ enum BenchCommand {
         #[arg(long, short)]
         verbose: bool,
     },
+    /// The bare reference loop's pacer, in a process of its own (started by `bench loop`).
+    #[command(hide = true)]
+    Pacer {
+        /// The reference's isolated iceoryx2 root.
+        #[arg(long)]
+        iceoryx_root: PathBuf,
+        /// Ticks per second.
+        #[arg(long)]
+        rate: f64,
+        /// Ticks to publish before the stop tick.
+        #[arg(long)]
+        ticks: u64,
+        /// Where to write the tick starts (a pacing log).
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 fn with_name(name: &str, args: Vec<OsString>) -> Vec<OsString> {
@@ -312,6 +328,16 @@ fn run(cli: Cli) -> Result<ExitCode> {
             root: holder_cli::up::find_root(),
             verbose,
         }),
+        Command::Bench {
+            what:
+                BenchCommand::Pacer {
+                    iceoryx_root,
+                    rate,
+                    ticks,
+                    out,
+                },
+        } => holder_cli::bench_loop::run_pacer(&iceoryx_root, rate, ticks, &out)
+            .map(|()| ExitCode::SUCCESS),
         Command::Compare(args) => holder_cli::compare::run_cli(&args),
         Command::Replay(args) => holder_replay::cli::run_cli(args),
         Command::Play(args) => holder_replay::cli::run_play_cli(args),
