@@ -386,19 +386,23 @@ fn pace_reference(root: &Path, rate: f64, ticks: u64, stop: &AtomicBool) -> Resu
 }
 
 /// `holder bench pacer`: [`pace_reference`] in a process of its own, the tick starts written to
-/// `out` as a pacing log.
+/// `out` as a pacing log. SIGINT or SIGTERM ends the pacing early; the ticks so far are written.
 pub fn run_pacer(root: &Path, rate: f64, ticks: u64, out: &Path) -> Result<()> {
     if !(rate.is_finite() && rate > 0.0) {
         bail!("--rate must be positive, not {rate}");
     }
-    let stop = AtomicBool::new(false);
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))?;
+    }
     let starts = pace_reference(root, rate, ticks, &stop)?;
     let bytes: Vec<u8> = starts.iter().flat_map(|t| t.to_le_bytes()).collect();
     std::fs::write(out, bytes).with_context(|| format!("writing {}", out.display()))
 }
 
 /// Runs the pacer as a child process (`holder bench pacer`), as the simulator is one, and reads
-/// its tick starts back.
+/// its tick starts back. When `stop` is raised the pacer is told to stop (SIGTERM) and the ticks
+/// it paced so far are read, as a stopped system run keeps its cycles.
 fn pacer_process(root: &Path, rate: f64, ticks: u64, stop: &AtomicBool) -> Result<Vec<u64>> {
     let out = root.join("pacing.bin");
     let exe = std::env::current_exe().context("cannot find the holder executable")?;
@@ -416,14 +420,15 @@ fn pacer_process(root: &Path, rate: f64, ticks: u64, stop: &AtomicBool) -> Resul
         .stdin(std::process::Stdio::null())
         .spawn()
         .context("cannot start the reference's pacer")?;
+    let mut told = false;
     let status = loop {
         if let Some(s) = child.try_wait()? {
             break s;
         }
-        if stop.load(Ordering::Relaxed) {
-            let _ = child.kill();
-            let _ = child.wait();
-            bail!("stopped");
+        if stop.load(Ordering::Relaxed) && !told {
+            // SAFETY: kill(2) on the pid of a child not yet reaped (try_wait saw it running).
+            unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+            told = true;
         }
         std::thread::sleep(Duration::from_millis(50));
     };

@@ -169,3 +169,56 @@ fn a_30_second_run_reports_every_figure_and_draws_the_histograms() {
         png.len()
     );
 }
+
+#[test]
+fn the_reference_pacer_stops_on_sigterm_and_keeps_the_ticks_it_paced() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("iox");
+    std::fs::create_dir(&root).unwrap();
+    let _cleanup = holder_msgs::InstanceCleanup::new(&root);
+    let out = dir.path().join("pacing.bin");
+    // 100 s worth of ticks at 1 kHz; stopped after about one.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_holder"))
+        .args(["bench", "pacer", "--iceoryx-root"])
+        .arg(&root)
+        .args(["--rate", "1000", "--ticks", "100000", "--out"])
+        .arg(&out)
+        .spawn()
+        .expect("holder bench pacer starts");
+    std::thread::sleep(std::time::Duration::from_millis(1200));
+    // SAFETY: kill(2) on our own running child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            std::time::Instant::now() < until,
+            "the pacer did not stop on SIGTERM"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    assert!(status.success(), "{status}");
+    let bytes = std::fs::read(&out).expect("the pacing log is written");
+    assert_eq!(bytes.len() % 8, 0);
+    let starts: Vec<u64> = bytes
+        .chunks_exact(8)
+        .map(|b| u64::from_le_bytes(b.try_into().unwrap()))
+        .collect();
+    // It paces after a 200 ms start: about 1000 ticks in the second left, far from 100000.
+    assert!(
+        (100..20_000).contains(&starts.len()),
+        "{} ticks",
+        starts.len()
+    );
+    assert!(
+        starts.windows(2).all(|w| w[1] > w[0]),
+        "tick starts go forward"
+    );
+    // Over the run the ticks keep to the 1 kHz schedule: never faster, and slower only by the
+    // hold-ups of a loaded machine, after which the pacing restarts from now.
+    let span = (starts[starts.len() - 1] - starts[0]) as f64 * 1e-9;
+    let rate = (starts.len() - 1) as f64 / span;
+    assert!((300.0..=1100.0).contains(&rate), "rate {rate} Hz");
+}
