@@ -126,10 +126,13 @@ fn is_identity(r: &UnitQuaternion<f64>) -> bool {
 /// the joint axis and the next joint's origin come from that quaternion's rotation matrix, which
 /// is built once per link.
 pub fn forward<const N: usize>(chain: &Chain<N>, q: &SVector<f64, N>) -> Fk<N> {
-    let mut links = [Isometry3::identity(); N];
-    let mut axes = [Vector3::zeros(); N];
-    let mut origins = [Vector3::zeros(); N];
-    let mut kinds = [JointKind::Revolute; N];
+    // Filled in place: separate arrays moved into the result at the end cost a copy of each.
+    let mut fk = Fk {
+        links: [Isometry3::identity(); N],
+        axes: [Vector3::zeros(); N],
+        origins: [Vector3::zeros(); N],
+        kinds: [JointKind::Revolute; N],
+    };
     // The pose of the current parent link: orientation, its matrix, origin.
     let mut rot = *chain.base.rotation.quaternion();
     let mut mat = quaternion_matrix(&rot);
@@ -145,9 +148,9 @@ pub fn forward<const N: usize>(chain: &Chain<N>, q: &SVector<f64, N>) -> Fk<N> {
         let local = joint.axis.into_inner();
         let kind = along(&local);
         let axis = rotate(&mat, &local, kind);
-        axes[i] = axis;
-        origins[i] = origin;
-        kinds[i] = joint.kind;
+        fk.axes[i] = axis;
+        fk.origins[i] = origin;
+        fk.kinds[i] = joint.kind;
         match joint.kind {
             JointKind::Revolute => {
                 let (s, c) = ComplexField::sin_cos(q[i] * 0.5);
@@ -159,15 +162,10 @@ pub fn forward<const N: usize>(chain: &Chain<N>, q: &SVector<f64, N>) -> Fk<N> {
                 pos = origin + axis * q[i];
             }
         }
-        links[i] =
+        fk.links[i] =
             Isometry3::from_parts(Translation3::from(pos), UnitQuaternion::new_unchecked(rot));
     }
-    Fk {
-        links,
-        axes,
-        origins,
-        kinds,
-    }
+    fk
 }
 
 impl<const N: usize> Fk<N> {

@@ -1033,7 +1033,7 @@ pub fn servo_step<const N: usize>(
     let trocar = state.reference.trocar;
     let shaft = Shaft::new(&fk, &params.tool);
     let (mut status, ext, wall) = rcm_status(params, &fk, &shaft, input, &state.bias, &trocar);
-    let rk = rcm::rcm_kinematics_of(&fk, shaft, &trocar.point, &input.qd);
+    let rk = rcm::rcm_kinematics_of(&fk, &shaft, &trocar.point, &input.qd);
 
     // The task reference from the same admittance as the command level.
     let mut reference = state.reference;
@@ -1189,10 +1189,7 @@ pub fn servo_step<const N: usize>(
         flags |= FLAG_NEAR_SINGULAR;
     }
     condition = condition.max(1.0);
-    *state = ServoState {
-        reference,
-        bias: state.bias,
-    };
+    state.reference = reference;
     status.condition = condition;
     status.tool_speed = v_origin;
     status.tip_speed = v_tip;

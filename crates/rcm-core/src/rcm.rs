@@ -122,13 +122,13 @@ pub fn rcm_kinematics<const N: usize>(
     trocar: &Vector3<f64>,
     qd: &SVector<f64, N>,
 ) -> RcmKinematics<N> {
-    rcm_kinematics_of(fk, Shaft::new(fk, tool), trocar, qd)
+    rcm_kinematics_of(fk, &Shaft::new(fk, tool), trocar, qd)
 }
 
 /// [`rcm_kinematics`] for the shaft `shaft = Shaft::new(fk, tool)` already at hand.
 pub fn rcm_kinematics_of<const N: usize>(
     fk: &Fk<N>,
-    shaft: Shaft,
+    shaft: &Shaft,
     trocar: &Vector3<f64>,
     qd: &SVector<f64, N>,
 ) -> RcmKinematics<N> {
@@ -152,7 +152,7 @@ pub fn rcm_kinematics_of<const N: usize>(
     }
     let e = shaft.rcm_error(trocar);
     RcmKinematics {
-        shaft,
+        shaft: *shaft,
         e,
         e_dot: -Vector2::new(shaft.x.dot(&v_b), shaft.y.dot(&v_b)),
         depth: shaft.depth(trocar),
