@@ -91,6 +91,14 @@ pub fn config_text(root: &Path, name: &str, folder: &str) -> Result<String> {
     std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))
 }
 
+/// The daemon's robot watchdog in a lockstep run, before the user's `--set`s (which may change
+/// it). It is a wall-clock bound that guards a real robot's cycle, which a lockstep simulator
+/// does not keep: on a shared machine the simulator can be descheduled for longer than the
+/// 50 ms default between two ticks, which faulted the run with "robot stopped sending joint
+/// states" although no tick was lost and the run no longer repeated. A simulator that dies is
+/// still found by the peers' liveness check.
+pub const LOCKSTEP_ROBOT_WATCHDOG: &str = "procedure.joint_state_timeout_ms=2000.0";
+
 /// A free loopback UDP port for the simulator's load cell, held by the returned socket. Keep it
 /// until just before the simulator binds the port: the sensor driver, started first, binds an
 /// ephemeral port of its own, which could otherwise be this one.
@@ -237,6 +245,7 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
     ];
     if opts.mode == "lockstep" {
         sets.push("procedure.pairing=\"lockstep\"".into());
+        sets.push(LOCKSTEP_ROBOT_WATCHDOG.into());
     }
     // The log explains the run: the simulator's scenario, plant and seed as session notes, so
     // `holder replay --resim` can rerun it.

@@ -352,3 +352,43 @@ fn rotated_parts_and_a_faulted_run_replay_bit_exact() {
         .fold(0.0, f64::max);
     assert!(moved < 5e-4, "the tool moved {moved} m after the fault");
 }
+
+#[test]
+fn a_lockstep_simulator_held_up_for_longer_than_a_robot_cycle_repeats_without_a_fault() {
+    // The simulator sleeps 300 ms before one joint state, as a shared machine can hold it: six
+    // times the 50 ms a real robot's watchdog allows. Lockstep loses no tick by it.
+    let dir = tempfile::tempdir().unwrap();
+    let pause = [
+        "--duration",
+        "2",
+        "--",
+        "--js-pause-at",
+        "1.0",
+        "--js-pause-ms",
+        "300",
+    ];
+    // `up` asserts "faults: none".
+    let held = read(&up(dir.path(), "held", "command", "push-x", &pause));
+    let plain = read(&up(
+        dir.path(),
+        "plain",
+        "command",
+        "push-x",
+        &["--duration", "2"],
+    ));
+    assert_eq!(held.commands.len(), plain.commands.len());
+    assert!(
+        held.commands.len() >= 1900,
+        "{} commands",
+        held.commands.len()
+    );
+    for (a, b) in held.commands.iter().zip(&plain.commands) {
+        assert_eq!(a.0, b.0);
+        assert_eq!(
+            a.2.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            b.2.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            "tick {}",
+            a.0
+        );
+    }
+}

@@ -101,7 +101,7 @@ pub const LOG_QUEUE: &str = "log.queue=16384";
 /// processes per core a child can be descheduled for longer than the 50 ms robot watchdog,
 /// which faults the run with "robot stopped sending joint states" although no tick was lost.
 pub const LOCKSTEP_SETS: [&str; 3] = [
-    "procedure.joint_state_timeout_ms=2000.0",
+    crate::up::LOCKSTEP_ROBOT_WATCHDOG,
     "procedure.deadman_timeout_ms=2000.0",
     "procedure.pairing_wait_ms=2000.0",
 ];
