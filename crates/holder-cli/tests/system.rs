@@ -227,6 +227,21 @@ fn check_push_x(run: &Run, level: &str) {
     );
 }
 
+/// Two runs sent the same commands, tick for tick, mode for mode, bit for bit.
+fn same_commands(a: &Run, b: &Run) {
+    assert_eq!(a.commands.len(), b.commands.len());
+    for (x, y) in a.commands.iter().zip(&b.commands) {
+        assert_eq!(x.0, y.0);
+        assert_eq!(x.1, y.1);
+        assert_eq!(
+            x.2.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            y.2.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            "tick {}",
+            x.0
+        );
+    }
+}
+
 #[test]
 fn push_x_holds_the_rcm_and_pivots_at_both_levels_and_repeats_bit_for_bit() {
     let dir = tempfile::tempdir().unwrap();
@@ -238,17 +253,7 @@ fn push_x_holds_the_rcm_and_pivots_at_both_levels_and_repeats_bit_for_bit() {
     // The same lockstep scenario twice: identical command streams.
     let again = read(&up(dir.path(), "command-again", "command", "push-x", &[]));
     let first = read(&dir.path().join("command.mcap"));
-    assert_eq!(first.commands.len(), again.commands.len());
-    for (a, b) in first.commands.iter().zip(&again.commands) {
-        assert_eq!(a.0, b.0);
-        assert_eq!(a.1, b.1);
-        assert_eq!(
-            a.2.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
-            b.2.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
-            "tick {}",
-            a.0
-        );
-    }
+    same_commands(&first, &again);
 
     // An independent reader (PyPI's mcap and mcap-ros2-support) decodes every message.
     let script = root().join("crates/holder-log/tests/py/read_mcap.py");
@@ -376,19 +381,10 @@ fn a_lockstep_simulator_held_up_for_longer_than_a_robot_cycle_repeats_without_a_
         "push-x",
         &["--duration", "2"],
     ));
-    assert_eq!(held.commands.len(), plain.commands.len());
     assert!(
         held.commands.len() >= 1900,
         "{} commands",
         held.commands.len()
     );
-    for (a, b) in held.commands.iter().zip(&plain.commands) {
-        assert_eq!(a.0, b.0);
-        assert_eq!(
-            a.2.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
-            b.2.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
-            "tick {}",
-            a.0
-        );
-    }
+    same_commands(&held, &plain);
 }
