@@ -9,6 +9,31 @@ use std::time::{Duration, Instant};
 
 use holder_msgs::*;
 
+/// A test's own iceoryx2 root: a temporary folder, and the guard that removes the instance's
+/// objects from /dev/shm when the test ends (the guard first, after the test's handles, then the
+/// folder).
+struct Root {
+    _cleanup: InstanceCleanup,
+    dir: tempfile::TempDir,
+}
+
+impl Root {
+    fn new() -> Self {
+        let dir = tempfile::tempdir().unwrap();
+        Self {
+            _cleanup: InstanceCleanup::new(dir.path()),
+            dir,
+        }
+    }
+}
+
+impl std::ops::Deref for Root {
+    type Target = tempfile::TempDir;
+    fn deref(&self) -> &tempfile::TempDir {
+        &self.dir
+    }
+}
+
 fn config(root: &tempfile::TempDir, node: &str) -> IpcConfig {
     IpcConfig::isolated(root.path(), "test", node)
 }
@@ -43,8 +68,7 @@ fn round_trip<T: Message + PartialEq + Send>(
 
 #[test]
 fn every_message_type_crosses_threads() {
-    let root = tempfile::tempdir().unwrap();
-    let _cleanup_root = InstanceCleanup::new(root.path());
+    let root = Root::new();
 
     let mut w = WrenchSample::new([1.5, -2.25, 9.81], [0.125, -0.5, 0.0625]);
     w.counts = [1_500_000, -2_250_000, 9_810_000, 125_000, -500_000, 62_500];
@@ -136,8 +160,7 @@ fn a_sample_of_another_layout_version_is_refused() {
         core::mem::size_of::<ForeignWrench>(),
         core::mem::size_of::<WrenchSample>()
     );
-    let root = tempfile::tempdir().unwrap();
-    let _cleanup_root = InstanceCleanup::new(root.path());
+    let root = Root::new();
     let ipc = Ipc::open(config(&root, "node")).unwrap();
     let name = ipc.names().wrench();
     let mut sub = ipc.subscriber::<WrenchSample>(&name).unwrap();
@@ -196,8 +219,7 @@ impl Message for WrenchV2 {
 
 #[test]
 fn a_service_of_another_type_name_is_refused_at_open() {
-    let root = tempfile::tempdir().unwrap();
-    let _cleanup_root = InstanceCleanup::new(root.path());
+    let root = Root::new();
     let ipc = Ipc::open(config(&root, "node")).unwrap();
     let name = ipc.names().wrench();
     let _v2 = ipc.publisher::<WrenchV2>(&name).unwrap();
@@ -217,10 +239,8 @@ fn a_service_of_another_type_name_is_refused_at_open() {
 
 #[test]
 fn instances_with_different_roots_do_not_meet() {
-    let a = tempfile::tempdir().unwrap();
-    let _cleanup_a = InstanceCleanup::new(a.path());
-    let b = tempfile::tempdir().unwrap();
-    let _cleanup_b = InstanceCleanup::new(b.path());
+    let a = Root::new();
+    let b = Root::new();
     let ipc_a = Ipc::open(config(&a, "a")).unwrap();
     let ipc_b = Ipc::open(config(&b, "b")).unwrap();
     let mut sub_b = ipc_b
@@ -241,8 +261,7 @@ fn instances_with_different_roots_do_not_meet() {
 
 #[test]
 fn a_slow_subscriber_keeps_the_newest_samples() {
-    let root = tempfile::tempdir().unwrap();
-    let _cleanup_root = InstanceCleanup::new(root.path());
+    let root = Root::new();
     let ipc = Ipc::open(config(&root, "node")).unwrap();
     let name = ipc.names().joint_state();
     let mut sub = ipc.subscriber::<JointState>(&name).unwrap();
@@ -272,8 +291,7 @@ fn a_slow_subscriber_keeps_the_newest_samples() {
 
 #[test]
 fn wait_times_out_and_wakes_on_a_sample() {
-    let root = tempfile::tempdir().unwrap();
-    let _cleanup_root = InstanceCleanup::new(root.path());
+    let root = Root::new();
     let ipc = Ipc::open(config(&root, "node")).unwrap();
     let name = ipc.names().joint_state();
     let mut sub = ipc.subscriber::<JointState>(&name).unwrap();
@@ -309,8 +327,7 @@ fn wait_times_out_and_wakes_on_a_sample() {
 fn a_wait_shorter_than_a_microsecond_times_out() {
     // iceoryx2 passes the timeout to the socket in whole microseconds, where zero means "no
     // timeout": without a floor such a wait would block until the next notification.
-    let root = tempfile::tempdir().unwrap();
-    let _cleanup_root = InstanceCleanup::new(root.path());
+    let root = Root::new();
     let cfg = config(&root, "node");
     let (tx, rx) = std::sync::mpsc::channel();
     // In a thread of its own, so that a wait that never returns fails the test instead of
@@ -347,8 +364,7 @@ fn a_wait_shorter_than_a_microsecond_times_out() {
 
 #[test]
 fn an_invalid_message_is_not_sent() {
-    let root = tempfile::tempdir().unwrap();
-    let _cleanup_root = InstanceCleanup::new(root.path());
+    let root = Root::new();
     let ipc = Ipc::open(config(&root, "node")).unwrap();
     let mut publisher = ipc
         .publisher::<JointCommand>(&ipc.names().joint_command())
@@ -367,8 +383,7 @@ fn an_invalid_message_is_not_sent() {
 
 #[test]
 fn a_bad_prefix_is_refused_at_open() {
-    let root = tempfile::tempdir().unwrap();
-    let _cleanup_root = InstanceCleanup::new(root.path());
+    let root = Root::new();
     let err = Ipc::open(IpcConfig::isolated(root.path(), "bad prefix", "n")).unwrap_err();
     assert!(matches!(err, IpcError::InvalidPrefix { .. }), "{err:?}");
 }
@@ -393,8 +408,7 @@ fn child_process_entry() {
 
 #[test]
 fn a_killed_peer_is_seen_dead_and_cleaned_up() {
-    let root = tempfile::tempdir().unwrap();
-    let _cleanup_root = InstanceCleanup::new(root.path());
+    let root = Root::new();
     let ipc = Ipc::open(config(&root, "watcher")).unwrap();
     assert_eq!(ipc.peer_state("doomed").unwrap(), PeerState::Absent);
 
