@@ -177,23 +177,6 @@ fn record_jitter(starts: &[u64], nominal_ns: u64, h: &mut Histogram<u64>) -> Res
     Ok(())
 }
 
-/// The tick start times of a pacing log (little-endian u64, ns).
-fn read_pacing(path: &Path) -> Result<Vec<u64>> {
-    let bytes =
-        std::fs::read(path).with_context(|| format!("the pacing log {}", path.display()))?;
-    if bytes.len() % 8 != 0 {
-        bail!(
-            "{}: {} bytes is not a whole number of u64 time stamps",
-            path.display(),
-            bytes.len()
-        );
-    }
-    Ok(bytes
-        .chunks_exact(8)
-        .map(|b| u64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]))
-        .collect())
-}
-
 /// The daemon's per-cycle timing from its log: (cycles, wake, latency, compute, overruns).
 fn read_log(path: &Path, period_ns: u64) -> Result<(u64, [Histogram<u64>; 3], u64, u64)> {
     let reader = LogReader::open(path).with_context(|| format!("the log {}", path.display()))?;
@@ -253,8 +236,8 @@ fn spend_cpu(start: u64, ns: u64) -> u64 {
 const STOP_TICK: u64 = u64::MAX;
 
 /// The bare reference loop: the simulator's pacing in a process of its own, the daemon's
-/// wake-up in a thread of this one, over iceoryx2, for `seconds`; the waiter spends `work_ns` of thread CPU time on each
-/// wake-up.
+/// wake-up in a thread of this one, over iceoryx2, for `seconds`; the waiter spends `work_ns`
+/// of thread CPU time on each wake-up.
 fn reference(
     rate: f64,
     seconds: f64,
@@ -396,8 +379,7 @@ pub fn run_pacer(root: &Path, rate: f64, ticks: u64, out: &Path) -> Result<()> {
         signal_hook::flag::register(sig, Arc::clone(&stop))?;
     }
     let starts = pace_reference(root, rate, ticks, &stop)?;
-    let bytes: Vec<u8> = starts.iter().flat_map(|t| t.to_le_bytes()).collect();
-    std::fs::write(out, bytes).with_context(|| format!("writing {}", out.display()))
+    holder_sim::process::write_pacing_log(out, &starts)
 }
 
 /// Runs the pacer as a child process (`holder bench pacer`), as the simulator is one, and reads
@@ -426,8 +408,7 @@ fn pacer_process(root: &Path, rate: f64, ticks: u64, stop: &AtomicBool) -> Resul
             break s;
         }
         if stop.load(Ordering::Relaxed) && !told {
-            // SAFETY: kill(2) on the pid of a child not yet reaped (try_wait saw it running).
-            unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+            crate::up::terminate(&mut child);
             told = true;
         }
         std::thread::sleep(Duration::from_millis(50));
@@ -435,7 +416,7 @@ fn pacer_process(root: &Path, rate: f64, ticks: u64, stop: &AtomicBool) -> Resul
     if !status.success() {
         bail!("the reference's pacer failed ({status})");
     }
-    read_pacing(&out)
+    holder_sim::process::read_pacing_log(&out)
 }
 
 /// Run the system in real time, then the reference loop, and gather the figures.
@@ -495,7 +476,7 @@ pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopRepor
     if !run.clean {
         bail!("the system run did not end cleanly:\n{}", run.summary);
     }
-    let starts = read_pacing(&pacing)?;
+    let starts = holder_sim::process::read_pacing_log(&pacing)?;
     let mut jitter = histogram()?;
     record_jitter(&starts, period_ns, &mut jitter)?;
     let (cycles, [wake, latency, compute], overruns_wall, overruns_cpu) =
@@ -715,17 +696,6 @@ mod tests {
         assert_eq!(h.min(), 1);
         assert_eq!(h.max(), h.highest_equivalent(200_000));
         assert!(h.equivalent(h.value_at_quantile(0.5), 100_000));
-    }
-
-    #[test]
-    fn a_torn_pacing_log_is_refused_with_its_size() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("pacing.bin");
-        std::fs::write(&p, [0u8; 12]).unwrap();
-        let e = read_pacing(&p).unwrap_err().to_string();
-        assert!(e.contains("12 bytes"), "{e}");
-        std::fs::write(&p, 7u64.to_le_bytes()).unwrap();
-        assert_eq!(read_pacing(&p).unwrap(), vec![7]);
     }
 
     #[test]

@@ -157,10 +157,11 @@ fn spawn(
     Ok(Proc { name, child })
 }
 
-fn terminate(p: &mut Proc) {
-    if let Ok(None) = p.child.try_wait() {
+/// Asks a child that still runs to stop (SIGTERM).
+pub(crate) fn terminate(child: &mut Child) {
+    if let Ok(None) = child.try_wait() {
         // SAFETY: kill sends a signal to a child process we own; no memory is involved.
-        unsafe { libc::kill(p.child.id() as i32, libc::SIGTERM) };
+        unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
     }
 }
 
@@ -318,8 +319,8 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
             );
         }
         if Instant::now() > until {
-            terminate(&mut daemon);
-            terminate(&mut driver);
+            terminate(&mut daemon.child);
+            terminate(&mut driver.child);
             bail!("holderd did not come up within 20 s");
         }
         std::thread::sleep(Duration::from_millis(20));
@@ -361,7 +362,7 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
     let mut died: Option<String> = None;
     loop {
         if stop.load(Ordering::Relaxed) {
-            terminate(&mut sim);
+            terminate(&mut sim.child);
             break;
         }
         if let Ok(Some(s)) = sim.child.try_wait() {
@@ -379,7 +380,7 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
             }
         }
         if died.is_some() {
-            terminate(&mut sim);
+            terminate(&mut sim.child);
             break;
         }
         std::thread::sleep(Duration::from_millis(20));
@@ -389,7 +390,7 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
         clean = false;
     }
     for p in [&mut sim, &mut driver, &mut daemon] {
-        terminate(p);
+        terminate(&mut p.child);
         match wait_for(p, Duration::from_secs(10)) {
             Some(s) if s.success() => {}
             Some(s) => {

@@ -200,12 +200,7 @@ fn the_reference_pacer_stops_on_sigterm_and_keeps_the_ticks_it_paced() {
         std::thread::sleep(std::time::Duration::from_millis(20));
     };
     assert!(status.success(), "{status}");
-    let bytes = std::fs::read(&out).expect("the pacing log is written");
-    assert_eq!(bytes.len() % 8, 0);
-    let starts: Vec<u64> = bytes
-        .chunks_exact(8)
-        .map(|b| u64::from_le_bytes(b.try_into().unwrap()))
-        .collect();
+    let starts = holder_sim::process::read_pacing_log(&out).expect("a whole pacing log");
     // It paces after a 200 ms start: about 1000 ticks in the second left, far from 100000.
     assert!(
         (100..20_000).contains(&starts.len()),

@@ -142,6 +142,31 @@ pub fn pace(next: &mut Instant, period: Duration) {
     }
 }
 
+/// Writes a pacing log: the monotonic time (ns) each tick started, as little-endian u64.
+pub fn write_pacing_log(path: &std::path::Path, starts: &[u64]) -> Result<()> {
+    let bytes: Vec<u8> = starts.iter().flat_map(|t| t.to_le_bytes()).collect();
+    std::fs::write(path, bytes)
+        .with_context(|| format!("writing the pacing log {}", path.display()))
+}
+
+/// Reads a pacing log back (see [`write_pacing_log`]); a file that is not a whole number of
+/// time stamps is refused with its size.
+pub fn read_pacing_log(path: &std::path::Path) -> Result<Vec<u64>> {
+    let bytes =
+        std::fs::read(path).with_context(|| format!("the pacing log {}", path.display()))?;
+    if bytes.len() % 8 != 0 {
+        anyhow::bail!(
+            "{}: {} bytes is not a whole number of u64 time stamps",
+            path.display(),
+            bytes.len()
+        );
+    }
+    Ok(bytes
+        .chunks_exact(8)
+        .map(|b| u64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]))
+        .collect())
+}
+
 /// What a run did.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct RunSummary {
@@ -506,9 +531,7 @@ pub fn run(
     summary.records_sent = device.server.records_sent();
     summary.wall_seconds = started.elapsed().as_secs_f64();
     if let Some(path) = &config.pacing_log {
-        let bytes: Vec<u8> = tick_starts.iter().flat_map(|t| t.to_le_bytes()).collect();
-        std::fs::write(path, bytes)
-            .with_context(|| format!("writing the pacing log {}", path.display()))?;
+        write_pacing_log(path, &tick_starts)?;
     }
     Ok(summary)
 }
@@ -516,6 +539,17 @@ pub fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_pacing_log_reads_back_and_a_torn_one_is_refused_with_its_size() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("pacing.bin");
+        write_pacing_log(&p, &[7, 1_000_007, u64::MAX]).unwrap();
+        assert_eq!(read_pacing_log(&p).unwrap(), vec![7, 1_000_007, u64::MAX]);
+        std::fs::write(&p, [0u8; 12]).unwrap();
+        let e = read_pacing_log(&p).unwrap_err().to_string();
+        assert!(e.contains("12 bytes"), "{e}");
+    }
 
     #[test]
     fn pacing_sleeps_to_each_deadline_and_restarts_after_a_hold_up() {
