@@ -96,12 +96,11 @@ pub fn plant_sets(plant: &str) -> Vec<String> {
 /// logger failure. 16384 entries (one per cycle) hold a whole 10 s run at 1 kHz.
 pub const LOG_QUEUE: &str = "log.queue=16384";
 
-/// The daemon's wall-clock watchdogs widened for lockstep runs on a shared machine: they guard
-/// a real robot's and sensor's cycle, which a lockstep simulator does not keep; with a few
-/// processes per core a child can be descheduled for longer than the 50 ms robot watchdog,
-/// which faults the run with "robot stopped sending joint states" although no tick was lost.
-pub const LOCKSTEP_SETS: [&str; 3] = [
-    crate::up::LOCKSTEP_ROBOT_WATCHDOG,
+/// The daemon's watchdogs widened for lockstep runs on a shared machine: they guard a real
+/// robot's and sensor's cycle, which a lockstep simulator does not keep, and with a few
+/// processes per core a child can be descheduled for longer. (`holder up --mode lockstep`
+/// widens the robot watchdog itself, [`crate::up::LOCKSTEP_ROBOT_WATCHDOG`].)
+pub const LOCKSTEP_SETS: [&str; 2] = [
     "procedure.deadman_timeout_ms=2000.0",
     "procedure.pairing_wait_ms=2000.0",
 ];

@@ -57,8 +57,9 @@ pub fn up(log: &Path, scenario: &str, up_args: &[&str], sim_args: &[&str]) -> Up
         .current_dir(root())
         .args(["up", "--mode", "lockstep", "--scenario", scenario, "--log"])
         .arg(log)
-        // A lockstep run on a busy machine can stall longer than the real-time watchdog (50 ms)
-        // between two joint states; the tests that pause the robot pause it longer than this.
+        // `holder up --mode lockstep` widens the robot watchdog to 2 s, as a busy machine can
+        // stall a lockstep run longer than the real-time 50 ms; 1 s keeps it wide for that and
+        // below the 2 s the tests that pause the robot pause it.
         .args(["--set", "procedure.joint_state_timeout_ms=1000"])
         .args(up_args)
         .arg("--")
