@@ -116,6 +116,13 @@ struct Cli {
     /// Operator fault: release the enabling pedal at this time, s.
     #[arg(long)]
     deadman_stop_at: Option<f64>,
+    /// Command fault: take the daemon's commands from this time on as late (after the robot's
+    /// deadline) for --cmd-late-cycles ticks; the robot keeps its last target meanwhile, s.
+    #[arg(long)]
+    cmd_late_at: Option<f64>,
+    /// The ticks whose commands come late.
+    #[arg(long, default_value_t = 1)]
+    cmd_late_cycles: u64,
     /// The load cell's noise as a multiple of its default (0.03 N, 0.0008 N m standard
     /// deviation); 0 = a noise-free sensor.
     #[arg(long, default_value_t = 1.0)]
@@ -216,6 +223,8 @@ fn setup(cli: &Cli) -> Result<(Sim, ProcessConfig, String)> {
             pause_at: cli.js_pause_at,
             pause_ms: cli.js_pause_ms,
             deadman_stop_at: cli.deadman_stop_at,
+            late_at: cli.cmd_late_at,
+            late_cycles: cli.cmd_late_cycles,
         },
         operator: !cli.no_operator,
         pacing_log: cli.pacing_log.clone(),

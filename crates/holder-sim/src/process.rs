@@ -90,12 +90,22 @@ pub struct RobotFaults {
     pub pause_ms: f64,
     /// The operator releases the enabling pedal (no more deadman heartbeats).
     pub deadman_stop_at: Option<f64>,
+    /// From this tick on, take the daemon's commands as late for `late_cycles` ticks: the robot
+    /// keeps its last target, as when a command misses its deadline.
+    pub late_at: Option<f64>,
+    /// The ticks whose commands come late.
+    pub late_cycles: u64,
 }
 
 impl RobotFaults {
     /// Whether a fault set at `at` falls on the tick at simulation time `time` (s), `dt` (s).
     fn hits(at: Option<f64>, time: f64, dt: f64) -> bool {
-        at.is_some_and(|t0| time >= t0 - 0.5 * dt && time < t0 + 0.5 * dt)
+        Self::within(at, 1, time, dt)
+    }
+
+    /// Whether the tick at `time` is one of the `cycles` ticks from the fault's time `at`.
+    fn within(at: Option<f64>, cycles: u64, time: f64, dt: f64) -> bool {
+        at.is_some_and(|t0| time >= t0 - 0.5 * dt && time < t0 + (cycles as f64 - 0.5) * dt)
     }
 }
 
@@ -507,6 +517,17 @@ pub fn run(
                 found
             }
         };
+        let answer = if RobotFaults::within(faults.late_at, faults.late_cycles, time, dt) {
+            // Came after the deadline: the next joint state says so, and the servo keeps its
+            // last target.
+            if answer.is_some() {
+                summary.late_commands += 1;
+                sim.note_late();
+            }
+            None
+        } else {
+            answer
+        };
         match answer.as_ref().and_then(command_of) {
             Some(cmd) => {
                 if !sim.command(cmd) {
@@ -549,6 +570,21 @@ mod tests {
         std::fs::write(&p, [0u8; 12]).unwrap();
         let e = read_pacing_log(&p).unwrap_err().to_string();
         assert!(e.contains("12 bytes"), "{e}");
+    }
+
+    #[test]
+    fn a_fault_lasting_cycles_covers_that_many_ticks_from_its_time() {
+        let dt = 1e-3;
+        let ticks: Vec<u64> = (0..20)
+            .filter(|&k| RobotFaults::within(Some(0.005), 3, k as f64 * dt, dt))
+            .collect();
+        assert_eq!(ticks, [5, 6, 7]);
+        let once: Vec<u64> = (0..20)
+            .filter(|&k| RobotFaults::hits(Some(0.005), k as f64 * dt, dt))
+            .collect();
+        assert_eq!(once, [5]);
+        assert!(!(0..20).any(|k| RobotFaults::within(Some(0.005), 0, k as f64 * dt, dt)));
+        assert!(!(0..20).any(|k| RobotFaults::within(None, 3, k as f64 * dt, dt)));
     }
 
     #[test]

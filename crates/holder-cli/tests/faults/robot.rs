@@ -1,9 +1,10 @@
 //! Fault injection on the robot's side and on the log, with the real processes (`holder up` in
-//! lockstep on push-x): joint states repeated, out of order, jumping or paused, the enabling
-//! pedal released, the log's disk full and its folder removed. Each test asserts the daemon's
-//! reaction, the detection time in control cycles, and that the tool moved less than 0.5 mm
-//! after the fault with the RCM error under 1 mm (from the log's ground truth, or, where the log
-//! itself is the fault, from the simulator's services watched by the test).
+//! lockstep on push-x): joint states repeated, out of order, jumping or paused, commands late at
+//! the robot past its timeout, the enabling pedal released, the log's disk full and its folder
+//! removed. Each test asserts the daemon's reaction, the detection time in control cycles, and
+//! that the tool moved less than 0.5 mm after the fault with the RCM error under 1 mm (from the
+//! log's ground truth, or, where the log itself is the fault, from the simulator's services
+//! watched by the test).
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -229,4 +230,18 @@ fn a_full_disk_faults_holds_and_keeps_what_was_written() {
 #[test]
 fn a_removed_log_folder_faults_at_the_next_rotation_and_holds() {
     log_fails("log folder removed", &["log.rotate_s=1"], Some(1200));
+}
+
+#[test]
+fn commands_late_at_the_robot_past_its_timeout_fault_once_the_robot_holds() {
+    // Eleven commands in a row reach the robot after its deadline. It keeps its last target for
+    // its command timeout (10 cycles), then holds by itself and says so in its joint states; the
+    // daemon faults on that flag. Fewer late commands are tolerated (system.rs).
+    faulted(
+        "11 commands in a row late at the robot (its timeout: 10 cycles)",
+        &["--cmd-late-at", "2.0", "--cmd-late-cycles", "11"],
+        Fault::RobotFault,
+        |_| tick_at(FAULT_AT) + 10,
+        2,
+    );
 }
