@@ -17,6 +17,17 @@ fn root() -> PathBuf {
 
 /// Run `holder up` in lockstep and return the log's path.
 fn up(dir: &Path, name: &str, level: &str, scenario: &str, extra: &[&str]) -> PathBuf {
+    up_summary(dir, name, level, scenario, extra).0
+}
+
+/// Run `holder up` in lockstep and return the log's path and the summary it printed.
+fn up_summary(
+    dir: &Path,
+    name: &str,
+    level: &str,
+    scenario: &str,
+    extra: &[&str],
+) -> (PathBuf, String) {
     let log = dir.join(format!("{name}.mcap"));
     let out = Command::new(env!("CARGO_BIN_EXE_holder"))
         .current_dir(root())
@@ -48,7 +59,7 @@ fn up(dir: &Path, name: &str, level: &str, scenario: &str, extra: &[&str]) -> Pa
         stdout.contains("faults: none"),
         "no fault in push-x:\n{stdout}\n{stderr}"
     );
-    log
+    (log, stdout.into_owned())
 }
 
 /// Time (s), hand force and moment about the tool origin, body-wall force, tool position and
@@ -387,4 +398,60 @@ fn a_lockstep_simulator_held_up_for_longer_than_a_robot_cycle_repeats_without_a_
         held.commands.len()
     );
     same_commands(&held, &plain);
+}
+
+#[test]
+fn commands_the_robot_takes_as_late_are_counted_and_leave_the_patient_unharmed() {
+    // Three commands in a row reach the robot after its deadline, in the middle of the push:
+    // it keeps its last target with zero velocity feed-forward, and the arm jerks.
+    let dir = tempfile::tempdir().unwrap();
+    let late = ["--", "--cmd-late-at", "2.5", "--cmd-late-cycles", "3"];
+    // `up` asserts "faults: none": the port-force guard does not trip on the jerk.
+    let (log, summary) = up_summary(dir.path(), "late", "command", "push-x", &late);
+    assert!(
+        summary.contains("by CPU time, 3 reported late by the robot"),
+        "the daemon counts the robot's LATE_COMMAND flags:\n{summary}"
+    );
+    let run = read(&log);
+    // The RCM held, the true body-wall force under 1 N, every joint step within its limit.
+    check_push_x(&run, "late");
+
+    // The summary gives the patient's true force, the largest in the log's truth, beside the
+    // load cell's estimate (which also reads the tool's inertia as the arm jerks).
+    let number_before = |tail: &str| -> f64 {
+        let line = summary
+            .lines()
+            .find(|l| l.contains("trocar force"))
+            .unwrap();
+        let head = &line[..line
+            .find(tail)
+            .unwrap_or_else(|| panic!("{tail} in {line}"))];
+        head.rsplit(' ').next().unwrap().parse().unwrap()
+    };
+    let at_patient = number_before(" N at the simulated patient");
+    let max_wall = run
+        .truth
+        .iter()
+        .map(|t| Vector3::from(t.3).norm())
+        .fold(0.0, f64::max);
+    assert!(
+        (at_patient - max_wall).abs() < 0.006,
+        "summary {at_patient} N, log {max_wall} N"
+    );
+    println!(
+        "FAULT | 3 commands in a row late at the robot | tolerated: no fault, 3 counted | trocar \
+         force {at_patient:.2} N at the patient, {:.2} N estimated",
+        number_before(" N estimated from the load cell")
+    );
+    let (_, plain) = up_summary(
+        dir.path(),
+        "plain",
+        "command",
+        "push-x",
+        &["--duration", "3"],
+    );
+    assert!(
+        plain.contains("by CPU time, 0 reported late by the robot"),
+        "{plain}"
+    );
 }

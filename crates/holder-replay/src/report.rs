@@ -308,7 +308,7 @@ impl ReplayReport {
         let _ = writeln!(s, "  messages: {}", counts.join(", "));
         let _ = writeln!(
             s,
-            "  RCM error: max {:.3} mm, RMS {:.3} mm; trocar force: max {:.2} N",
+            "  RCM error: max {:.3} mm, RMS {:.3} mm; trocar force: max {:.2} N estimated from the load cell",
             su.max_rcm_error_m * 1e3,
             su.rms_rcm_error_m * 1e3,
             su.max_trocar_force_n

@@ -25,7 +25,7 @@ use holder_model::{LoadOptions, Model, joint_count, load_str};
 use holder_msgs::{
     ControlLevel, ControllerState as MsgState, ControllerStatus, Ipc, IpcConfig, JointCommand,
     JointCommandMode, JointState, LatencySummary, OperatorReply, OperatorRequest, PeerState,
-    SimTruth, WrenchSample, monotonic_ns, status_flags,
+    SimTruth, WrenchSample, joint_state_flags, monotonic_ns, status_flags,
 };
 use nalgebra::SVector;
 
@@ -50,8 +50,15 @@ pub struct RunSummary {
     pub max_rcm_error: f64,
     /// RMS RCM error while an RCM was registered, m.
     pub rms_rcm_error: f64,
-    /// Largest estimated trocar force, N.
+    /// Largest trocar force estimated from the load cell, N.
     pub max_trocar_force: f64,
+    /// Largest body-wall force the simulator reported as its ground truth, N (`None` without a
+    /// simulator). The estimate above also reads the tool's inertia when the arm jerks; this is
+    /// what the simulated patient felt.
+    pub max_true_trocar_force: Option<f64>,
+    /// Joint states in which the robot reported that a command came after its deadline
+    /// (`LATE_COMMAND`): commands it did not apply.
+    pub late_commands: u64,
     /// Faults raised.
     pub faults: Vec<String>,
     /// Sample-to-command latency percentiles p50, p99, p99.9, max, ns.
@@ -182,6 +189,15 @@ fn wrench_in(s: &WrenchSample) -> WrenchIn {
         force: s.force,
         torque: s.torque,
         flags: s.flags,
+    }
+}
+
+/// Keeps the largest body-wall force of the simulator's truth in the run's summary.
+fn note_truth(summary: &mut RunSummary, truth: Option<&SimTruth>) {
+    if let Some(t) = truth {
+        let f = nalgebra::Vector3::from(t.body_wall_force).norm();
+        let max = summary.max_true_trocar_force.get_or_insert(0.0);
+        *max = max.max(f);
     }
 }
 
@@ -548,6 +564,7 @@ fn run_n<const N: usize>(
             Err(e) => eprintln!("holderd: refused operator request: {e}"),
         }
 
+        summary.late_commands += u64::from(js.flags & joint_state_flags::LATE_COMMAND != 0);
         let input = CycleInput::<N> {
             tick: js.tick,
             robot_time_ns: js.sim_time_ns,
@@ -609,15 +626,22 @@ fn run_n<const N: usize>(
             );
             // The simulator's truth goes with the cycle; a second one (after a stall) follows
             // it alone.
-            cycle.truth = truth_sub.recv().ok().flatten().map(|t| truth_record(&t));
+            let truth = truth_sub.recv().ok().flatten();
+            note_truth(&mut summary, truth.as_ref());
+            cycle.truth = truth.map(|t| truth_record(&t));
             // One queue entry for the cycle: only its critical records (the input and the
             // command) make a full queue an error.
             let failed = push_cycle(log, cycle).is_err();
             while let Ok(Some(truth)) = truth_sub.recv() {
+                note_truth(&mut summary, Some(&truth));
                 let _ = push(log, Record::SimTruth(truth_record(&truth)));
             }
             if (failed || log.health().failed) && controller.state() != State::Fault {
                 pending.get_or_insert(Fault::LogFailure);
+            }
+        } else {
+            while let Ok(Some(truth)) = truth_sub.recv() {
+                note_truth(&mut summary, Some(&truth));
             }
         }
 
@@ -748,12 +772,15 @@ pub fn check(loaded: &Loaded) -> Result<()> {
 pub fn render_summary(s: &RunSummary) -> String {
     let us = |ns: u64| ns as f64 * 1e-3;
     let mut out = format!(
-        "summary: {:.2} s, {} cycles\n  RCM error: max {:.3} mm, RMS {:.3} mm\n  trocar force: max {:.2} N\n  sample-to-command: p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us\n  compute: p50 {:.1} us, p99 {:.1} us, max {:.1} us\n  overruns: {} by the wall clock, {} by CPU time\n",
+        "summary: {:.2} s, {} cycles\n  RCM error: max {:.3} mm, RMS {:.3} mm\n  trocar force: max {:.2} N estimated from the load cell{}\n  sample-to-command: p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us\n  compute: p50 {:.1} us, p99 {:.1} us, max {:.1} us\n  overruns: {} by the wall clock, {} by CPU time, {} reported late by the robot\n",
         s.duration_s,
         s.cycles,
         s.max_rcm_error * 1e3,
         s.rms_rcm_error * 1e3,
         s.max_trocar_force,
+        s.max_true_trocar_force
+            .map(|f| format!(", {f:.2} N at the simulated patient"))
+            .unwrap_or_default(),
         us(s.latency_ns[0]),
         us(s.latency_ns[1]),
         us(s.latency_ns[2]),
@@ -763,6 +790,7 @@ pub fn render_summary(s: &RunSummary) -> String {
         us(s.compute_ns[3]),
         s.overruns_wall,
         s.overruns_cpu,
+        s.late_commands,
     );
     if s.faults.is_empty() {
         out.push_str("  faults: none\n");
