@@ -49,6 +49,10 @@ pub struct LoopOptions {
     pub seconds: f64,
     /// Seconds of the reference loop (default: `seconds`).
     pub reference_seconds: Option<f64>,
+    /// Parts each run is split into, the system's and the reference's alternating (system,
+    /// reference, system, ...), so that a machine whose load drifts during the run weighs on both
+    /// alike; the figures are over all parts.
+    pub rounds: u32,
     /// The daemon's wake-up mode: "wait" or "spin" (`realtime.wake`).
     pub wake: String,
     /// A daemon configuration to start from (its `[realtime]` section applies to both loops).
@@ -114,8 +118,10 @@ pub struct Metric {
 pub struct LoopReport {
     /// The robot's cycle rate, Hz.
     pub rate: f64,
-    /// Seconds of the system run and of the reference loop.
+    /// Seconds of the system run and of the reference loop, in all.
     pub seconds: [f64; 2],
+    /// Parts of each, alternating.
+    pub rounds: u32,
     /// The wake-up mode.
     pub wake: String,
     /// The real-time settings the reference's waiter got (the daemon applies the same).
@@ -131,6 +137,9 @@ pub struct LoopReport {
     pub overruns_wall: u64,
     /// Cycles whose own CPU time exceeded the budget.
     pub overruns_cpu: u64,
+    /// Commands the robot flagged as late (after its deadline, half a period from the joint
+    /// state), as the daemon counted them; `None` when its summary does not say.
+    pub late_at_robot: Option<u64>,
     /// The reference loop's cycles and its overruns by the same rule: `[cycles, by the wall
     /// clock, by CPU time]`.
     pub reference_overruns: [u64; 3],
@@ -138,7 +147,7 @@ pub struct LoopReport {
     /// `/proc/stat`) during the system run and during the reference loop; `None` where the
     /// kernel does not report it.
     pub steal: [Option<Duration>; 2],
-    /// The daemon's summary lines.
+    /// The daemon's summary lines, one summary per round.
     pub summary: String,
 }
 
@@ -437,10 +446,19 @@ pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopRepor
     if let Some(p) = &opts.plot {
         crate::loop_plot::check_path(p)?;
     }
+    if opts.rounds == 0 {
+        bail!("--rounds must be at least 1");
+    }
+    let rounds = f64::from(opts.rounds);
+    if opts.seconds / rounds < 1.0 {
+        bail!(
+            "--seconds {} in {} rounds leaves under 1 s of the system in each",
+            opts.seconds,
+            opts.rounds
+        );
+    }
     let period_ns = (1e9 / opts.rate).round() as u64;
     let dir = tempfile::tempdir().context("a folder for the run's log")?;
-    let log = dir.path().join("bench-loop.mcap");
-    let pacing = dir.path().join("pacing.bin");
     let mut set = vec![format!("realtime.wake={:?}", opts.wake)];
     set.extend(opts.set.iter().cloned());
     // One file, so every cycle is read back.
@@ -454,68 +472,110 @@ pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopRepor
     };
     let realtime = base.with_overrides(&set)?.config.realtime;
 
-    let up_opts = UpOptions {
-        scenario: "push-x".into(),
-        level: "command".into(),
-        mode: "realtime".into(),
-        log: log.clone(),
-        config: opts.config.clone(),
-        plant: "nominal".into(),
-        seed: 1,
-        duration: Some(opts.seconds),
-        rate: opts.rate,
-        set,
-        sim_args: vec!["--pacing-log".into(), pacing.display().to_string()],
-        root: opts.root.clone(),
-        verbose: opts.verbose,
-        iceoryx_root: None,
-    };
-    let steal_start = host_steal();
-    let run = up(&up_opts, stop.clone())?;
-    let steal_run = host_steal();
-    if !run.clean {
-        bail!("the system run did not end cleanly:\n{}", run.summary);
-    }
-    let starts = holder_sim::process::read_pacing_log(&pacing)?;
     let mut jitter = histogram()?;
-    record_jitter(&starts, period_ns, &mut jitter)?;
-    let (cycles, [wake, latency, compute], overruns_wall, overruns_cpu) =
-        read_log(&run.log, period_ns)?;
-    if cycles == 0 || jitter.is_empty() {
-        bail!("the system run recorded no cycles");
-    }
+    let [mut wake, mut latency, mut compute] = [histogram()?, histogram()?, histogram()?];
+    let (mut cycles, mut overruns_wall, mut overruns_cpu) = (0, 0, 0);
+    let [mut ref_jitter, mut ref_wake, mut ref_compute] =
+        [histogram()?, histogram()?, histogram()?];
+    let mut reference_overruns = [0u64; 3];
+    let mut steal = [Some(Duration::ZERO); 2];
+    let add_steal = |total: &mut Option<Duration>, part: Option<Duration>| {
+        *total = total.zip(part).map(|(a, b)| a + b);
+    };
+    let mut summary = String::new();
+    let mut late_at_robot = Some(0);
+    let mut shares = Vec::new();
+    let mut applied = None;
+    for round in 0..opts.rounds {
+        if round > 0 && stop.load(Ordering::Relaxed) {
+            break;
+        }
+        let log = dir.path().join(format!("bench-loop-{round}.mcap"));
+        let pacing = dir.path().join(format!("pacing-{round}.bin"));
+        let up_opts = UpOptions {
+            scenario: "push-x".into(),
+            level: "command".into(),
+            mode: "realtime".into(),
+            log,
+            config: opts.config.clone(),
+            plant: "nominal".into(),
+            seed: 1,
+            duration: Some(opts.seconds / rounds),
+            rate: opts.rate,
+            set: set.clone(),
+            sim_args: vec!["--pacing-log".into(), pacing.display().to_string()],
+            root: opts.root.clone(),
+            verbose: opts.verbose,
+            iceoryx_root: None,
+        };
+        let steal_start = host_steal();
+        let run = up(&up_opts, stop.clone())?;
+        add_steal(&mut steal[0], steal_between(steal_start, host_steal()));
+        if !run.clean {
+            bail!("the system run did not end cleanly:\n{}", run.summary);
+        }
+        let starts = holder_sim::process::read_pacing_log(&pacing)?;
+        record_jitter(&starts, period_ns, &mut jitter)?;
+        let (n, [w, l, c], late, long) = read_log(&run.log, period_ns)?;
+        if n == 0 || starts.len() < 2 {
+            bail!("the system run recorded no cycles");
+        }
+        cycles += n;
+        overruns_wall += late;
+        overruns_cpu += long;
+        for (total, part) in [(&mut wake, &w), (&mut latency, &l), (&mut compute, &c)] {
+            total.add(part).context("merging the rounds' histograms")?;
+        }
+        late_at_robot = late_at_robot
+            .zip(late_at_robot_in(&run.summary))
+            .map(|(a, b)| a + b);
+        summary.push_str(&run.summary);
 
-    let steal_ref = host_steal();
-    // The reference's waiter spends the daemon's mean compute time on each wake-up.
-    let bare = reference(
-        opts.rate,
-        ref_seconds,
-        compute.mean().round() as u64,
-        &realtime,
-        &stop,
-    )?;
-    let steal_end = host_steal();
-    if bare.waited.wake.is_empty() {
-        bail!("the reference loop recorded no wake-ups");
+        let steal_ref = host_steal();
+        // The reference's waiter spends this round's mean compute time on each wake-up.
+        let bare = reference(
+            opts.rate,
+            ref_seconds / rounds,
+            c.mean().round() as u64,
+            &realtime,
+            &stop,
+        )?;
+        add_steal(&mut steal[1], steal_between(steal_ref, host_steal()));
+        if bare.waited.wake.is_empty() {
+            bail!("the reference loop recorded no wake-ups");
+        }
+        for (total, part) in [
+            (&mut ref_jitter, &bare.jitter),
+            (&mut ref_wake, &bare.waited.wake),
+            (&mut ref_compute, &bare.waited.compute),
+        ] {
+            total.add(part).context("merging the rounds' histograms")?;
+        }
+        for (total, part) in reference_overruns.iter_mut().zip(bare.waited.overruns) {
+            *total += part;
+        }
+        shares.push(bare.waited.share);
+        applied.get_or_insert(bare.waited.applied);
     }
     Ok(LoopReport {
         rate: opts.rate,
         seconds: [opts.seconds, ref_seconds],
+        rounds: opts.rounds,
         wake: opts.wake.clone(),
-        applied: bare.waited.applied,
-        waiter_cpu_share: bare.waited.share,
+        applied: applied.unwrap_or_default(),
+        waiter_cpu_share: shares.iter().sum::<f64>() / shares.len().max(1) as f64,
         cycles,
         metrics: [
             Metric {
                 name: "robot cycle-period jitter",
                 system: jitter,
-                reference: Some(bare.jitter),
+                reference: Some(ref_jitter),
                 ratio: true,
             },
             Metric {
                 name: "holderd wake-up latency",
                 system: wake,
-                reference: Some(bare.waited.wake),
+                reference: Some(ref_wake),
                 ratio: true,
             },
             Metric {
@@ -527,18 +587,24 @@ pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopRepor
             Metric {
                 name: "compute (thread CPU time)",
                 system: compute,
-                reference: Some(bare.waited.compute),
+                reference: Some(ref_compute),
                 ratio: false,
             },
         ],
         overruns_wall,
         overruns_cpu,
-        reference_overruns: bare.waited.overruns,
-        steal: [
-            steal_between(steal_start, steal_run),
-            steal_between(steal_ref, steal_end),
-        ],
-        summary: run.summary,
+        late_at_robot,
+        reference_overruns,
+        steal,
+        summary,
+    })
+}
+
+/// The count of commands the robot flagged as late, from the daemon's summary lines.
+fn late_at_robot_in(summary: &str) -> Option<u64> {
+    summary.lines().find_map(|l| {
+        let head = l.split_once(" reported late by the robot")?.0;
+        head.rsplit(' ').next()?.parse().ok()
     })
 }
 
@@ -558,10 +624,15 @@ pub fn render(r: &LoopReport) -> String {
     };
     let a = &r.applied;
     let mut out = format!(
-        "loop timing: {} Hz, system {:.1} s, reference {:.1} s, wake {}, SCHED_FIFO {}, CPU {}, mlockall {}\n",
+        "loop timing: {} Hz, system {:.1} s, reference {:.1} s{}, wake {}, SCHED_FIFO {}, CPU {}, mlockall {}\n",
         r.rate,
         r.seconds[0],
         r.seconds[1],
+        if r.rounds > 1 {
+            format!(", alternating in {} rounds", r.rounds)
+        } else {
+            String::new()
+        },
         r.wake,
         if a.priority > 0 {
             a.priority.to_string()
@@ -598,6 +669,11 @@ pub fn render(r: &LoopReport) -> String {
         "  overruns: {} by the wall clock, {} by CPU time, of {} cycles\n",
         r.overruns_wall, r.overruns_cpu, r.cycles
     ));
+    if let Some(n) = r.late_at_robot {
+        out.push_str(&format!(
+            "  commands the robot took as late (past half a period): {n}\n"
+        ));
+    }
     let [n, late, long] = r.reference_overruns;
     out.push_str(&format!(
         "  overruns of the bare reference loop: {late} by the wall clock, {long} by CPU time, of {n} cycles\n"
@@ -619,13 +695,22 @@ pub fn render(r: &LoopReport) -> String {
     ));
     out.push_str(&format!("  against the reference: {}\n", ratios.join("; ")));
     // A late command can make the robot hold (its command timeout): the daemon's faults say
-    // whether the loop kept up.
-    if let Some(f) = r
+    // whether the loop kept up, in every round.
+    let faults: Vec<&str> = r
         .summary
         .lines()
-        .find(|l| l.trim_start().starts_with("faults:"))
-    {
-        out.push_str(&format!("  daemon {}\n", f.trim_start()));
+        .filter_map(|l| l.trim_start().strip_prefix("faults: "))
+        .collect();
+    if !faults.is_empty() {
+        let raised: Vec<&str> = faults.into_iter().filter(|f| *f != "none").collect();
+        out.push_str(&format!(
+            "  daemon faults: {}\n",
+            if raised.is_empty() {
+                "none".to_string()
+            } else {
+                raised.join("; ")
+            }
+        ));
     }
     out
 }
@@ -636,8 +721,16 @@ pub fn run_cli(opts: &LoopOptions) -> Result<std::process::ExitCode> {
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, Arc::clone(&stop))?;
     }
+    let order = if opts.rounds > 1 {
+        format!(
+            "alternating with the bare reference loop in {} rounds",
+            opts.rounds
+        )
+    } else {
+        "then the bare reference loop".to_string()
+    };
     eprintln!(
-        "holder bench loop: the system in real time at {} Hz for {} s (wake {}), then the bare reference loop",
+        "holder bench loop: the system in real time at {} Hz for {} s (wake {}), {order}",
         opts.rate, opts.seconds, opts.wake
     );
     let report = bench_loop(opts, stop)?;
@@ -688,6 +781,14 @@ mod tests {
     }
 
     #[test]
+    fn the_robots_late_commands_are_read_from_the_daemons_summary() {
+        let summary = "summary: 6.00 s, 6000 cycles\n  overruns: 4 by the wall clock, 1 by CPU \
+                       time, 12 reported late by the robot\n  faults: none\n";
+        assert_eq!(late_at_robot_in(summary), Some(12));
+        assert_eq!(late_at_robot_in("summary: 6.00 s\n  faults: none\n"), None);
+    }
+
+    #[test]
     fn jitter_is_the_distance_of_each_period_from_the_nominal_one() {
         let mut h = histogram().unwrap();
         // Periods of 1000, 1200 and 900 us against 1000 us nominal.
@@ -704,6 +805,7 @@ mod tests {
             rate: 1000.0,
             seconds: 3.0,
             reference_seconds: None,
+            rounds: 1,
             wake: "poll".into(),
             config: None,
             set: vec![],
@@ -731,11 +833,24 @@ mod tests {
                 plot: Some("timing.pdf".into()),
                 ..opts.clone()
             },
-            stop,
+            stop.clone(),
         )
         .unwrap_err()
         .to_string();
         assert!(e.contains(".png or .svg"), "{e}");
+        for (rounds, what) in [(0, "--rounds"), (4, "under 1 s")] {
+            let e = bench_loop(
+                &LoopOptions {
+                    wake: "wait".into(),
+                    rounds,
+                    ..opts.clone()
+                },
+                stop.clone(),
+            )
+            .unwrap_err()
+            .to_string();
+            assert!(e.contains(what), "{rounds} rounds: {e}");
+        }
     }
 
     #[test]

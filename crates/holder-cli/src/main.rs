@@ -165,6 +165,10 @@ enum BenchCommand {
         /// Seconds of the reference loop (default: --seconds).
         #[arg(long)]
         reference_seconds: Option<f64>,
+        /// Split both runs into this many parts, alternating system and reference, so that a
+        /// machine whose load drifts weighs on both alike.
+        #[arg(long, default_value_t = 1)]
+        rounds: u32,
         /// holderd's wake-up: wait (iceoryx2 events) or spin (busy-poll).
         #[arg(long, default_value = "wait")]
         wake: String,
@@ -311,6 +315,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     rate,
                     seconds,
                     reference_seconds,
+                    rounds,
                     wake,
                     plot,
                     config,
@@ -321,6 +326,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             rate,
             seconds,
             reference_seconds,
+            rounds,
             wake,
             config,
             set,

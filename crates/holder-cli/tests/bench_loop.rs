@@ -38,24 +38,12 @@ fn counts(line: &str) -> Vec<u64> {
         .collect()
 }
 
-#[test]
-fn a_30_second_run_reports_every_figure_and_draws_the_histograms() {
-    let dir = tempfile::tempdir().unwrap();
-    let plot = dir.path().join("loop.png");
+/// `holder bench loop` with `args`; its report, once it has succeeded.
+fn bench_loop(args: &[&str]) -> String {
     let out = Command::new(env!("CARGO_BIN_EXE_holder"))
         .current_dir(root())
-        .args([
-            "bench",
-            "loop",
-            "--rate",
-            "1000",
-            "--seconds",
-            "30",
-            "--reference-seconds",
-            "5",
-            "--plot",
-        ])
-        .arg(&plot)
+        .args(["bench", "loop"])
+        .args(args)
         .output()
         .expect("holder bench loop runs");
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -64,6 +52,24 @@ fn a_30_second_run_reports_every_figure_and_draws_the_histograms() {
         out.status.success(),
         "holder bench loop failed\nstdout:\n{stdout}\nstderr:\n{stderr}"
     );
+    stdout.into_owned()
+}
+
+#[test]
+fn a_30_second_run_reports_every_figure_and_draws_the_histograms() {
+    let dir = tempfile::tempdir().unwrap();
+    let plot = dir.path().join("loop.png");
+    let plot_arg = plot.to_str().unwrap();
+    let stdout = bench_loop(&[
+        "--rate",
+        "1000",
+        "--seconds",
+        "30",
+        "--reference-seconds",
+        "5",
+        "--plot",
+        plot_arg,
+    ]);
     println!("{stdout}");
 
     // The rows in report order; a reference row follows each but sample-to-command.
@@ -216,4 +222,50 @@ fn the_reference_pacer_stops_on_sigterm_and_keeps_the_ticks_it_paced() {
     let span = (starts[starts.len() - 1] - starts[0]) as f64 * 1e-9;
     let rate = (starts.len() - 1) as f64 / span;
     assert!((300.0..=1100.0).contains(&rate), "rate {rate} Hz");
+}
+
+#[test]
+fn rounds_alternate_the_two_loops_and_count_every_part() {
+    // 4 s of the system and 2 s of the reference, in two rounds of 2 s and 1 s each.
+    let stdout = bench_loop(&[
+        "--seconds",
+        "4",
+        "--reference-seconds",
+        "2",
+        "--rounds",
+        "2",
+    ]);
+    assert!(
+        stdout.contains("system 4.0 s, reference 2.0 s, alternating in 2 rounds"),
+        "{stdout}"
+    );
+    // Each round's pacing gives its own periods: 2 x 1999 for the system, 2 x 999 for the
+    // reference (a period never spans two rounds).
+    assert_eq!(
+        row(&stdout, "robot cycle-period jitter").1,
+        3_998,
+        "{stdout}"
+    );
+    let (_, reference_periods) = row(&stdout, "bare reference loop");
+    assert_eq!(reference_periods, 1_998, "{stdout}");
+    // Both rounds' cycles are in the daemon's figures.
+    let (_, wakes) = row(&stdout, "holderd wake-up latency");
+    assert!(wakes > 3_800 && wakes <= 4_000, "{stdout}");
+    let over = stdout
+        .lines()
+        .find(|l| l.trim_start().starts_with("overruns:"))
+        .expect("overruns line");
+    assert_eq!(counts(over)[2], wakes, "{over}");
+    // The robot's count of late commands, summed over the rounds, is no more than the cycles.
+    let late = stdout
+        .lines()
+        .find_map(|l| {
+            l.trim_start()
+                .strip_prefix("commands the robot took as late (past half a period): ")
+        })
+        .and_then(|n| n.parse::<u64>().ok())
+        .unwrap_or_else(|| panic!("the robot's late commands: {stdout}"));
+    assert!(late <= wakes, "{late} late of {wakes}");
+    // One faults line for both rounds.
+    assert_eq!(stdout.matches("daemon faults: ").count(), 1, "{stdout}");
 }
