@@ -33,7 +33,9 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use hdrhistogram::Histogram;
 use holder_log::{LogReader, Record};
-use holder_msgs::{InstanceCleanup, Ipc, IpcConfig, JointCommandMode, JointState, monotonic_ns};
+use holder_msgs::{
+    InstanceCleanup, Ipc, IpcConfig, JointCommandMode, JointState, joint_state_flags, monotonic_ns,
+};
 use holderd::config::{Loaded, RealtimeConfig};
 use holderd::daemon::thread_cpu_ns;
 use holderd::rt;
@@ -138,8 +140,8 @@ pub struct LoopReport {
     /// Cycles whose own CPU time exceeded the budget.
     pub overruns_cpu: u64,
     /// Commands the robot flagged as late (after its deadline, half a period from the joint
-    /// state), as the daemon counted them; `None` when its summary does not say.
-    pub late_at_robot: Option<u64>,
+    /// state), from the daemon's logged inputs.
+    pub late_at_robot: u64,
     /// The reference loop's cycles and its overruns by the same rule: `[cycles, by the wall
     /// clock, by CPU time]`.
     pub reference_overruns: [u64; 3],
@@ -186,29 +188,54 @@ fn record_jitter(starts: &[u64], nominal_ns: u64, h: &mut Histogram<u64>) -> Res
     Ok(())
 }
 
-/// The daemon's per-cycle timing from its log: (cycles, wake, latency, compute, overruns).
-fn read_log(path: &Path, period_ns: u64) -> Result<(u64, [Histogram<u64>; 3], u64, u64)> {
+/// What one system run's log says of its cycles.
+struct Logged {
+    /// Control cycles (`/controller/state` records).
+    cycles: u64,
+    /// Wake-up latency, sample-to-command latency, compute time, ns.
+    histograms: [Histogram<u64>; 3],
+    /// Cycles late by the wall clock, and over the CPU budget (`holderd::daemon::overran`).
+    overruns: [u64; 2],
+    /// Steps whose joint state carried the robot's `LATE_COMMAND` flag (`/controller/input`,
+    /// which the logger never drops).
+    late_at_robot: u64,
+}
+
+/// The daemon's per-cycle timing and the robot's late flags from its log.
+fn read_log(path: &Path, period_ns: u64) -> Result<Logged> {
     let reader = LogReader::open(path).with_context(|| format!("the log {}", path.display()))?;
-    let mut h = [histogram()?, histogram()?, histogram()?];
-    let (mut cycles, mut wall, mut cpu) = (0u64, 0u64, 0u64);
+    let mut logged = Logged {
+        cycles: 0,
+        histograms: [histogram()?, histogram()?, histogram()?],
+        overruns: [0; 2],
+        late_at_robot: 0,
+    };
     for item in reader.records() {
         let (_, record) = item.with_context(|| format!("a record of {}", path.display()))?;
-        if let Record::ControllerState(s) = record {
-            cycles += 1;
-            let [w, l, c] = [
-                s.wakeup_latency_ns,
-                s.sample_to_command_ns,
-                s.compute_time_ns,
-            ];
-            h[0].record(w.max(1))?;
-            h[1].record(l.max(1))?;
-            h[2].record(c.max(1))?;
-            let [late, long] = holderd::daemon::overran(l, c, period_ns);
-            wall += u64::from(late);
-            cpu += u64::from(long);
+        match record {
+            Record::ControllerState(s) => {
+                logged.cycles += 1;
+                let [w, l, c] = [
+                    s.wakeup_latency_ns,
+                    s.sample_to_command_ns,
+                    s.compute_time_ns,
+                ];
+                for (h, v) in logged.histograms.iter_mut().zip([w, l, c]) {
+                    h.record(v.max(1))?;
+                }
+                let over = holderd::daemon::overran(l, c, period_ns);
+                for (n, o) in logged.overruns.iter_mut().zip(over) {
+                    *n += u64::from(o);
+                }
+            }
+            Record::ControllerInput(i) => {
+                logged.late_at_robot +=
+                    u64::from(i.joint_flags & joint_state_flags::LATE_COMMAND != 0);
+            }
+            _ => {}
         }
     }
-    Ok((cycles, h, wall, cpu))
+    Ok(logged)
 }
 
 /// What the bare reference loop measured: the pacer's jitter and what its waiter measured.
@@ -483,7 +510,7 @@ pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopRepor
         *total = total.zip(part).map(|(a, b)| a + b);
     };
     let mut summary = String::new();
-    let mut late_at_robot = Some(0);
+    let mut late_at_robot = 0;
     let mut shares = Vec::new();
     let mut applied = None;
     for round in 0..opts.rounds {
@@ -516,19 +543,18 @@ pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopRepor
         }
         let starts = holder_sim::process::read_pacing_log(&pacing)?;
         record_jitter(&starts, period_ns, &mut jitter)?;
-        let (n, [w, l, c], late, long) = read_log(&run.log, period_ns)?;
-        if n == 0 || starts.len() < 2 {
+        let logged = read_log(&run.log, period_ns)?;
+        if logged.cycles == 0 || starts.len() < 2 {
             bail!("the system run recorded no cycles");
         }
-        cycles += n;
-        overruns_wall += late;
-        overruns_cpu += long;
-        for (total, part) in [(&mut wake, &w), (&mut latency, &l), (&mut compute, &c)] {
+        cycles += logged.cycles;
+        overruns_wall += logged.overruns[0];
+        overruns_cpu += logged.overruns[1];
+        late_at_robot += logged.late_at_robot;
+        let [w, l, c] = &logged.histograms;
+        for (total, part) in [(&mut wake, w), (&mut latency, l), (&mut compute, c)] {
             total.add(part).context("merging the rounds' histograms")?;
         }
-        late_at_robot = late_at_robot
-            .zip(late_at_robot_in(&run.summary))
-            .map(|(a, b)| a + b);
         summary.push_str(&run.summary);
 
         let steal_ref = host_steal();
@@ -600,14 +626,6 @@ pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopRepor
     })
 }
 
-/// The count of commands the robot flagged as late, from the daemon's summary lines.
-fn late_at_robot_in(summary: &str) -> Option<u64> {
-    summary.lines().find_map(|l| {
-        let head = l.split_once(" reported late by the robot")?.0;
-        head.rsplit(' ').next()?.parse().ok()
-    })
-}
-
 /// The report as the lines a person reads.
 pub fn render(r: &LoopReport) -> String {
     let us = |ns: u64| ns as f64 * 1e-3;
@@ -669,11 +687,10 @@ pub fn render(r: &LoopReport) -> String {
         "  overruns: {} by the wall clock, {} by CPU time, of {} cycles\n",
         r.overruns_wall, r.overruns_cpu, r.cycles
     ));
-    if let Some(n) = r.late_at_robot {
-        out.push_str(&format!(
-            "  commands the robot took as late (past half a period): {n}\n"
-        ));
-    }
+    out.push_str(&format!(
+        "  commands the robot took as late (past half a period): {}\n",
+        r.late_at_robot
+    ));
     let [n, late, long] = r.reference_overruns;
     out.push_str(&format!(
         "  overruns of the bare reference loop: {late} by the wall clock, {long} by CPU time, of {n} cycles\n"
@@ -781,11 +798,61 @@ mod tests {
     }
 
     #[test]
-    fn the_robots_late_commands_are_read_from_the_daemons_summary() {
-        let summary = "summary: 6.00 s, 6000 cycles\n  overruns: 4 by the wall clock, 1 by CPU \
-                       time, 12 reported late by the robot\n  faults: none\n";
-        assert_eq!(late_at_robot_in(summary), Some(12));
-        assert_eq!(late_at_robot_in("summary: 6.00 s\n  faults: none\n"), None);
+    fn a_logs_cycles_overruns_and_late_flags_are_counted() {
+        use holder_log::{
+            ControllerInputRecord, ControllerStateRecord, LogHeader, Logger, LoggerConfig,
+            SnapshotRecord,
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let header = LogHeader {
+            urdf: "<robot name=\"r\"><link name=\"base_link\"/></robot>".into(),
+            config_toml: String::new(),
+            joint_names: (1..=6).map(|i| format!("joint_{i}")).collect(),
+            frame_names: vec!["world".into()],
+            metadata: Vec::new(),
+            snapshot: SnapshotRecord::new(0, 0, b"").unwrap(),
+        };
+        let (logger, handle) = Logger::start(LoggerConfig::new(dir.path(), "t"), header).unwrap();
+        let period = 1_000_000;
+        // 100 steps: every 7th flagged late by the robot (15 of them) beside other flags;
+        // sample-to-command over a period on every 10th (10), compute over half a period on
+        // ticks 3 and 4 (2).
+        for tick in 0..100u64 {
+            let mut joint_flags = joint_state_flags::SIMULATED;
+            if tick % 7 == 0 {
+                joint_flags |= joint_state_flags::LATE_COMMAND;
+            }
+            if tick == 50 {
+                joint_flags |= joint_state_flags::BRAKED;
+            }
+            let input = ControllerInputRecord {
+                tick,
+                joint_flags,
+                ..Default::default()
+            };
+            let state = ControllerStateRecord {
+                tick,
+                wakeup_latency_ns: 5_000 + tick,
+                sample_to_command_ns: if tick % 10 == 0 { period + 1 } else { 20_000 },
+                compute_time_ns: if tick == 3 || tick == 4 {
+                    period / 2 + 1
+                } else {
+                    8_000
+                },
+                ..Default::default()
+            };
+            handle.push(Record::ControllerInput(input)).unwrap();
+            handle.push(Record::ControllerState(state)).unwrap();
+        }
+        let files = logger.finish().unwrap().files;
+        let logged = read_log(&files[0], period).unwrap();
+        assert_eq!(logged.cycles, 100);
+        assert_eq!(logged.late_at_robot, 15);
+        assert_eq!(logged.overruns, [10, 2]);
+        assert_eq!(logged.histograms[0].len(), 100);
+        let [wake, _, compute] = &logged.histograms;
+        assert!(wake.equivalent(wake.max(), 5_099), "{}", wake.max());
+        assert!(compute.equivalent(compute.value_at_quantile(0.5), 8_000));
     }
 
     #[test]
