@@ -53,7 +53,7 @@ use std::os::unix::ffi::OsStrExt;
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use iceoryx2::node::{NodeState, NodeView};
+use iceoryx2::node::NodeState;
 use iceoryx2::port::listener::Listener as IoxListener;
 use iceoryx2::port::notifier::Notifier as IoxNotifier;
 use iceoryx2::port::publisher::Publisher as IoxPublisher;
@@ -61,6 +61,7 @@ use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
 
+use crate::peers::PeerWatch;
 use crate::{Message, MsgError, ServiceNames, monotonic_ns};
 
 /// The number of samples each subscriber buffers before the oldest is overwritten.
@@ -440,28 +441,17 @@ impl Ipc {
 
     /// Whether a process with node name `node_name` is alive, dead or absent in this instance.
     ///
-    /// Lists the nodes (allocates); meant for a supervision rate, not for every control cycle.
+    /// Lists the nodes (allocates; a few hundred microseconds on a small machine): meant for a
+    /// supervision rate, not for a control loop's thread ([`Ipc::watch_peers`] is).
     pub fn peer_state(&self, node_name: &str) -> Result<PeerState, IpcError> {
-        let mut alive = false;
-        let mut dead = false;
-        Node::<ipc::Service>::list(self.node.config(), |state| {
-            match &state {
-                NodeState::Alive(view) if view_named(view, node_name) => alive = true,
-                NodeState::Dead(view) if view_named(view, node_name) => dead = true,
-                _ => {}
-            }
-            CallbackProgression::Continue
-        })
-        .map_err(|e| IpcError::NodeList {
-            reason: format!("{e:?}"),
-        })?;
-        Ok(if alive {
-            PeerState::Alive
-        } else if dead {
-            PeerState::Dead
-        } else {
-            PeerState::Absent
-        })
+        Ok(crate::peers::peer_states_in(self.node.config(), &[node_name])?[0])
+    }
+
+    /// Watches the processes with node names `names` from a thread of its own, which lists the
+    /// nodes every `period` (see [`PeerWatch`]): a control loop reads the liveness of its peers
+    /// without listing them itself.
+    pub fn watch_peers(&self, names: &[&str], period: Duration) -> Result<PeerWatch, IpcError> {
+        PeerWatch::start(self.node.config().clone(), names, period)
     }
 
     /// Removes the stale resources of every dead node in this instance.
@@ -722,12 +712,6 @@ pub fn quiet_ipc_logging() {
     set_log_level_from_env_or(LogLevel::Error);
 }
 
-fn view_named(view: &impl NodeView, name: &str) -> bool {
-    view.details()
-        .as_ref()
-        .is_some_and(|d| d.name().as_str() == name)
-}
-
 fn service_name(service: &Arc<str>) -> Result<ServiceName, IpcError> {
     ServiceName::new(service).map_err(|e| IpcError::InvalidName {
         name: service.to_string(),
@@ -743,7 +727,7 @@ fn port_error(service: &Arc<str>, port: &'static str, e: impl core::fmt::Debug) 
     }
 }
 
-fn cleanup_dead_nodes_in(config: &Config) -> Result<CleanupReport, IpcError> {
+pub(crate) fn cleanup_dead_nodes_in(config: &Config) -> Result<CleanupReport, IpcError> {
     let mut dead = Vec::new();
     Node::<ipc::Service>::list(config, |state| {
         if let NodeState::Dead(view) = state {

@@ -31,6 +31,7 @@ mod ipc;
 mod joint;
 mod names;
 mod operator;
+mod peers;
 mod sim;
 mod status;
 mod wrench;
@@ -45,6 +46,7 @@ pub use ipc::{
 pub use joint::{JointCommand, JointCommandMode, JointState, joint_state_flags};
 pub use names::ServiceNames;
 pub use operator::{OPERATOR_MESSAGE_LEN, OperatorAction, OperatorReply, OperatorRequest};
+pub use peers::PeerWatch;
 pub use sim::SimTruth;
 pub use status::{ControlLevel, ControllerState, ControllerStatus, LatencySummary, status_flags};
 pub use wrench::{WrenchSample, wrench_flags};

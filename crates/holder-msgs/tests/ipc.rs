@@ -390,7 +390,7 @@ fn a_bad_prefix_is_refused_at_open() {
 
 const CHILD_ENV: &str = "HOLDER_MSGS_TEST_CHILD_ROOT";
 
-/// Runs only as the child process of `a_killed_peer_is_seen_dead_and_cleaned_up`: opens a node
+/// Runs only as the child process of the tests that kill a peer (`doomed_child`): opens a node
 /// named `doomed` with a publisher and waits to be killed.
 #[test]
 fn child_process_entry() {
@@ -412,26 +412,7 @@ fn a_killed_peer_is_seen_dead_and_cleaned_up() {
     let ipc = Ipc::open(config(&root, "watcher")).unwrap();
     assert_eq!(ipc.peer_state("doomed").unwrap(), PeerState::Absent);
 
-    let mut child = std::process::Command::new(std::env::current_exe().unwrap())
-        .args([
-            "--exact",
-            "child_process_entry",
-            "--nocapture",
-            "--test-threads=1",
-        ])
-        .env(CHILD_ENV, root.path())
-        .stdout(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    // Kill the child only once its ports exist: a process killed in the middle of creating a
-    // service can leave resources that iceoryx2 reports as inconsistent instead of stale.
-    let mut stdout = std::io::BufReader::new(child.stdout.take().unwrap());
-    let mut line = String::new();
-    while !line.contains("CHILD READY") {
-        line.clear();
-        let n = std::io::BufRead::read_line(&mut stdout, &mut line).unwrap();
-        assert!(n > 0, "child exited before it was ready");
-    }
+    let mut child = doomed_child(&root);
     assert_eq!(ipc.peer_state("doomed").unwrap(), PeerState::Alive);
     child.kill().unwrap();
     child.wait().unwrap();
@@ -451,6 +432,81 @@ fn a_killed_peer_is_seen_dead_and_cleaned_up() {
         .publisher::<WrenchSample>(&ipc.names().wrench())
         .unwrap();
     publisher.send(&WrenchSample::default()).unwrap();
+}
+
+/// A child process with a node named `doomed` and a publisher, once its ports exist: a process
+/// killed in the middle of creating a service can leave resources that iceoryx2 reports as
+/// inconsistent instead of stale.
+fn doomed_child(root: &Root) -> std::process::Child {
+    let mut child = std::process::Command::new(std::env::current_exe().unwrap())
+        .args([
+            "--exact",
+            "child_process_entry",
+            "--nocapture",
+            "--test-threads=1",
+        ])
+        .env(CHILD_ENV, root.path())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdout = std::io::BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    while !line.contains("CHILD READY") {
+        line.clear();
+        let n = std::io::BufRead::read_line(&mut stdout, &mut line).unwrap();
+        assert!(n > 0, "child exited before it was ready");
+    }
+    child
+}
+
+/// Polls `f` every 5 ms for up to 10 s; whether it became true.
+fn eventually(mut f: impl FnMut() -> bool) -> bool {
+    let until = Instant::now() + Duration::from_secs(10);
+    while Instant::now() < until {
+        if f() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    false
+}
+
+#[test]
+fn a_watched_peer_is_seen_alive_then_dead_once_and_its_resources_are_removed() {
+    let root = Root::new();
+    let ipc = Ipc::open(config(&root, "watcher")).unwrap();
+    let period = Duration::from_millis(20);
+    let watch = ipc.watch_peers(&["doomed", "never"], period).unwrap();
+    assert!(eventually(|| watch.listings() >= 1));
+    assert_eq!(watch.state(0), Some(PeerState::Absent));
+    assert_eq!(watch.state(1), Some(PeerState::Absent));
+    assert_eq!(watch.state(2), None, "past the names");
+
+    let mut child = doomed_child(&root);
+    assert!(eventually(|| watch.state(0) == Some(PeerState::Alive)));
+    assert_eq!(watch.deaths(0), 0);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(eventually(|| watch.deaths(0) >= 1), "the death is seen");
+    // The watch removed what the dead node held: the next listings find no node of that name,
+    // and the death is counted once.
+    assert!(eventually(|| watch.state(0) == Some(PeerState::Absent)));
+    let after = watch.listings();
+    assert!(eventually(|| watch.listings() >= after + 3));
+    assert_eq!(watch.deaths(0), 1);
+    assert_eq!(watch.state(1), Some(PeerState::Absent));
+    assert_eq!(watch.deaths(1), 0);
+    assert_eq!(ipc.peer_state("doomed").unwrap(), PeerState::Absent);
+    // The service the dead node held is usable again.
+    let mut publisher = ipc
+        .publisher::<WrenchSample>(&ipc.names().wrench())
+        .unwrap();
+    publisher.send(&WrenchSample::default()).unwrap();
+
+    // Dropping the watch stops its thread at once, in the middle of its wait.
+    let stopped_at = Instant::now();
+    drop(watch);
+    assert!(stopped_at.elapsed() < Duration::from_secs(1));
 }
 
 /// The names in /dev/shm that start with `prefix`.

@@ -24,8 +24,8 @@ use holder_log::{
 use holder_model::{LoadOptions, Model, joint_count, load_str};
 use holder_msgs::{
     ControlLevel, ControllerState as MsgState, ControllerStatus, Ipc, IpcConfig, JointCommand,
-    JointCommandMode, JointState, LatencySummary, OperatorReply, OperatorRequest, PeerState,
-    SimTruth, WrenchSample, joint_state_flags, monotonic_ns, status_flags,
+    JointCommandMode, JointState, LatencySummary, OperatorReply, OperatorRequest, SimTruth,
+    WrenchSample, joint_state_flags, monotonic_ns, status_flags,
 };
 use nalgebra::SVector;
 
@@ -38,6 +38,9 @@ use crate::rt;
 
 /// The name of the log's metadata record with the `[log.session]` notes.
 pub const SESSION_METADATA: &str = "holder.session";
+
+/// How often the peers' liveness is listed (iceoryx2's node list, on the watch's thread).
+const PEER_CHECK: Duration = Duration::from_millis(250);
 
 /// Figures of a finished run, printed by the binary and the supervisor.
 #[derive(Clone, Debug, Default)]
@@ -343,6 +346,15 @@ fn run_n<const N: usize>(
         (None, None)
     };
 
+    // The peers' liveness comes from a thread of its own, started before the real-time settings
+    // so that it keeps normal scheduling and any CPU: listing the nodes takes a few hundred
+    // microseconds, which on this thread made the sample that arrived meanwhile late.
+    let peer_names = [c.ipc.robot_node.as_str(), c.ipc.sensor_node.as_str()];
+    let peers = ipc
+        .watch_peers(&peer_names, PEER_CHECK)
+        .context("cannot watch the peers")?;
+    let mut deaths_seen = [0u64; 2];
+
     rt::apply(&c.realtime);
     let spin = c.realtime.wake == "spin";
     let snapshot_every = (c.robot.rate_hz.round() as u64).max(1);
@@ -362,7 +374,6 @@ fn run_n<const N: usize>(
     let mut first_time: Option<u64> = None;
     let mut last_time = 0u64;
     let mut last_joint_at = Instant::now();
-    let mut last_peer_check = Instant::now();
     let mut robot_seen = false;
     let mut sensor_missing = false;
     // A fault the loop detected, handed to the controller with the next cycle's input.
@@ -401,28 +412,28 @@ fn run_n<const N: usize>(
         if shutdown.load(Ordering::Relaxed) {
             break;
         }
-        // The peers' liveness, every 250 ms, before the wait rather than between a sample and
-        // its command: listing the nodes takes long enough to show in the wake-up latency.
-        if last_peer_check.elapsed() > Duration::from_millis(250) {
-            last_peer_check = Instant::now();
-            let watch = [
-                (c.ipc.robot_node.as_str(), robot_seen),
-                (c.ipc.sensor_node.as_str(), sensor_seen),
-            ];
-            for (name, seen) in watch {
-                if seen && matches!(ipc.peer_state(name), Ok(PeerState::Dead)) {
-                    eprintln!("holderd: peer {name} died");
-                    if pending.is_none() && controller.state() != State::Fault {
-                        // As for a silent robot: the fault enters the controller with the next
-                        // joint state (if the robot is the one that died, there is none), and
-                        // the status and the summary say so at once.
-                        pending = Some(Fault::PeerDead);
-                        summary.faults.push(Fault::PeerDead.text().to_string());
-                        status.state = State::Fault.code();
-                        status.fault = Fault::PeerDead.code();
-                        let _ = status_pub.send(&status);
-                    }
-                    let _ = ipc.cleanup_dead_nodes();
+        // A peer the watch found dead since the last look: a fault if it was one we had heard.
+        for (i, (name, seen)) in peer_names
+            .into_iter()
+            .zip([robot_seen, sensor_seen])
+            .enumerate()
+        {
+            let deaths = peers.deaths(i);
+            if deaths == deaths_seen[i] {
+                continue;
+            }
+            deaths_seen[i] = deaths;
+            if seen {
+                eprintln!("holderd: peer {name} died");
+                if pending.is_none() && controller.state() != State::Fault {
+                    // As for a silent robot: the fault enters the controller with the next
+                    // joint state (if the robot is the one that died, there is none), and the
+                    // status and the summary say so at once.
+                    pending = Some(Fault::PeerDead);
+                    summary.faults.push(Fault::PeerDead.text().to_string());
+                    status.state = State::Fault.code();
+                    status.fault = Fault::PeerDead.code();
+                    let _ = status_pub.send(&status);
                 }
             }
         }
