@@ -62,6 +62,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
 
 use crate::peers::PeerWatch;
+use crate::periodic::Periodic;
 use crate::{Message, MsgError, ServiceNames, monotonic_ns};
 
 /// The number of samples each subscriber buffers before the oldest is overwritten.
@@ -247,7 +248,7 @@ pub struct CleanupReport {
 /// An open IPC context: one iceoryx2 node and the service names of one holder system.
 pub struct Ipc {
     // Dropped first: the sharing thread stops before the node goes.
-    sharing: Option<(Arc<Share>, ShareThread)>,
+    sharing: Option<(Arc<Share>, Option<Periodic>)>,
     node: Node<ipc::Service>,
     names: ServiceNames,
     startup_cleanup: CleanupReport,
@@ -317,7 +318,18 @@ impl Ipc {
                     gid: share.gid,
                     reason: e.to_string(),
                 })?;
-                let thread = ShareThread::start(share.clone());
+                // Then every SHARE_INTERVAL on a thread of its own (none if it cannot start).
+                let passes = share.clone();
+                let thread =
+                    Periodic::start("iox-share", SHARE_INTERVAL, SHARE_INTERVAL, move || {
+                        passes.pass().map(|_| ()).map_err(|e| {
+                            format!(
+                                "iceoryx2 resources not handed to group id {}: {e}",
+                                passes.gid
+                            )
+                        })
+                    })
+                    .ok();
                 Some((share, thread))
             }
             None => None,
@@ -1149,53 +1161,6 @@ impl Share {
         }
         report.changed += u32::from(changed);
         Ok(())
-    }
-}
-
-/// Runs sharing passes every [`SHARE_INTERVAL`] until dropped.
-struct ShareThread {
-    stop: Option<std::sync::mpsc::Sender<()>>,
-    handle: Option<std::thread::JoinHandle<()>>,
-}
-
-impl ShareThread {
-    fn start(share: Arc<Share>) -> Self {
-        let (stop, stopped) = std::sync::mpsc::channel::<()>();
-        let handle = std::thread::Builder::new()
-            .name("iox-share".into())
-            .spawn(move || {
-                let mut reported = false;
-                while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) =
-                    stopped.recv_timeout(SHARE_INTERVAL)
-                {
-                    match share.pass() {
-                        Ok(_) => reported = false,
-                        Err(e) if !reported => {
-                            eprintln!(
-                                "holder-msgs: iceoryx2 resources not handed to group id {}: {e}",
-                                share.gid
-                            );
-                            reported = true;
-                        }
-                        Err(_) => {}
-                    }
-                }
-            })
-            .ok();
-        Self {
-            stop: Some(stop),
-            handle,
-        }
-    }
-}
-
-impl Drop for ShareThread {
-    fn drop(&mut self) {
-        // Dropping the sender wakes the thread at once.
-        drop(self.stop.take());
-        if let Some(h) = self.handle.take() {
-            let _ = h.join();
-        }
     }
 }
 

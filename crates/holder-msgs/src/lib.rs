@@ -32,6 +32,7 @@ mod joint;
 mod names;
 mod operator;
 mod peers;
+mod periodic;
 mod sim;
 mod status;
 mod wrench;

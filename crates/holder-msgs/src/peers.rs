@@ -6,14 +6,15 @@
 //! them on its own thread and the loop only reads what the last listing found.
 
 use core::time::Duration;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicU8, AtomicU64, Ordering};
-use std::sync::{Arc, mpsc};
 
 use iceoryx2::config::Config;
 use iceoryx2::node::{NodeState, NodeView};
 use iceoryx2::prelude::*;
 
 use crate::ipc::{IpcError, PeerState, cleanup_dead_nodes_in};
+use crate::periodic::Periodic;
 
 /// The state of each name in `names`, from one listing of the instance's nodes.
 pub(crate) fn peer_states_in(
@@ -72,8 +73,8 @@ impl<V: NodeView> Named for V {
 /// listing, or by more only while its resources cannot be removed.
 pub struct PeerWatch {
     shared: Arc<Watched>,
-    stop: Option<mpsc::Sender<()>>,
-    thread: Option<std::thread::JoinHandle<()>>,
+    // Stops the watching thread when the watch is dropped.
+    _thread: Periodic,
 }
 
 struct Watched {
@@ -101,36 +102,18 @@ impl PeerWatch {
             deaths: names.iter().map(|_| AtomicU64::new(0)).collect(),
             listings: AtomicU64::new(0),
         });
-        let (stop, stopped) = mpsc::channel::<()>();
         let watched = shared.clone();
-        let thread = std::thread::Builder::new()
-            .name("iox-peers".into())
-            .spawn(move || {
-                let mut reported = false;
-                loop {
-                    match watched.list(&config, &names) {
-                        Ok(()) => reported = false,
-                        Err(e) if !reported => {
-                            eprintln!("holder-msgs: the peers' liveness is unknown: {e}");
-                            reported = true;
-                        }
-                        Err(_) => {}
-                    }
-                    if !matches!(
-                        stopped.recv_timeout(period),
-                        Err(mpsc::RecvTimeoutError::Timeout)
-                    ) {
-                        break;
-                    }
-                }
-            })
-            .map_err(|e| IpcError::NodeList {
-                reason: format!("the watching thread could not start: {e}"),
-            })?;
+        let thread = Periodic::start("iox-peers", Duration::ZERO, period, move || {
+            watched
+                .list(&config, &names)
+                .map_err(|e| format!("the peers' liveness is unknown: {e}"))
+        })
+        .map_err(|e| IpcError::NodeList {
+            reason: format!("the watching thread could not start: {e}"),
+        })?;
         Ok(PeerWatch {
             shared,
-            stop: Some(stop),
-            thread: Some(thread),
+            _thread: thread,
         })
     }
 
@@ -180,16 +163,6 @@ impl Watched {
             cleanup_dead_nodes_in(config)?;
         }
         Ok(())
-    }
-}
-
-impl Drop for PeerWatch {
-    fn drop(&mut self) {
-        // Dropping the sender wakes the thread at once.
-        drop(self.stop.take());
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
     }
 }
 
