@@ -11,6 +11,7 @@
 //! perturbation_seed = 7         # which perturbation (seeded, reproducible)
 //! coulomb = [4.0, 4.0, 2.0, 0.8, 0.4, 0.2]   # N m per joint
 //! coulomb_speed = 0.01          # rad/s: tanh smoothing of the Coulomb term near zero speed
+//!                               # (raised per joint to what one physics step resolves)
 //! viscous = [6.0, 6.0, 3.0, 1.0, 0.4, 0.2]   # N m s/rad per joint
 //! torque_delay_steps = 2        # physics steps between the servo's torque and the joint
 //! encoder_counts_per_rev = 131072 # motor-side encoder; 0 = exact positions
@@ -165,10 +166,31 @@ impl PlantConfig {
         }
     }
 
-    /// Coulomb friction torque on joint `i` at speed `qd` (rad/s), N m, opposing the motion.
-    pub fn coulomb_torque(&self, i: usize, qd: f64) -> f64 {
+    /// The smoothing speed of each joint's Coulomb term, rad/s: `coulomb_speed`, raised where a
+    /// physics step could not resolve it.
+    ///
+    /// The friction is applied explicitly, from the speed at the step's start. Near zero speed
+    /// `tanh(qd / v_s)` is a damper of slope `c / v_s`, and an explicit damper on a joint of
+    /// inertia `m` (the drive's reflected inertia included) is stable only while
+    /// `(c / v_s) dt / m < 2`. The RA605's wrist (J6: `c` = 0.2 N m, `m` about 0.008 kg m^2)
+    /// breaks that at 0.01 rad/s and 1 kHz: the joint then limit-cycles at the tanh's edge
+    /// (about 17 encoder counts, 0.016 rad/s) under any servo, which is the simulation's doing,
+    /// not a drive's. Each joint's speed is therefore at least `2 c dt / m` (slope times step at
+    /// most half the inertia), with `m` the diagonal of the mass matrix at the start pose.
+    pub fn coulomb_speeds(&self, dt: f64, inertia: &[f64; 6]) -> [f64; 6] {
+        core::array::from_fn(|i| {
+            let c = self.coulomb[i];
+            let m = inertia[i];
+            let resolvable = if m > 0.0 { 2.0 * c * dt / m } else { 0.0 };
+            self.coulomb_speed.max(resolvable)
+        })
+    }
+
+    /// Coulomb friction torque on joint `i` at speed `qd` (rad/s) with the smoothing speed
+    /// `speed` (rad/s, from [`PlantConfig::coulomb_speeds`]), N m, opposing the motion.
+    pub fn coulomb_torque(&self, i: usize, qd: f64, speed: f64) -> f64 {
         let c = self.coulomb.get(i).copied().unwrap_or(0.0);
-        -c * (qd / self.coulomb_speed).tanh()
+        -c * (qd / speed).tanh()
     }
 }
 

@@ -6,7 +6,8 @@
 //!    positions; speeds from the encoder difference when the encoders quantise) and the newest
 //!    command; the model's gravity feed-forward comes from `rcm_core::dynamics::gravity`.
 //! 2. The torques pass the plant's delay line; Coulomb friction is added (viscous friction is
-//!    rapier's implicit joint damping).
+//!    rapier's implicit joint damping), smoothed no more sharply than one step resolves
+//!    ([`PlantConfig::coulomb_speeds`]).
 //! 3. The body wall and the hand act on the payload with the pose and speed of tick n.
 //! 4. Rapier advances one step; joint speeds are clamped to the velocity limits.
 //! 5. The load cell reads Newton-Euler on the payload with the step's mean acceleration
@@ -210,6 +211,8 @@ pub struct Sim {
     gravity_model: ModelGravity<DOF>,
     servo: Servo<DOF>,
     delay: TorqueDelay<DOF>,
+    /// Each joint's Coulomb smoothing speed, rad/s.
+    coulomb_speeds: [f64; DOF],
     trocar: TrocarConfig,
     hand: Hand,
     loadcell: LoadCell,
@@ -265,6 +268,10 @@ impl Sim {
         let mut delay = TorqueDelay::new(config.plant.torque_delay_steps);
         delay.fill(gravity_model.gravity(&q0));
         let q_meas = core::array::from_fn(|i| config.plant.quantise(i, q0[i]));
+        let inertia = rcm_core::dynamics::mass_matrix_with_armature(&plant_chain, &q0.into());
+        let coulomb_speeds = config
+            .plant
+            .coulomb_speeds(dt, &core::array::from_fn(|i| inertia[(i, i)]));
         let twist = arm.payload_twist();
         Ok(Self {
             arm,
@@ -274,6 +281,7 @@ impl Sim {
             gravity_model,
             servo,
             delay,
+            coulomb_speeds,
             trocar: scenario.trocar.clone(),
             hand: Hand::new(scenario.hand.clone()),
             loadcell: LoadCell::new(config.loadcell.clone()),
@@ -418,7 +426,9 @@ impl Sim {
         let mut tau = self.delay.push(servo.tau);
         let qd_true = self.arm.qd();
         for i in 0..DOF {
-            tau[i] += self.plant.coulomb_torque(i, qd_true[i]);
+            tau[i] += self
+                .plant
+                .coulomb_torque(i, qd_true[i], self.coulomb_speeds[i]);
         }
 
         let sensor0 = self.arm.sensor_pose();

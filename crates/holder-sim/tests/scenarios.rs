@@ -238,3 +238,51 @@ fn a_recorded_hand_interpolates_and_refuses_bad_files() {
     let err = Scenario::from_file(&scenario).unwrap_err().to_string();
     assert!(err.contains("missing.csv"), "{err}");
 }
+
+/// The realistic plant's hold is as quiet as a real servo's: after the start-up transient no
+/// joint's encoder moves more than a count or two (it used to limit-cycle on the wrist through
+/// the explicit Coulomb term: 18 counts, 0.017 rad/s on J6).
+#[test]
+fn the_realistic_plants_hold_does_not_limit_cycle() {
+    let dir = config_dir();
+    let model = holder_model::load_file::<6>(
+        &dir.join("../models/ra605_710.urdf"),
+        &holder_model::LoadOptions::default(),
+    )
+    .unwrap();
+    let scenario = Scenario::resolve("hands-off", &dir.join("scenarios")).unwrap();
+    let plant = PlantConfig::from_file(&dir.join("plants/realistic.toml")).unwrap();
+    let resolution: [f64; 6] = core::array::from_fn(|i| plant.joint_resolution(i));
+    let config = SimConfig {
+        plant,
+        ..SimConfig::default()
+    };
+    let mut sim = Sim::new(&model.chain, &model.tool, &config, scenario).unwrap();
+    let (mut lo, mut hi) = ([f64::MAX; 6], [f64::MIN; 6]);
+    let mut fastest = [0.0f64; 6];
+    for k in 0..3000 {
+        sim.command(Command::Hold);
+        let out = sim.step();
+        if k >= 1000 {
+            for i in 0..6 {
+                lo[i] = lo[i].min(out.state.q[i]);
+                hi[i] = hi[i].max(out.state.q[i]);
+                fastest[i] = fastest[i].max(out.state.qd[i].abs());
+            }
+        }
+    }
+    for i in 0..6 {
+        let counts = (hi[i] - lo[i]) / resolution[i];
+        let speed_counts = fastest[i] * sim.dt() / resolution[i];
+        println!(
+            "J{}: {counts:.0} counts peak to peak, {speed_counts:.1} counts per cycle",
+            i + 1
+        );
+        assert!(counts <= 3.5, "J{} holds within {counts} counts", i + 1);
+        assert!(
+            speed_counts <= 2.5,
+            "J{} reads {speed_counts} counts a cycle",
+            i + 1
+        );
+    }
+}
