@@ -5,6 +5,11 @@
 //! trocar (the "trocar force", stiffness x offset - damping x lateral speed) and an axial Coulomb
 //! friction against insertion and retraction, smoothed by tanh near zero speed. With the trocar
 //! past the tip or behind the tool origin the shaft is out of the port and the wall does nothing.
+//!
+//! The wall can shift during a run (`shift`, from `shift_at` over `shift_duration` with a
+//! raised-cosine ramp): the port's rest point moves away from where the controller registered
+//! it, and the wall loads the shaft with `stiffness x shift` (25 mm at 0.5 N/mm: 12.5 N) while a
+//! stiff holder keeps its RCM. The controller's estimate of that force is judged against it.
 
 use nalgebra::{Isometry3, Vector3};
 use serde::Deserialize;
@@ -23,6 +28,12 @@ pub struct TrocarConfig {
     pub friction: f64,
     /// Axial speed below which the friction is smoothed, m/s.
     pub friction_speed: f64,
+    /// How far the port's rest point moves during the run, m, world (zero: it stays).
+    pub shift: [f64; 3],
+    /// When the shift starts, s of simulated time.
+    pub shift_at: f64,
+    /// How long the shift takes (a raised-cosine ramp), s.
+    pub shift_duration: f64,
 }
 
 impl Default for TrocarConfig {
@@ -33,6 +44,9 @@ impl Default for TrocarConfig {
             damping: 10.0,
             friction: 1.0,
             friction_speed: 0.002,
+            shift: [0.0; 3],
+            shift_at: 0.0,
+            shift_duration: 0.5,
         }
     }
 }
@@ -62,22 +76,38 @@ impl WallForce {
 }
 
 impl TrocarConfig {
-    /// The trocar point, m, world.
+    /// The trocar point, m, world (where the port is at the start, before any shift).
     pub fn point(&self) -> Vector3<f64> {
         Vector3::from(self.position)
     }
 
-    /// The wall's force on the shaft for the tool pose `tool` (world), scope length `tip_offset`
-    /// (m) and the velocity (m/s, world) of the shaft material point given by `velocity_at`.
+    /// The port's rest point at simulated time `t` (s), m, world.
+    pub fn point_at(&self, t: f64) -> Vector3<f64> {
+        let shift = Vector3::from(self.shift);
+        if shift == Vector3::zeros() || t <= self.shift_at {
+            return self.point();
+        }
+        let x = if self.shift_duration > 0.0 {
+            ((t - self.shift_at) / self.shift_duration).min(1.0)
+        } else {
+            1.0
+        };
+        self.point() + shift * (0.5 - 0.5 * (core::f64::consts::PI * x).cos())
+    }
+
+    /// The wall's force on the shaft at simulated time `t` (s) for the tool pose `tool` (world),
+    /// scope length `tip_offset` (m) and the velocity (m/s, world) of the shaft material point
+    /// given by `velocity_at`.
     pub fn wall_force(
         &self,
+        t: f64,
         tool: &Isometry3<f64>,
         tip_offset: f64,
         velocity_at: impl Fn(&Vector3<f64>) -> Vector3<f64>,
     ) -> WallForce {
         let z = tool.rotation * Vector3::z();
         let origin = tool.translation.vector;
-        let trocar = self.point();
+        let trocar = self.point_at(t);
         let s = (trocar - origin).dot(&z);
         let point = origin + z * s;
         let offset = trocar - point;

@@ -118,6 +118,17 @@ impl Scenario {
                 "{origin}: insertion_depth must be positive"
             )));
         }
+        let t = &s.trocar;
+        if !(t.shift.iter().all(|x| x.is_finite())
+            && t.shift_at.is_finite()
+            && t.shift_at >= 0.0
+            && t.shift_duration.is_finite()
+            && t.shift_duration >= 0.0)
+        {
+            return Err(SimError::Config(format!(
+                "{origin}: trocar.shift must be finite, shift_at and shift_duration >= 0"
+            )));
+        }
         for (i, step) in s.operator.iter().enumerate() {
             if step.action_code().is_none() {
                 return Err(SimError::Config(format!(

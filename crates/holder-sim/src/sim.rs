@@ -367,7 +367,9 @@ impl Sim {
         let tool_pose = self.tool_pose();
         let wall = self
             .trocar
-            .wall_force(&tool_pose, self.tool.tip_offset, |_| Vector3::zeros());
+            .wall_force(self.time(), &tool_pose, self.tool.tip_offset, |_| {
+                Vector3::zeros()
+            });
         StepOutput {
             state: self.joint_state(),
             reading,
@@ -436,7 +438,7 @@ impl Sim {
         let arm = &self.arm;
         let wall = self
             .trocar
-            .wall_force(&tool_pose, self.tool.tip_offset, |p| {
+            .wall_force(t, &tool_pose, self.tool.tip_offset, |p| {
                 arm.payload_point_velocity(p)
             });
         let hands: Vec<HandWrench> = self

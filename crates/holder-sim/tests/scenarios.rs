@@ -56,6 +56,7 @@ fn every_shipped_scenario_parses_and_names_itself() {
         "twist",
         "hands-off",
         "bump",
+        "wall-shift",
     ];
     for name in expected {
         let s = Scenario::resolve(name, &dir).unwrap_or_else(|e| panic!("{name}: {e}"));
@@ -285,4 +286,41 @@ fn the_realistic_plants_hold_does_not_limit_cycle() {
             i + 1
         );
     }
+}
+
+/// The wall-shift scenario's port moves 25 mm and a stiff holder (the servo holding its start
+/// pose) feels 12.5 N from the wall at 0.5 N/mm.
+#[test]
+fn a_shifted_wall_loads_a_stiff_holder_with_stiffness_times_shift() {
+    let dir = config_dir();
+    let scenario = Scenario::resolve("wall-shift", &dir.join("scenarios")).unwrap();
+    let bad = Scenario::from_toml(
+        "name = \"x\"\nduration = 1.0\n[trocar]\nshift_duration = -1.0\n",
+        "bad.toml",
+    );
+    assert!(bad.is_err(), "a negative shift duration is refused");
+    let mut sim = Sim::new(
+        &ra605_chain(),
+        &endoscope_tool(),
+        &SimConfig::default(),
+        scenario,
+    )
+    .unwrap();
+    let q0 = sim.start_pose();
+    let (mut before, mut after) = (0.0f64, 0.0f64);
+    for k in 0..3500 {
+        sim.command(Command::Position {
+            q: q0,
+            qd: [0.0; 6],
+        });
+        let out = sim.step();
+        let f = out.truth.wall.lateral.norm();
+        if k < 1000 {
+            before = before.max(f);
+        } else if k > 2500 {
+            after = after.max(f);
+        }
+    }
+    assert!(before < 0.1, "no wall force before the shift: {before} N");
+    assert!((after - 12.5).abs() < 0.5, "12.5 N after it: {after} N");
 }
