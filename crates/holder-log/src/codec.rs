@@ -11,8 +11,8 @@ use crate::error::LogError;
 use crate::msg::{self, Decoded, Header, Time, topic};
 use crate::record::{
     CommandMode, ControllerInputRecord, ControllerStateRecord, FixedText, JointArray,
-    JointCommandRecord, JointStateRecord, PoseRecord, Record, SimTruthRecord, SnapshotRecord,
-    TransformRecord, WrenchFrame, WrenchRecord,
+    JointCommandRecord, JointStateRecord, OperatorReplyRecord, PoseRecord, Record, SimTruthRecord,
+    SnapshotRecord, TransformRecord, WrenchFrame, WrenchRecord,
 };
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -68,6 +68,7 @@ pub fn topic_of(record: &Record) -> &'static str {
         Record::ControllerInput(_) => topic::CONTROLLER_INPUT,
         Record::SimTruth(_) => topic::SIM_TRUTH,
         Record::Snapshot(_) => topic::CONTROLLER_SNAPSHOT,
+        Record::OperatorReply(_) => topic::OPERATOR_REPLY,
     }
 }
 
@@ -212,6 +213,19 @@ pub fn encode_record(
             },
             out,
         ),
+        Record::OperatorReply(r) => encode_into(
+            &msg::OperatorReply {
+                header: header(r.time_ns, ""),
+                tick: r.tick,
+                request_seq: r.request_seq,
+                client_id: r.client_id,
+                action: r.action,
+                action_name: r.action_name.as_str().to_string(),
+                ok: r.ok,
+                text: r.text.as_str().to_string(),
+            },
+            out,
+        ),
     }
 }
 
@@ -228,6 +242,7 @@ pub fn decode_topic(topic: &str, bytes: &[u8]) -> Result<Decoded, LogError> {
         topic::CONTROLLER_SNAPSHOT => Decoded::Snapshot(decode(bytes)?),
         topic::SIM_TRUTH => Decoded::SimTruth(decode(bytes)?),
         topic::ROBOT_DESCRIPTION => Decoded::String(decode(bytes)?),
+        topic::OPERATOR_REPLY => Decoded::OperatorReply(decode(bytes)?),
         other => return Err(LogError::UnknownTopic(other.to_string())),
     })
 }
@@ -337,6 +352,16 @@ pub fn to_record(decoded: &Decoded, frame_names: &[String]) -> Option<Record> {
         Decoded::Snapshot(m) => {
             Record::Snapshot(SnapshotRecord::new(ns(&m.header), m.tick, &m.data)?)
         }
+        Decoded::OperatorReply(m) => Record::OperatorReply(OperatorReplyRecord {
+            time_ns: ns(&m.header),
+            tick: m.tick,
+            request_seq: m.request_seq,
+            client_id: m.client_id,
+            action: m.action,
+            action_name: FixedText::new(&m.action_name),
+            ok: m.ok,
+            text: FixedText::new(&m.text),
+        }),
         Decoded::String(_) => return None,
     })
 }
@@ -386,6 +411,41 @@ mod tests {
         assert_eq!(&payload[13..16], &[0, 0, 0]);
         assert_eq!(&payload[16..24], &1.5f64.to_le_bytes());
         assert_eq!(payload.len(), 16 + 6 * 8);
+    }
+
+    #[test]
+    fn operator_reply_matches_hand_written_ros2_cdr() {
+        // Header 13 bytes, padded to 16 for the uint64s; `bool ok` is one byte right after the
+        // action name's NUL, and the text's length is aligned to four after it.
+        let record = Record::OperatorReply(OperatorReplyRecord {
+            time_ns: 1_000_000_002,
+            tick: 3,
+            request_seq: 4,
+            client_id: 5,
+            action: 8,
+            action_name: FixedText::new("Tare"),
+            ok: true,
+            text: FixedText::new("ok"),
+        });
+        let mut out = Vec::new();
+        encode_record(&record, &[], &[], &mut out).expect("encodes");
+        let mut want = vec![0, 1, 0, 0];
+        want.extend(1i32.to_le_bytes());
+        want.extend(2u32.to_le_bytes());
+        want.extend([1, 0, 0, 0, 0, 0, 0, 0]);
+        want.extend(3u64.to_le_bytes());
+        want.extend(4u64.to_le_bytes());
+        want.extend(5u64.to_le_bytes());
+        want.extend(8u32.to_le_bytes());
+        want.extend(5u32.to_le_bytes());
+        want.extend(b"Tare\0");
+        want.push(1);
+        want.extend([0, 0]);
+        want.extend(3u32.to_le_bytes());
+        want.extend(b"ok\0");
+        assert_eq!(out, want);
+        let decoded = decode_topic(topic_of(&record), &out).expect("decodes");
+        assert_eq!(to_record(&decoded, &[]), Some(record));
     }
 
     #[test]

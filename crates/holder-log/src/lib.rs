@@ -29,8 +29,9 @@ pub use error::LogError;
 pub use reader::{ChannelInfo, ChunkWarning, LogMessage, LogReader, MAX_CHUNK_BYTES, Recovery};
 pub use record::{
     CommandMode, ControllerInputRecord, ControllerStateRecord, CycleRecords, FixedText, JointArray,
-    JointCommandRecord, JointStateRecord, MAX_JOINTS, PoseRecord, Record, SNAPSHOT_BYTES,
-    SimTruthRecord, SnapshotRecord, TEXT_BYTES, TransformRecord, WrenchFrame, WrenchRecord,
+    JointCommandRecord, JointStateRecord, MAX_JOINTS, OperatorReplyRecord, PoseRecord, Record,
+    SNAPSHOT_BYTES, SimTruthRecord, SnapshotRecord, TEXT_BYTES, TransformRecord, WrenchFrame,
+    WrenchRecord,
 };
 pub use writer::{
     Compression, LogHeader, LogSink, LogSummary, Logger, LoggerConfig, LoggerHandle, LoggerHealth,

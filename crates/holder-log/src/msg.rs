@@ -288,6 +288,27 @@ pub struct SimTruth {
     pub tool_pose: Pose,
 }
 
+/// `holder_msgs/msg/OperatorReply`: the controller's answer to one operator request.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct OperatorReply {
+    /// Header (stamp: the step that answered; `frame_id` empty).
+    pub header: Header,
+    /// The control step that answered.
+    pub tick: u64,
+    /// The sequence number of the request answered.
+    pub request_seq: u64,
+    /// The id of the client that sent it.
+    pub client_id: u64,
+    /// holderd's action code.
+    pub action: u32,
+    /// The action's name.
+    pub action_name: String,
+    /// Whether the request was carried out (`false`: refused).
+    pub ok: bool,
+    /// Why it was refused, or what happened.
+    pub text: String,
+}
+
 /// `holder_msgs/msg/ControllerSnapshot`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ControllerSnapshot {
@@ -321,6 +342,8 @@ pub mod topic {
     pub const CONTROLLER_SNAPSHOT: &str = "/controller/snapshot";
     /// The simulator's ground truth, `holder_msgs/msg/SimTruth`.
     pub const SIM_TRUTH: &str = "/sim/truth";
+    /// The controller's answers to operator requests, `holder_msgs/msg/OperatorReply`.
+    pub const OPERATOR_REPLY: &str = "/operator/reply";
     /// The URDF, `std_msgs/msg/String`.
     pub const ROBOT_DESCRIPTION: &str = "/robot_description";
 }
@@ -458,6 +481,19 @@ pub fn schemas() -> Vec<(&'static str, SchemaDef)> {
             &[HEADER, TIME],
         ),
     };
+    let reply = SchemaDef {
+        name: "holder_msgs/msg/OperatorReply",
+        text: concat(
+            "# The controller's answer to one operator request.\nstd_msgs/Header header\n\
+             # The control step that answered.\nuint64 tick\n\
+             # The request answered: its sequence number and its client.\n\
+             uint64 request_seq\nuint64 client_id\n\
+             # holderd's action code, and the action's name.\nuint32 action\nstring action_name\n\
+             # true: carried out; false: refused.\nbool ok\n\
+             # Why it was refused, or what happened.\nstring text\n",
+            &[HEADER, TIME],
+        ),
+    };
     let string = SchemaDef {
         name: "std_msgs/msg/String",
         text: "string data\n".to_string(),
@@ -474,6 +510,7 @@ pub fn schemas() -> Vec<(&'static str, SchemaDef)> {
         (topic::CONTROLLER_SNAPSHOT, snapshot),
         (topic::SIM_TRUTH, truth),
         (topic::ROBOT_DESCRIPTION, string),
+        (topic::OPERATOR_REPLY, reply),
     ]
 }
 
@@ -500,4 +537,6 @@ pub enum Decoded {
     SimTruth(SimTruth),
     /// `/robot_description`.
     String(StringMsg),
+    /// `/operator/reply`.
+    OperatorReply(OperatorReply),
 }

@@ -14,8 +14,8 @@ pub const MAX_JOINTS: usize = 8;
 /// The capacity of a [`FixedText`] in bytes.
 pub const TEXT_BYTES: usize = 64;
 
-/// The capacity of a controller snapshot in bytes (a 7-joint controller needs about 560).
-pub const SNAPSHOT_BYTES: usize = 768;
+/// The capacity of a controller snapshot in bytes (a 7-joint servo-level controller needs about 1000).
+pub const SNAPSHOT_BYTES: usize = 1024;
 
 /// A short UTF-8 text stored inline, truncated at a character boundary to [`TEXT_BYTES`].
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -269,6 +269,33 @@ pub struct SimTruthRecord {
     pub tool_orientation: [f64; 4],
 }
 
+/// The controller's answer to one operator request (carried out or refused), so the log says
+/// what the operator asked for and why it was refused, not only stderr.
+///
+/// The codes are holderd's: this crate stores them without interpreting them, and carries the
+/// action's name alongside so a log reads without holderd's tables.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct OperatorReplyRecord {
+    /// Time stamp of the step that answered the request (ns).
+    pub time_ns: u64,
+    /// The control step that answered the request.
+    pub tick: u64,
+    /// The sequence number of the request answered (the request's IPC `header.seq`).
+    pub request_seq: u64,
+    /// The id of the client that sent the request (the request's IPC `client_id`).
+    pub client_id: u64,
+    /// The requested action, as holderd's action code (holderd's `Action`, the same codes as
+    /// the IPC `OperatorAction`: 1 status, 2 translate, ..., 8 tare, ...).
+    pub action: u32,
+    /// The action's name as holderd spells it (e.g. `Tare`).
+    pub action_name: FixedText,
+    /// Whether the request was carried out (`false`: refused).
+    pub ok: bool,
+    /// Why it was refused, or what happened (e.g. `tare needs a still arm`); cut to
+    /// [`TEXT_BYTES`].
+    pub text: FixedText,
+}
+
 /// An opaque snapshot of the controller's state, from which a replay can start.
 #[derive(Clone, Copy, PartialEq)]
 pub struct SnapshotRecord {
@@ -336,14 +363,21 @@ pub enum Record {
     SimTruth(SimTruthRecord),
     /// `/controller/snapshot` (critical); also the point where a due rotation happens.
     Snapshot(SnapshotRecord),
+    /// `/operator/reply` (critical: an operator request and its answer are events of the
+    /// session, rare and never to be lost silently).
+    OperatorReply(OperatorReplyRecord),
 }
 
 impl Record {
-    /// Whether losing this record is a fault: controller inputs, outputs and snapshots.
+    /// Whether losing this record is a fault: controller inputs, outputs, snapshots and the
+    /// answers to operator requests.
     pub fn is_critical(&self) -> bool {
         matches!(
             self,
-            Record::JointCommand(_) | Record::ControllerInput(_) | Record::Snapshot(_)
+            Record::JointCommand(_)
+                | Record::ControllerInput(_)
+                | Record::Snapshot(_)
+                | Record::OperatorReply(_)
         )
     }
 
@@ -359,6 +393,7 @@ impl Record {
             Record::ControllerInput(r) => r.time_ns,
             Record::SimTruth(r) => r.time_ns,
             Record::Snapshot(r) => r.time_ns,
+            Record::OperatorReply(r) => r.time_ns,
         }
     }
 }
@@ -460,10 +495,22 @@ mod tests {
     }
 
     #[test]
+    fn operator_replies_are_critical() {
+        let reply = Record::OperatorReply(OperatorReplyRecord {
+            action: 8,
+            action_name: FixedText::new("Tare"),
+            text: FixedText::new("tare needs a still arm"),
+            ..OperatorReplyRecord::default()
+        });
+        assert!(reply.is_critical());
+    }
+
+    #[test]
     fn record_stays_small_enough_to_copy_cheaply() {
-        // The snapshot is the largest variant; every record copy moves at most about 800 bytes.
+        // The snapshot is the largest variant (it carries the still test's running statistics
+        // and the servo law's observer): every record copy moves at most about 1 KB.
         assert!(
-            core::mem::size_of::<Record>() <= 800,
+            core::mem::size_of::<Record>() <= 1056,
             "{}",
             core::mem::size_of::<Record>()
         );

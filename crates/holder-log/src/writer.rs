@@ -13,9 +13,10 @@
 //!   first message, so a killed process loses at most about that much. The writer builds each
 //!   chunk in memory (mcap's non-seeking mode) and writes it whole, so the file on disk only ever
 //!   ends inside a record while that record is being written.
-//! - Critical records (controller inputs, commands, snapshots) are never dropped silently: when
-//!   the queue is full, or the logger has failed, `push` returns an error and the caller raises a
-//!   fault. Other records are dropped under pressure and counted.
+//! - Critical records (controller inputs, commands, snapshots, answers to operator requests)
+//!   are never dropped silently: when the queue is full, or the logger has failed, `push`
+//!   returns an error and the caller raises a fault. Other records are dropped under pressure
+//!   and counted.
 //! - An I/O error (disk full, folder removed) stops writing; the chunks already written stay
 //!   readable, the failure is reported through [`LoggerHandle::health`] and
 //!   [`LoggerHandle::status`], and `push` keeps returning at once.
@@ -230,8 +231,8 @@ struct Detail {
 }
 
 /// One hand-off queue entry.
-// A cycle is the common entry; a lone record (a snapshot, a second truth) takes a slot of the
-// same size.
+// A cycle is the common entry; a lone record (a snapshot, a second truth, an operator reply)
+// takes a slot of the same size.
 #[allow(clippy::large_enum_variant)]
 enum Entry {
     One(Record),

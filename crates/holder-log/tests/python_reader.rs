@@ -81,6 +81,45 @@ fn python_mcap_ros2_decodes_every_message() {
         Some(header(b"").urdf.len() as u64)
     );
     assert_eq!(report["schemas"]["/tf"], "tf2_msgs/msg/TFMessage");
+
+    // Every operator reply, field by field, as the records pushed.
+    assert_eq!(
+        report["schemas"][msg::topic::OPERATOR_REPLY],
+        "holder_msgs/msg/OperatorReply"
+    );
+    let replies: Vec<OperatorReplyRecord> = pushed
+        .iter()
+        .filter_map(|r| match r {
+            Record::OperatorReply(r) => Some(*r),
+            _ => None,
+        })
+        .collect();
+    let decoded = report["samples"][msg::topic::OPERATOR_REPLY]
+        .as_array()
+        .expect("a list of replies");
+    assert!(!replies.is_empty());
+    assert_eq!(decoded.len(), replies.len());
+    for (want, have) in replies.iter().zip(decoded) {
+        let ns = have["sec"].as_u64().expect("sec") * 1_000_000_000
+            + have["nanosec"].as_u64().expect("nanosec");
+        assert_eq!(ns, want.time_ns, "{have}");
+        assert_eq!(have["frame_id"], "", "{have}");
+        assert_eq!(have["tick"].as_u64(), Some(want.tick), "{have}");
+        assert_eq!(
+            have["request_seq"].as_u64(),
+            Some(want.request_seq),
+            "{have}"
+        );
+        assert_eq!(have["client_id"].as_u64(), Some(want.client_id), "{have}");
+        assert_eq!(
+            have["action"].as_u64(),
+            Some(u64::from(want.action)),
+            "{have}"
+        );
+        assert_eq!(have["action_name"], want.action_name.as_str(), "{have}");
+        assert_eq!(have["ok"].as_bool(), Some(want.ok), "{have}");
+        assert_eq!(have["text"], want.text.as_str(), "{have}");
+    }
     let names: Vec<&str> = report["metadata_names"]
         .as_array()
         .expect("list")

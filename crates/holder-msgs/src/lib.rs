@@ -49,7 +49,9 @@ pub use names::ServiceNames;
 pub use operator::{OPERATOR_MESSAGE_LEN, OperatorAction, OperatorReply, OperatorRequest};
 pub use peers::PeerWatch;
 pub use sim::SimTruth;
-pub use status::{ControlLevel, ControllerState, ControllerStatus, LatencySummary, status_flags};
+pub use status::{
+    ControlLevel, ControllerState, ControllerStatus, LatencySummary, REFUSAL_TEXT_LEN, status_flags,
+};
 pub use wrench::{WrenchSample, wrench_flags};
 
 /// The iceoryx2 derive macro and trait, re-exported so that test and tool crates that define

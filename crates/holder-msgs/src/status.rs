@@ -58,7 +58,10 @@ pub struct LatencySummary {
     pub max_ns: u64,
 }
 
-/// The daemon's state and health, published once per control cycle or slower. 192 bytes.
+/// The length of [`ControllerStatus::last_refusal`], bytes.
+pub const REFUSAL_TEXT_LEN: usize = 64;
+
+/// The daemon's state and health, published once per control cycle or slower. 264 bytes.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("holder.v1.ControllerStatus")]
 #[repr(C)]
@@ -95,6 +98,10 @@ pub struct ControllerStatus {
     pub cycles: u64,
     /// The registered trocar point in world coordinates, m (zero when not registered).
     pub rcm_point: [f64; 3],
+    /// Operator requests refused since start.
+    pub refused_requests: u64,
+    /// The last refusal, "action: reason", UTF-8, NUL padded (cut at a character boundary).
+    pub last_refusal: [u8; REFUSAL_TEXT_LEN],
 }
 
 impl ControllerStatus {
@@ -129,7 +136,31 @@ impl ControllerStatus {
             log_dropped: 0,
             cycles: 0,
             rcm_point: [0.0; 3],
+            refused_requests: 0,
+            last_refusal: [0; REFUSAL_TEXT_LEN],
         }
+    }
+
+    /// Record a refusal: counts it and keeps its text (cut to fit, at a character boundary).
+    pub fn note_refusal(&mut self, text: &str) {
+        self.refused_requests += 1;
+        let mut end = text.len().min(REFUSAL_TEXT_LEN);
+        while !text.is_char_boundary(end) {
+            end -= 1;
+        }
+        self.last_refusal = [0; REFUSAL_TEXT_LEN];
+        self.last_refusal[..end].copy_from_slice(&text.as_bytes()[..end]);
+    }
+
+    /// The last refusal's text, if any request was refused.
+    pub fn last_refusal(&self) -> Option<&str> {
+        let end = self
+            .last_refusal
+            .iter()
+            .position(|b| *b == 0)
+            .unwrap_or(REFUSAL_TEXT_LEN);
+        let text = core::str::from_utf8(&self.last_refusal[..end]).ok()?;
+        (!text.is_empty()).then_some(text)
     }
 
     /// The decoded state.
@@ -161,11 +192,23 @@ mod tests {
     use crate::Message;
 
     #[test]
-    fn layout_is_192_bytes() {
+    fn layout_is_264_bytes() {
         assert_eq!(
             core::mem::size_of::<ControllerStatus>(),
-            24 + 8 + 16 + 24 + 3 * 24 + 24 + 24
+            24 + 8 + 16 + 24 + 3 * 24 + 24 + 24 + 8 + REFUSAL_TEXT_LEN
         );
+    }
+
+    #[test]
+    fn a_refusal_is_counted_and_cut_at_a_character_boundary() {
+        let mut s = ControllerStatus::new(ControllerState::Holding, ControlLevel::Command);
+        assert_eq!(s.last_refusal(), None);
+        s.note_refusal("Enable: tare first");
+        assert_eq!(s.last_refusal(), Some("Enable: tare first"));
+        let long = "é".repeat(40);
+        s.note_refusal(&long);
+        assert_eq!(s.refused_requests, 2);
+        assert_eq!(s.last_refusal(), Some("é".repeat(32).as_str()));
     }
 
     #[test]

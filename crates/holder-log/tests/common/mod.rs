@@ -162,7 +162,35 @@ pub fn records_at(g: &mut Gen, tick: u64, t_ns: u64) -> Vec<Record> {
             tool_position: g.arr(),
             tool_orientation: g.arr(),
         }),
+        Record::OperatorReply(operator_reply_at(g, tick, t_ns)),
     ]
+}
+
+/// An answer to an operator request at step `tick`: accepted and refused ones, an empty text,
+/// non-ASCII text and a text cut at [`TEXT_BYTES`] in turn.
+pub fn operator_reply_at(g: &mut Gen, tick: u64, t_ns: u64) -> OperatorReplyRecord {
+    let (action, name, ok, text) = match tick % 5 {
+        0 => (8, "Tare", false, "tare needs a still arm".to_string()),
+        1 => (5, "Enable", true, String::new()),
+        2 => (
+            3,
+            "Register",
+            false,
+            "registration depth must be positive".to_string(),
+        ),
+        3 => (1, "Status", true, "état: prêt, µ-étape ✓".to_string()),
+        _ => (g.next_u64() as u32, "", false, "é".repeat(40)),
+    };
+    OperatorReplyRecord {
+        time_ns: t_ns,
+        tick,
+        request_seq: tick / 2 + 1,
+        client_id: g.next_u64(),
+        action,
+        action_name: FixedText::new(name),
+        ok,
+        text: FixedText::new(&text),
+    }
 }
 
 fn push_all(out: &mut Vec<u64>, values: &[f64]) {
@@ -260,6 +288,23 @@ pub fn bits(record: &Record) -> Vec<u64> {
         Record::Snapshot(r) => {
             o.extend([9, r.time_ns, r.tick]);
             o.extend(r.data().iter().map(|&b| u64::from(b)));
+        }
+        Record::OperatorReply(r) => {
+            o.extend([
+                10,
+                r.time_ns,
+                r.tick,
+                r.request_seq,
+                r.client_id,
+                r.action.into(),
+                r.ok.into(),
+            ]);
+            let name = r.action_name.as_str().as_bytes();
+            o.push(name.len() as u64);
+            o.extend(name.iter().map(|&b| u64::from(b)));
+            let text = r.text.as_str().as_bytes();
+            o.push(text.len() as u64);
+            o.extend(text.iter().map(|&b| u64::from(b)));
         }
     }
     o

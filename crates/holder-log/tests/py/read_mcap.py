@@ -44,6 +44,20 @@ def main() -> int:
                 elif topic == "/wrench/sensor":
                     samples[topic] = {"frame_id": decoded.header.frame_id,
                                       "fx": num(decoded.wrench.force.x)}
+            if topic == "/operator/reply":
+                # Every reply, field by field, to compare with what was written.
+                samples.setdefault(topic, []).append({
+                    "sec": decoded.header.stamp.sec,
+                    "nanosec": decoded.header.stamp.nanosec,
+                    "frame_id": decoded.header.frame_id,
+                    "tick": decoded.tick,
+                    "request_seq": decoded.request_seq,
+                    "client_id": decoded.client_id,
+                    "action": decoded.action,
+                    "action_name": decoded.action_name,
+                    "ok": decoded.ok,
+                    "text": decoded.text,
+                })
         metadata = {}
         for record in reader.iter_metadata():
             metadata[record.name] = dict(record.metadata)
