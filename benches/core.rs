@@ -1,7 +1,9 @@
 //! Timing of rcm-core's kernels and full control steps on the shipped models (RA605-710 with
 //! its endoscope, N = 6, and the 7-joint arm, N = 7): FK, frame Jacobian, `Jdot q_dot`, RNEA,
-//! CRBA, gravity, the projectors (SVD, pseudoinverse, null space of 2 x N, 4 x N and 6 x N
-//! Jacobians) and one step of each law.
+//! CRBA (also from the step's own forward kinematics, and with the servo law's port-inertia
+//! solve), gravity, the projectors (SVD, pseudoinverse, null space of 2 x N, 4 x N and 6 x N
+//! Jacobians) and one step of each law (the servo step also with its disturbance observer or
+//! its payload inertia compensation switched off).
 //!
 //! Run with `cargo bench --bench core`; medians are reported in docs/performance.md.
 
@@ -14,7 +16,7 @@ use nalgebra::{SVector, Unit, Vector3};
 use rcm_core::dynamics;
 use rcm_core::kinematics::{self, forward};
 use rcm_core::laws::{self, CommandState, Input, Params, ServoState, TranslateState};
-use rcm_core::linalg::{GramSolver, PinvConfig, pinv, svd};
+use rcm_core::linalg::{self, GramSolver, PinvConfig, pinv, svd};
 use rcm_core::mass_damper::Admittance;
 use rcm_core::rcm::{Shaft, Trocar, rcm_kinematics};
 use rcm_core::wrench::{self, Wrench};
@@ -68,6 +70,21 @@ fn bench_arm<const N: usize>(c: &mut Criterion, file: &str, q: SVector<f64, N>) 
     });
     g.bench_function("crba", |b| {
         b.iter(|| dynamics::mass_matrix(black_box(chain), black_box(&q)))
+    });
+    // The servo law's port inertia: the CRBA from the step's own forward kinematics (no sines),
+    // with the armature, then `J_c M^-1 J_c^T` through the Cholesky factor (forward
+    // substitution only) and its closed-form square root.
+    g.bench_function("crba_fk", |b| {
+        b.iter(|| dynamics::mass_matrix_with_armature_fk(black_box(chain), black_box(&fk)))
+    });
+    g.bench_function("port_inertia_inverse", |b| {
+        let jc = rcm_kinematics(&fk, &params.tool, &trocar.point, &qd).jc;
+        b.iter(|| {
+            let m = dynamics::mass_matrix_with_armature_fk(black_box(chain), black_box(&fk));
+            let a = linalg::spd_congruence_inverse(&m, &black_box(&jc).transpose())
+                .expect("positive definite");
+            (a, linalg::spd_sqrt2(&a))
+        })
     });
     g.bench_function("gravity", |b| {
         b.iter(|| dynamics::gravity(black_box(chain), black_box(&q)))
@@ -166,6 +183,32 @@ fn bench_arm<const N: usize>(c: &mut Criterion, file: &str, q: SVector<f64, N>) 
         b.iter(|| {
             let mut s = start;
             laws::servo_step(black_box(&params), &mut s, black_box(&input)).unwrap()
+        })
+    });
+    // The servo step with its additions switched off one at a time, for their cost: the
+    // disturbance observer (primed, so that it runs), and the payload's inertia compensation.
+    let mut primed = ServoState::start(&params, &q, trocar, bias);
+    laws::servo_step(&params, &mut primed, &input).unwrap();
+    g.bench_function("step_servo_primed", |b| {
+        b.iter(|| {
+            let mut s = primed;
+            laws::servo_step(black_box(&params), &mut s, black_box(&input)).unwrap()
+        })
+    });
+    let mut no_observer = params;
+    no_observer.servo.disturbance_filter = 0.0;
+    g.bench_function("step_servo_primed_no_observer", |b| {
+        b.iter(|| {
+            let mut s = primed;
+            laws::servo_step(black_box(&no_observer), &mut s, black_box(&input)).unwrap()
+        })
+    });
+    let mut no_payload = params;
+    no_payload.payload_inertia_compensation = 0.0;
+    g.bench_function("step_servo_primed_no_payload_inertia", |b| {
+        b.iter(|| {
+            let mut s = primed;
+            laws::servo_step(black_box(&no_payload), &mut s, black_box(&input)).unwrap()
         })
     });
     g.finish();

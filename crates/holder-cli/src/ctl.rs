@@ -140,7 +140,10 @@ pub fn render_status(s: &ControllerStatus) -> String {
         s.compute.p99_ns as f64 * 1e-3,
         s.overruns,
         s.log_dropped,
-    )
+    ) + &match s.last_refusal() {
+        Some(text) => format!("refused requests: {} (last: {text})\n", s.refused_requests),
+        None => "refused requests: none\n".to_string(),
+    }
 }
 
 /// Send enabling-signal heartbeats at `rate_hz` for `seconds` (the foot pedal).

@@ -65,6 +65,28 @@ pub struct UpReport {
     pub log: PathBuf,
     /// Whether every child ended cleanly.
     pub clean: bool,
+    /// The scenario's operator asks for co-working and the procedure never reached it (a
+    /// refused tare or enable, a fault before it): the run did not do what it was for.
+    pub never_started: bool,
+}
+
+/// Whether a scenario's operator script, as the simulator plays it with `sim_args`, enables
+/// co-working.
+fn wants_coworking(scenario_toml: &str, sim_args: &[String]) -> bool {
+    if sim_args.iter().any(|a| a == "--no-operator") {
+        return false;
+    }
+    // Only the operator's script matters here; without one the simulator plays its default
+    // (tare, register, enable).
+    let Ok(doc) = scenario_toml.parse::<toml::Table>() else {
+        return false;
+    };
+    match doc.get("operator").and_then(|o| o.as_array()) {
+        None => true,
+        Some(steps) => steps
+            .iter()
+            .any(|s| s.get("action").and_then(|a| a.as_str()) == Some("enable")),
+    }
 }
 
 /// Locate the workspace folder (models/ and config/): the working directory or the folder of
@@ -418,10 +440,14 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
         .map(|l| format!("{l}\n"))
         .collect();
     let log = log_dir.join(format!("{log_name}.mcap"));
+    let scenario_toml = config_text(&opts.root, &opts.scenario, "scenarios")?;
+    let never_started = wants_coworking(&scenario_toml, &opts.sim_args)
+        && summary_lines.contains("procedure: never reached co-working");
     Ok(UpReport {
         summary: summary_lines,
         log,
         clean,
+        never_started,
     })
 }
 
@@ -449,7 +475,12 @@ pub fn run_cli(opts: &UpOptions) -> Result<ExitCode> {
     let report = up(opts, stop)?;
     print!("{}", report.summary);
     println!("  log: {}", report.log.display());
-    Ok(if report.clean {
+    if report.never_started {
+        eprintln!(
+            "holder up: the scenario's procedure never reached co-working (see the refused requests above)"
+        );
+    }
+    Ok(if report.clean && !report.never_started {
         ExitCode::SUCCESS
     } else {
         ExitCode::FAILURE

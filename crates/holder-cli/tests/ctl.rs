@@ -75,8 +75,21 @@ fn an_operator_drives_the_procedure_with_holder_ctl() {
         !ok && text.contains("refused"),
         "enable from idle is refused: {text}"
     );
+    // The status names the refusal.
+    let status = ctl(&iox, &["status"]).1;
+    assert!(
+        status.contains("refused requests: 1 (last: Enable: "),
+        "{status}"
+    );
+    // The tare averages 100 still cycles (0.4 s at 250 Hz): it answers "taring" or "tared",
+    // and the status says when it is done.
     let (ok, text) = ctl(&iox, &["tare"]);
-    assert!(ok, "{text}\n{}", log());
+    assert!(ok && text.contains("tar"), "{text}\n{}", log());
+    let until = Instant::now() + Duration::from_secs(10);
+    while !ctl(&iox, &["status"]).1.contains("tared yes") {
+        assert!(Instant::now() < until, "the tare completes\n{}", log());
+        std::thread::sleep(Duration::from_millis(50));
+    }
     let (ok, text) = ctl(&iox, &["register", "0.08"]);
     assert!(ok, "{text}\n{}", log());
     let status = ctl(&iox, &["status"]).1;

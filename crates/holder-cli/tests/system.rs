@@ -73,6 +73,8 @@ struct Run {
     joints: Vec<Vec<f64>>,
     truth: Vec<Truth>,
     poses: Vec<(f64, [f64; 3], [f64; 4])>,
+    /// The operator replies: action, carried out, text.
+    replies: Vec<(String, bool, String)>,
 }
 
 fn read(path: &Path) -> Run {
@@ -85,6 +87,7 @@ fn read(path: &Path) -> Run {
         joints: vec![],
         truth: vec![],
         poses: vec![],
+        replies: vec![],
     };
     for item in reader.records() {
         let (_, record) = item.expect("record decodes");
@@ -111,6 +114,11 @@ fn read(path: &Path) -> Run {
                 run.poses
                     .push((p.time_ns as f64 * 1e-9, p.position, p.orientation))
             }
+            Record::OperatorReply(r) => run.replies.push((
+                r.action_name.as_str().to_string(),
+                r.ok,
+                r.text.as_str().to_string(),
+            )),
             _ => {}
         }
     }
@@ -454,4 +462,102 @@ fn commands_the_robot_takes_as_late_are_counted_and_leave_the_patient_unharmed()
         plain.contains("by CPU time, 0 reported late by the robot"),
         "{plain}"
     );
+}
+
+/// `holder up` in lockstep with whatever exit status it gives: (success, stdout, stderr).
+fn up_raw(dir: &Path, name: &str, level: &str, extra: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_holder"))
+        .current_dir(root())
+        .args(["up", "--mode", "lockstep", "--level", level, "--log"])
+        .arg(dir.join(format!("{name}.mcap")))
+        .args(extra)
+        .output()
+        .expect("holder up runs");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn on_the_realistic_plant_the_shipped_config_reaches_co_working_and_the_push_pivots_the_scope() {
+    let dir = tempfile::tempdir().unwrap();
+    for level in ["command", "servo"] {
+        let (_, stdout, stderr) = up_raw(dir.path(), level, level, &["--plant", "realistic"]);
+        assert!(
+            stdout.contains("procedure: co-working from 0.3"),
+            "{level}: co-working reached:\n{stdout}\n{stderr}"
+        );
+        assert!(
+            stdout.contains("refused requests: none"),
+            "{level}: nothing refused:\n{stdout}"
+        );
+        // The surgeon's push really moves the scope: the true tool turns during the push.
+        let run = read(&dir.path().join(format!("{level}.mcap")));
+        let at = |t: f64| run.truth.iter().find(|x| x.0 >= t).expect("truth at t");
+        let turned = (quat(at(2.5).5) * quat(at(0.9).5).inverse()).angle();
+        assert!(turned > 0.05, "{level}: the scope turned {turned} rad");
+    }
+}
+
+#[test]
+fn a_procedure_that_never_starts_is_reported_and_fails_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    // A spread no real sensor's noise stays within: every tare is refused.
+    let (ok, stdout, stderr) = up_raw(
+        dir.path(),
+        "refused",
+        "command",
+        &["--set", "procedure.tare_spread_force=0.000001"],
+    );
+    assert!(!ok, "holder up exits non-zero:\n{stdout}\n{stderr}");
+    assert!(
+        stdout.contains("procedure: never reached co-working"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("refused requests: Tare: the sensor's reading varies too much")
+            && stdout.contains("Enable: tare first"),
+        "{stdout}"
+    );
+    assert!(stderr.contains("never reached co-working"), "{stderr}");
+    // And the log has every answer, the refusals included.
+    let run = read(&dir.path().join("refused.mcap"));
+    let refused = |action: &str| {
+        run.replies
+            .iter()
+            .any(|(a, ok, text)| a == action && !ok && !text.is_empty())
+    };
+    assert!(refused("Tare") && refused("Enable"), "{:?}", run.replies);
+    assert!(
+        run.replies.iter().any(|(a, ok, _)| a == "Register" && *ok),
+        "{:?}",
+        run.replies
+    );
+}
+
+#[test]
+fn a_wall_that_truly_loads_the_port_faults_within_50_ms_of_crossing_the_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    for level in ["command", "servo"] {
+        let (_, stdout, stderr) = up_raw(dir.path(), level, level, &["--scenario", "wall-shift"]);
+        assert!(
+            stdout.contains("faults: estimated trocar force above its limit"),
+            "{level}: the port-force guard trips:\n{stdout}\n{stderr}"
+        );
+        let run = read(&dir.path().join(format!("{level}.mcap")));
+        let crossed = run
+            .truth
+            .iter()
+            .find(|t| Vector3::from(t.3).norm() > 8.0)
+            .expect("the true wall force passes 8 N")
+            .0;
+        let faulted = run.states.iter().find(|s| s.1 == 5).expect("a fault").0;
+        println!("{level}: true wall force past 8 N at {crossed:.3} s, fault at {faulted:.3} s");
+        assert!(
+            faulted >= crossed && faulted - crossed <= 0.050,
+            "{level}: crossed {crossed} s, faulted {faulted} s"
+        );
+    }
 }

@@ -60,8 +60,9 @@ pub struct Session {
 }
 
 impl Session {
-    /// A short co-working session on `urdf` with the default configuration: tare at tick 10,
-    /// register at 20, enable at 40, a 1 N push along world x from tick 200 to `cycles - 200`.
+    /// A short co-working session on `urdf` with the default configuration: tare at tick 110
+    /// (after the 100 still cycles a tare averages), register at 120, enable at 140, a 1 N push
+    /// along world x from tick 200 to `cycles - 200`.
     pub fn new(urdf: &str, cycles: u64) -> Session {
         Session {
             config: Loaded::defaults(),
@@ -69,9 +70,9 @@ impl Session {
             cycles,
             start: vec![0.0, 0.5, 0.5, 0.0, -1.0, 0.0],
             bias: [0.4, -0.3, 0.2, 0.01, -0.02, 0.005],
-            tare_at: 10,
-            register_at: 20,
-            enable_at: 40,
+            tare_at: 110,
+            register_at: 120,
+            enable_at: 140,
             push: (200, cycles.saturating_sub(200), [1.0, 0.0, 0.0]),
             noise: 0.02,
             chunk_bytes: 64 * 1024,

@@ -100,9 +100,10 @@ fn a_chunk_with_a_bad_crc_is_skipped_with_its_offset_and_the_rest_replays() {
     let mut bytes = std::fs::read(&log).expect("log");
     let chunks = support::chunk_offsets(&bytes);
     let victim = chunks[2];
-    // Flip bits in the middle of the chunk's compressed records.
-    let next = chunks[3];
-    let mid = (victim + next) / 2;
+    // Flip bits in the middle of the chunk's compressed records (the chunk alone: the message
+    // indexes that follow it are not checked by a CRC).
+    let len = u64::from_le_bytes(bytes[victim + 1..victim + 9].try_into().expect("8 bytes"));
+    let mid = victim + 9 + len as usize / 2;
     for b in &mut bytes[mid..mid + 16] {
         *b ^= 0x5a;
     }

@@ -17,11 +17,11 @@ fn golden_dir() -> PathBuf {
     PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/golden"))
 }
 
-/// The golden session: tare, register, enable, a 1 N push along world x and its release, in
-/// 0.3 s at 1 kHz.
+/// The golden session: tare (at 0.11 s, after the still cycles it averages), register, enable,
+/// a 1 N push along world x and its release, in 0.35 s at 1 kHz.
 fn golden_session() -> Session {
-    let mut s = Session::new(&support::urdf(), 300);
-    s.push = (60, 260, [1.0, 0.0, 0.0]);
+    let mut s = Session::new(&support::urdf(), 350);
+    s.push = (150, 330, [1.0, 0.0, 0.0]);
     // Noise-free readings and large chunks compress well: the file stays small.
     s.noise = 0.0;
     s.chunk_bytes = 1024 * 1024;
@@ -42,10 +42,10 @@ fn the_golden_log_replays_bit_exact() {
         .len();
     assert!(size < 200_000, "keep the golden log small: {size} bytes");
     let r = replay(&path, &ReplayOptions::default()).expect("replays");
-    assert_eq!(r.steps, 300);
+    assert_eq!(r.steps, 350);
     assert!(r.all_matched(), "{}", r.render());
-    assert_eq!(r.compared_world_wrench, 300);
-    assert_eq!(r.compared_state, 300);
+    assert_eq!(r.compared_world_wrench, 350);
+    assert_eq!(r.compared_state, 350);
     // The session did what it says: registered, co-working, the hand moved the scope.
     let to: Vec<&str> = r
         .summary
@@ -54,5 +54,11 @@ fn the_golden_log_replays_bit_exact() {
         .map(|t| t.to.as_str())
         .collect();
     assert_eq!(to, ["holding", "co-working"]);
-    assert!(r.summary.max_trocar_force_n > 0.5);
+    // The 1 N push is the hand's at the tool origin, above the port: the smallest wall force
+    // the readings allow stays near zero (the estimate at the grasp point read 0.5 N and more).
+    assert!(
+        r.summary.max_trocar_force_n < 0.2,
+        "{}",
+        r.summary.max_trocar_force_n
+    );
 }

@@ -35,14 +35,14 @@ fn a_session_log_replays_bit_exact() {
     assert_eq!(r.summary.topic_counts["/joint_command"], 1000);
     // 1000 cycles at 1 kHz: 999 periods between the first and the last input.
     assert!((r.summary.duration_s - 0.999).abs() < 1e-9);
-    // The procedure ran: registered at tick 20, co-working from tick 40, no fault.
+    // The procedure ran: registered at tick 120, co-working from tick 140, no fault.
     let t: Vec<_> = r
         .summary
         .transitions
         .iter()
         .map(|t| (t.tick, t.to.as_str()))
         .collect();
-    assert_eq!(t, vec![(20, "holding"), (40, "co-working")]);
+    assert_eq!(t, vec![(120, "holding"), (140, "co-working")]);
     assert!(r.summary.faults.is_empty());
     // The RCM held while the hand pivoted the scope.
     assert!(
@@ -50,7 +50,13 @@ fn a_session_log_replays_bit_exact() {
         "{}",
         r.summary.max_rcm_error_m
     );
-    assert!(r.summary.max_trocar_force_n > 0.5);
+    // The push is the hand's, above the port: the smallest wall force the readings allow stays
+    // near zero (the estimate that put the hand at the grasp point read more than 0.5 N).
+    assert!(
+        r.summary.max_trocar_force_n < 0.2,
+        "{}",
+        r.summary.max_trocar_force_n
+    );
     let timing = r.summary.timing.as_ref().expect("controller state logged");
     assert_eq!(timing.samples, 1000);
     let mut out = Vec::new();

@@ -14,6 +14,7 @@ use rcm_core::mass_damper::{Admittance, Deadband, MassDamper};
 use serde::{Deserialize, Serialize};
 
 use crate::controller::{Level, Settings};
+use crate::still::StillSettings;
 
 /// A configuration error: what is wrong, where.
 #[derive(Debug, thiserror::Error)]
@@ -89,10 +90,11 @@ pub struct ControllerConfig {
     pub ik_gain: f64,
     /// Closed-loop IK: pseudoinverse damping.
     pub ik_damping: f64,
-    /// Servo level: RCM error stiffness, 1/s^2.
-    pub kp_rcm: f64,
-    /// Servo level: RCM error damping, 1/s.
-    pub kd_rcm: f64,
+    /// Servo level: the RCM hold's stiffness at the port, N/m (the law maps it through the
+    /// constraint-space inertia at the port).
+    pub rcm_stiffness: f64,
+    /// Servo level: the RCM hold's damping ratio.
+    pub rcm_damping_ratio: f64,
     /// Servo level: orientation stiffness, 1/s^2.
     pub kp_rot: f64,
     /// Servo level: orientation damping, 1/s.
@@ -111,6 +113,10 @@ pub struct ControllerConfig {
     pub null_damping: f64,
     /// Servo level: largest joint acceleration, rad/s^2.
     pub max_joint_accel: f64,
+    /// Servo level: time over which the external-wrench feed-forward ramps in after enabling, s.
+    pub feedforward_ramp_s: f64,
+    /// Servo level: time constant of the joint-space disturbance observer, s (0 = off).
+    pub disturbance_filter_s: f64,
 }
 
 impl Default for ControllerConfig {
@@ -121,8 +127,8 @@ impl Default for ControllerConfig {
             level: "command".into(),
             ik_gain: ik.gain,
             ik_damping: ik.damping,
-            kp_rcm: g.kp_rcm,
-            kd_rcm: g.kd_rcm,
+            rcm_stiffness: g.rcm_stiffness,
+            rcm_damping_ratio: g.rcm_damping_ratio,
             kp_rot: g.kp_rot,
             kd_rot: g.kd_rot,
             kp_depth: g.kp_depth,
@@ -132,6 +138,8 @@ impl Default for ControllerConfig {
             external_feedforward: g.external_feedforward,
             null_damping: g.null_damping,
             max_joint_accel: g.max_joint_accel,
+            feedforward_ramp_s: g.feedforward_ramp,
+            disturbance_filter_s: g.disturbance_filter,
         }
     }
 }
@@ -198,6 +206,9 @@ pub struct LimitsConfig {
     pub grasp_speed: f64,
     /// The grasp point in the tool frame, m.
     pub grasp_point: [f64; 3],
+    /// The lowest the surgeon's hand can be on the shaft, above the trocar, m (the port-force
+    /// estimate's hand range starts here).
+    pub hand_min_height: f64,
     /// Minimum insertion depth, m.
     pub depth_min: f64,
     /// Maximum insertion depth, m.
@@ -236,6 +247,7 @@ impl Default for LimitsConfig {
             tip_speed: l.tip_speed,
             grasp_speed: l.grasp_speed,
             grasp_point: l.grasp_point.into(),
+            hand_min_height: l.hand_min_height,
             depth_min: l.depth_min,
             depth_max: l.depth_max,
             pivot_cone_deg: 60.0,
@@ -302,8 +314,16 @@ pub struct ProcedureConfig {
     pub registration_depth: f64,
     /// Pivot calibration: smallest pivot spread accepted, degrees.
     pub pivot_min_spread_deg: f64,
-    /// Joint speed below which the arm counts as still, rad/s.
+    /// Filtered joint speed below which the arm counts as still, rad/s (see `still_filter_s`).
     pub still_speed: f64,
+    /// Time constant of the low-pass filter on the robot's joint speeds for the still test, s.
+    pub still_filter_s: f64,
+    /// Consecutive still cycles a tare averages (at least 100).
+    pub tare_samples: u32,
+    /// Largest standard deviation of a force component over the tare's samples, N.
+    pub tare_spread_force: f64,
+    /// Largest standard deviation of a moment component over the tare's samples, N m.
+    pub tare_spread_moment: f64,
     /// How a joint state finds its wrench sample: "latest" (realtime) or "lockstep" (wait, up to
     /// `pairing_wait_ms`, for the sample whose sequence reaches the joint state's tick).
     pub pairing: String,
@@ -324,7 +344,11 @@ impl Default for ProcedureConfig {
             joint_state_timeout_ms: 50.0,
             registration_depth: s.registration_depth,
             pivot_min_spread_deg: 2.0,
-            still_speed: s.still_speed,
+            still_speed: s.still.speed,
+            still_filter_s: s.still.filter,
+            tare_samples: s.still.samples,
+            tare_spread_force: s.still.spread_force,
+            tare_spread_moment: s.still.spread_moment,
             pairing: "latest".into(),
             pairing_wait_ms: 200.0,
         }
@@ -576,8 +600,10 @@ impl Loaded {
         }
         non_negative("controller.ik_damping", c.controller.ik_damping)?;
         for (f, v) in [
-            ("controller.kp_rcm", c.controller.kp_rcm),
-            ("controller.kd_rcm", c.controller.kd_rcm),
+            (
+                "controller.rcm_damping_ratio",
+                c.controller.rcm_damping_ratio,
+            ),
             ("controller.kp_rot", c.controller.kp_rot),
             ("controller.kd_rot", c.controller.kd_rot),
             ("controller.kp_depth", c.controller.kp_depth),
@@ -611,6 +637,16 @@ impl Loaded {
         positive("limits.tool_speed", l.tool_speed)?;
         positive("limits.tip_speed", l.tip_speed)?;
         positive("limits.grasp_speed", l.grasp_speed)?;
+        positive("limits.hand_min_height", l.hand_min_height)?;
+        non_negative(
+            "controller.feedforward_ramp_s",
+            c.controller.feedforward_ramp_s,
+        )?;
+        non_negative(
+            "controller.disturbance_filter_s",
+            c.controller.disturbance_filter_s,
+        )?;
+        positive("controller.rcm_stiffness", c.controller.rcm_stiffness)?;
         if l.grasp_point.iter().any(|x| !x.is_finite()) {
             return Err(self.invalid("limits.grasp_point", "must be three finite numbers (m)"));
         }
@@ -652,6 +688,12 @@ impl Loaded {
         positive("procedure.registration_depth", p.registration_depth)?;
         positive("procedure.pivot_min_spread_deg", p.pivot_min_spread_deg)?;
         positive("procedure.still_speed", p.still_speed)?;
+        positive("procedure.still_filter_s", p.still_filter_s)?;
+        if p.tare_samples < 100 {
+            return Err(self.invalid("procedure.tare_samples", "must be at least 100"));
+        }
+        positive("procedure.tare_spread_force", p.tare_spread_force)?;
+        positive("procedure.tare_spread_moment", p.tare_spread_moment)?;
         if !matches!(p.pairing.as_str(), "latest" | "lockstep") {
             return Err(self.invalid("procedure.pairing", "must be \"latest\" or \"lockstep\""));
         }
@@ -765,6 +807,7 @@ impl Loaded {
             tip_speed: l.tip_speed,
             grasp_speed: l.grasp_speed,
             grasp_point: l.grasp_point.into(),
+            hand_min_height: l.hand_min_height,
             depth_min: l.depth_min,
             depth_max: l.depth_max,
             pivot_cone: l.pivot_cone_deg.to_radians(),
@@ -779,8 +822,8 @@ impl Loaded {
             damping: k.ik_damping,
         };
         params.servo = ServoGains {
-            kp_rcm: k.kp_rcm,
-            kd_rcm: k.kd_rcm,
+            rcm_stiffness: k.rcm_stiffness,
+            rcm_damping_ratio: k.rcm_damping_ratio,
             kp_rot: k.kp_rot,
             kd_rot: k.kd_rot,
             kp_depth: k.kp_depth,
@@ -790,6 +833,8 @@ impl Loaded {
             external_feedforward: k.external_feedforward,
             null_damping: k.null_damping,
             max_joint_accel: k.max_joint_accel,
+            feedforward_ramp: k.feedforward_ramp_s,
+            disturbance_filter: k.disturbance_filter_s,
         };
         let r = &c.relief;
         params.relief = rcm_core::laws::Relief {
@@ -823,7 +868,13 @@ impl Loaded {
             jump_factor: l.jump_factor,
             registration_depth: p.registration_depth,
             pivot_min_spread: p.pivot_min_spread_deg.to_radians(),
-            still_speed: p.still_speed,
+            still: StillSettings {
+                speed: p.still_speed,
+                filter: p.still_filter_s,
+                samples: p.tare_samples,
+                spread_force: p.tare_spread_force,
+                spread_moment: p.tare_spread_moment,
+            },
             deadman_latched: p.deadman_latched,
         };
         Ok((params, settings))

@@ -35,6 +35,8 @@ use rcm_core::registration::{self, PivotCalibration};
 use rcm_core::wrench::{Wrench, external_wrench};
 use rcm_core::{CoreError, Inertia};
 
+use crate::still::{NotStill, StillEstimate, StillSettings};
+
 /// Which of the paper's two designs holds the RCM.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Level {
@@ -236,6 +238,25 @@ impl Action {
     pub fn bit(self) -> u32 {
         1 << (self as u32)
     }
+
+    /// Its name, as the logs and the summary write it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Action::Status => "Status",
+            Action::Translate => "Translate",
+            Action::Register => "Register",
+            Action::RegisterPivot => "RegisterPivot",
+            Action::Enable => "Enable",
+            Action::Disable => "Disable",
+            Action::Hold => "Hold",
+            Action::Tare => "Tare",
+            Action::IdentifyTool => "IdentifyTool",
+            Action::Reset => "Reset",
+            Action::EStop => "EStop",
+            Action::Deadman => "Deadman",
+            Action::Shutdown => "Shutdown",
+        }
+    }
 }
 
 /// The wrench sample paired with a joint state.
@@ -388,8 +409,8 @@ pub struct Settings {
     pub registration_depth: f64,
     /// Smallest pivot spread a calibration accepts, rad.
     pub pivot_min_spread: f64,
-    /// Joint speed below which the arm counts as still (tare, identification), rad/s.
-    pub still_speed: f64,
+    /// The still-arm test and the tare's averaging (tare, identification).
+    pub still: StillSettings,
     /// Run co-working without a deadman heartbeat (simulation only; logged as a warning).
     pub deadman_latched: bool,
 }
@@ -412,7 +433,7 @@ impl Default for Settings {
             jump_factor: 3.0,
             registration_depth: 0.08,
             pivot_min_spread: 2.0f64.to_radians(),
-            still_speed: 0.01,
+            still: StillSettings::default(),
             deadman_latched: false,
         }
     }
@@ -427,7 +448,7 @@ enum LawState<const N: usize> {
     None,
     Translate(TranslateState<N>),
     Command(CommandState<N>),
-    Servo(ServoState),
+    Servo(ServoState<N>),
 }
 
 /// The controller. See the module doc.
@@ -455,6 +476,10 @@ pub struct Controller<const N: usize> {
     trocar_over: u32,
     accepted: Option<Wrench>,
     spike_run: u32,
+    still: StillEstimate<N>,
+    /// A tare asked for while the arm was still but had not been still long enough: the
+    /// request's sequence number, answered when the average is complete.
+    tare_pending: Option<u64>,
 }
 
 impl<const N: usize> Controller<N> {
@@ -483,6 +508,8 @@ impl<const N: usize> Controller<N> {
             trocar_over: 0,
             accepted: None,
             spike_run: 0,
+            still: StillEstimate::default(),
+            tare_pending: None,
         }
     }
 
@@ -590,6 +617,7 @@ impl<const N: usize> Controller<N> {
         arg: [f64; 4],
         input: &CycleInput<N>,
         raw: &Wrench,
+        fk: &rcm_core::kinematics::Fk<N>,
     ) -> (Reply, Option<Transition>) {
         let reply = |ok: bool, text: &'static str| Reply {
             seq,
@@ -597,12 +625,7 @@ impl<const N: usize> Controller<N> {
             ok,
             text,
         };
-        let still = input
-            .qd
-            .iter()
-            .all(|v| v.abs() <= self.settings.still_speed);
-        let fk = forward(&self.params.chain, &input.q);
-        let shaft = Shaft::new(&fk, &self.params.tool);
+        let shaft = Shaft::new(fk, &self.params.tool);
         match action {
             Action::Status | Action::Deadman | Action::Shutdown => (reply(true, "ok"), None),
             Action::EStop => (reply(true, "braking"), self.enter_fault(Fault::EStop)),
@@ -612,6 +635,7 @@ impl<const N: usize> Controller<N> {
                 }
                 self.fault = Fault::None;
                 self.tared = false;
+                self.tare_pending = None;
                 self.trocar = None;
                 self.hold_q = input.q;
                 self.last_command = None;
@@ -687,6 +711,9 @@ impl<const N: usize> Controller<N> {
                 if self.state != State::Holding {
                     return (reply(false, "enable only from holding"), None);
                 }
+                if self.tare_pending.is_some() {
+                    return (reply(false, "tare in progress"), None);
+                }
                 if !self.tared {
                     return (reply(false, "tare first"), None);
                 }
@@ -708,6 +735,10 @@ impl<const N: usize> Controller<N> {
                         reply(false, "the sensor reads a load: release the holder"),
                         None,
                     );
+                }
+                // The servo level's external-wrench feed-forward ramps in from here.
+                if let LawState::Servo(s) = &mut self.law {
+                    s.restart_feedforward();
                 }
                 let t = self.go(State::CoWorking, "co-working enabled");
                 (reply(true, "co-working"), t)
@@ -739,15 +770,23 @@ impl<const N: usize> Controller<N> {
                 }
             },
             Action::Tare => {
-                if !still || self.state == State::CoWorking {
-                    return (
-                        reply(false, "tare needs a still arm outside co-working"),
-                        None,
-                    );
+                if self.state == State::CoWorking {
+                    return (reply(false, "no tare during co-working"), None);
                 }
-                self.set_bias(laws::tare(&self.params, &input.q, raw));
-                self.tared = true;
-                (reply(true, "tared"), None)
+                match self.still.averaged(&self.settings.still) {
+                    Ok(bias) => {
+                        self.set_bias(bias);
+                        self.tared = true;
+                        (reply(true, "tared"), None)
+                    }
+                    // Still, but not for long enough yet: the tare completes (and answers
+                    // again) once it has its samples.
+                    Err(NotStill::Moving) if self.still.is_still(&self.settings.still) => {
+                        self.tare_pending = Some(seq);
+                        (reply(true, "taring: averaging the still samples"), None)
+                    }
+                    Err(why) => (reply(false, why.text()), None),
+                }
             }
             Action::IdentifyTool => {
                 if self.state == State::CoWorking {
@@ -755,14 +794,21 @@ impl<const N: usize> Controller<N> {
                 }
                 match arg[0] as i64 {
                     0 => {
-                        if !still {
-                            return (reply(false, "the arm must be still"), None);
-                        }
                         if self.sample_count >= IDENTIFY_SAMPLES {
                             return (reply(false, "identification buffer full"), None);
                         }
+                        // The reading averaged over the still run, as the tare takes it.
+                        let bias = match self.still.averaged(&self.settings.still) {
+                            Ok(b) => b,
+                            Err(why) => return (reply(false, why.text()), None),
+                        };
                         let sensor = fk.frame(&self.params.tool.sensor);
-                        self.samples[self.sample_count] = (sensor.rotation, *raw);
+                        let weight = rcm_core::wrench::payload_wrench(
+                            &self.params.tool.payload,
+                            &sensor.rotation,
+                            &self.params.chain.gravity,
+                        );
+                        self.samples[self.sample_count] = (sensor.rotation, bias + weight);
                         self.sample_count += 1;
                         (reply(true, "sample added"), None)
                     }
@@ -791,6 +837,30 @@ impl<const N: usize> Controller<N> {
         }
     }
 
+    /// A pending tare's answer once its average is complete or it cannot be had (the arm moved,
+    /// the reading spread); `None` while it waits. A fault ends it.
+    fn complete_tare(&mut self, seq: u64) -> Option<Reply> {
+        let reply = |ok: bool, text: &'static str| Reply {
+            seq,
+            action: Action::Tare,
+            ok,
+            text,
+        };
+        let answer = match self.still.averaged(&self.settings.still) {
+            _ if self.state == State::Fault => reply(false, "tare ended by a fault"),
+            Ok(bias) => {
+                self.set_bias(bias);
+                self.tared = true;
+                reply(true, "tared")
+            }
+            Err(NotStill::Moving) if self.still.is_still(&self.settings.still) => return None,
+            Err(NotStill::Moving) => reply(false, "the arm moved during the tare"),
+            Err(why) => reply(false, why.text()),
+        };
+        self.tare_pending = None;
+        Some(answer)
+    }
+
     fn apply_tool_load(&mut self, load: &ToolLoad) {
         let mut payload: Inertia = load.payload();
         // The identification cannot see the rotational inertia: keep the model's.
@@ -798,6 +868,8 @@ impl<const N: usize> Controller<N> {
         self.params.tool.payload = payload;
         self.set_bias(load.bias());
         self.tared = true;
+        // The running bias estimates were taken with the old payload.
+        self.still.restart();
     }
 
     /// Stop the RCM reference where it is (pivot rate, roll and insertion speed zero).
@@ -919,6 +991,23 @@ impl<const N: usize> Controller<N> {
             }
         }
 
+        // The still test and the tare's running average, every cycle.
+        let fk = forward(&self.params.chain, &input.q);
+        let usable = w.seq != 0
+            && self.wrench_age <= self.settings.wrench_timeout_cycles
+            && w.flags & (wf::SATURATED | wf::BAD_STATUS) == 0;
+        let bias_sample = (q_ok && usable && raw.is_finite()).then(|| {
+            let sensor = fk.frame(&self.params.tool.sensor);
+            rcm_core::wrench::tare(
+                &raw,
+                &self.params.tool.payload,
+                &sensor.rotation,
+                &self.params.chain.gravity,
+            )
+        });
+        self.still
+            .update(&self.settings.still, &input.qd, dt, bias_sample);
+
         // The enabling signal.
         if input.requests & Action::Deadman.bit() != 0 {
             self.deadman_age = 0;
@@ -946,8 +1035,14 @@ impl<const N: usize> Controller<N> {
             if let Some(action) = Action::from_code(code) {
                 let raw_ok = if raw.is_finite() { raw } else { Wrench::zero() };
                 if q_ok {
-                    let (r, t) =
-                        self.request(action, input.request_seq, input.request_arg, input, &raw_ok);
+                    let (r, t) = self.request(
+                        action,
+                        input.request_seq,
+                        input.request_arg,
+                        input,
+                        &raw_ok,
+                        &fk,
+                    );
                     reply = Some(r);
                     note(t, &mut transition);
                 } else {
@@ -959,6 +1054,8 @@ impl<const N: usize> Controller<N> {
                     });
                 }
             }
+        } else if let Some(seq) = self.tare_pending {
+            reply = self.complete_tare(seq);
         }
         if self.state == State::CoWorking
             && !(self.deadman_alive() || self.settings.deadman_latched)
@@ -984,10 +1081,13 @@ impl<const N: usize> Controller<N> {
                 },
             )),
             (State::Holding | State::CoWorking, law) => {
-                let reading = if self.state == State::CoWorking {
-                    raw
-                } else {
-                    laws::quiet_reading(&self.params, &input.q, &self.bias)
+                // Holding runs the law on the reading that means "no external wrench" for the
+                // law's own payload-inertia model, so a decelerating reference is no load.
+                let reading = match (self.state, &*law) {
+                    (State::CoWorking, _) => raw,
+                    (_, LawState::Command(s)) => s.quiet_reading(&self.params, &input.q),
+                    (_, LawState::Servo(s)) => s.quiet_reading(&self.params, &input.q),
+                    _ => laws::quiet_reading(&self.params, &input.q, &self.bias),
                 };
                 let i = Input {
                     q: input.q,
@@ -1084,7 +1184,6 @@ impl<const N: usize> Controller<N> {
         }
         self.last_mode = Some(out_mode);
 
-        let fk = forward(&self.params.chain, &input.q);
         let tool_pose = fk.frame(&self.params.tool.tool);
         let admittance_velocity = self.admittance_velocity();
         CycleOutput {
@@ -1128,6 +1227,8 @@ fn empty_status() -> Status {
         condition: 1.0,
         external: Wrench::zero(),
         trocar_force: 0.0,
+        trocar_force_at_grasp: 0.0,
+        trocar_force_upper: 0.0,
         tool_speed: 0.0,
         tip_speed: 0.0,
         flags: 0,
@@ -1135,13 +1236,13 @@ fn empty_status() -> Status {
 }
 
 /// Version of the snapshot layout.
-pub const SNAPSHOT_VERSION: u8 = 2;
+pub const SNAPSHOT_VERSION: u8 = 3;
 
 /// Why a snapshot cannot be restored.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum SnapshotError {
     /// Too short, a wrong version or a wrong joint count.
-    #[error("snapshot is not a version 1 or {SNAPSHOT_VERSION} snapshot of a {0}-joint controller")]
+    #[error("snapshot is not a version 1 to {SNAPSHOT_VERSION} snapshot of a {0}-joint controller")]
     Layout(usize),
     /// A code inside it names nothing.
     #[error("snapshot holds an unknown {0} code")]
@@ -1253,7 +1354,7 @@ fn read_reference(r: &mut Reader<'_>) -> Option<laws::RcmReference> {
 }
 
 impl<const N: usize> Controller<N> {
-    /// Write the controller's state into `out` (about 560 bytes for 7 joints) so a replay can
+    /// Write the controller's state into `out` (about 1000 bytes for a 7-joint servo-level law) so a replay can
     /// start at this cycle boundary. `None` while a tool identification holds samples (they
     /// are not carried) or if `out` is too small.
     pub fn snapshot(&self, out: &mut [u8]) -> Option<usize> {
@@ -1331,10 +1432,21 @@ impl<const N: usize> Controller<N> {
                 w.u8(2);
                 write_reference(&mut w, &s.reference);
                 w.fs(s.q_cmd.as_slice());
+                // Version 3: the reference's accelerations (the payload's inertia).
+                w.fs(s.alpha.as_slice());
+                w.f(s.depth_accel);
             }
             LawState::Servo(s) => {
                 w.u8(3);
                 write_reference(&mut w, &s.reference);
+                // Version 3: the feed-forward's ramp and the disturbance observer.
+                w.f(s.feedforward_scale);
+                w.fs(s.qdd_cmd.as_slice());
+                w.fs(s.qd_prev.as_slice());
+                w.fs(s.disturbance.as_slice());
+                w.u8(s.observer_primed as u8);
+                w.fs(s.alpha.as_slice());
+                w.f(s.depth_accel);
             }
         }
         // Version 2: the spike filter's state.
@@ -1346,6 +1458,12 @@ impl<const N: usize> Controller<N> {
             None => w.u8(0),
         }
         w.u64(u64::from(self.spike_run));
+        // Version 3: the still test's filter and the tare's running statistics.
+        let (stats, run) = self.still.to_array();
+        w.fs(self.still.speed.as_slice());
+        w.fs(&stats);
+        w.u64(u64::from(run));
+        w.u64(self.tare_pending.map_or(0, |s| s + 1));
         w.ok.then_some(w.pos)
     }
 
@@ -1369,7 +1487,7 @@ impl<const N: usize> Controller<N> {
         };
         (|| -> Option<Result<(), SnapshotError>> {
             let version = r.u8()?;
-            if !(version == 1 || version == SNAPSHOT_VERSION) || r.u8()? as usize != N {
+            if !(1..=SNAPSHOT_VERSION).contains(&version) || r.u8()? as usize != N {
                 return Some(Err(layout));
             }
             let state = r.u8()?;
@@ -1443,16 +1561,45 @@ impl<const N: usize> Controller<N> {
                 2 => {
                     let reference = read_reference(&mut r)?;
                     let q_cmd = r.vec::<N>()?;
+                    let (alpha, depth_accel) = if version >= 3 {
+                        (Vector3::from(r.fs::<3>()?), r.f()?)
+                    } else {
+                        (Vector3::zeros(), 0.0)
+                    };
                     LawState::Command(CommandState {
                         reference,
                         q_cmd,
                         bias: self.bias,
+                        alpha,
+                        depth_accel,
                     })
                 }
-                3 => LawState::Servo(ServoState {
-                    reference: read_reference(&mut r)?,
-                    bias: self.bias,
-                }),
+                3 => {
+                    let reference = read_reference(&mut r)?;
+                    // Before version 3 the feed-forward had no ramp (it was in full) and there
+                    // was no observer.
+                    let mut s = ServoState::<N> {
+                        reference,
+                        bias: self.bias,
+                        feedforward_scale: 1.0,
+                        qdd_cmd: SVector::zeros(),
+                        qd_prev: SVector::zeros(),
+                        disturbance: SVector::zeros(),
+                        observer_primed: false,
+                        alpha: Vector3::zeros(),
+                        depth_accel: 0.0,
+                    };
+                    if version >= 3 {
+                        s.feedforward_scale = r.f()?;
+                        s.qdd_cmd = r.vec::<N>()?;
+                        s.qd_prev = r.vec::<N>()?;
+                        s.disturbance = r.vec::<N>()?;
+                        s.observer_primed = r.u8()? != 0;
+                        s.alpha = Vector3::from(r.fs::<3>()?);
+                        s.depth_accel = r.f()?;
+                    }
+                    LawState::Servo(s)
+                }
                 _ => return Some(Err(SnapshotError::Code("law"))),
             };
             // A version 1 snapshot has no spike filter state: the next sample is accepted.
@@ -1465,6 +1612,19 @@ impl<const N: usize> Controller<N> {
                 (accepted, r.u64()? as u32)
             } else {
                 (None, 0)
+            };
+            // Before version 3 the still test starts afresh.
+            self.still = if version >= 3 {
+                let speed = r.vec::<N>()?;
+                let stats = r.fs::<12>()?;
+                StillEstimate::from_parts(speed, &stats, r.u64()? as u32)
+            } else {
+                StillEstimate::default()
+            };
+            self.tare_pending = if version >= 3 {
+                r.u64()?.checked_sub(1)
+            } else {
+                None
             };
             Some(Ok(()))
         })()

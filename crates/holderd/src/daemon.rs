@@ -64,6 +64,11 @@ pub struct RunSummary {
     pub late_commands: u64,
     /// Faults raised.
     pub faults: Vec<String>,
+    /// Operator requests refused, as "action: reason", each with how often.
+    pub refused: Vec<(String, u32)>,
+    /// Robot time from the first joint state to the first co-working cycle, s (`None`: the
+    /// procedure never reached co-working).
+    pub coworking_from_s: Option<f64>,
     /// Sample-to-command latency percentiles p50, p99, p99.9, max, ns.
     pub latency_ns: [u64; 4],
     /// Compute time percentiles p50, p99, p99.9, max, ns.
@@ -76,6 +81,16 @@ pub struct RunSummary {
     pub log_files: Vec<PathBuf>,
     /// Records the logger dropped (droppable ones only).
     pub log_dropped: u64,
+}
+
+impl RunSummary {
+    /// Count a refused request under its text.
+    fn note_refusal(&mut self, text: String) {
+        match self.refused.iter_mut().find(|(t, _)| *t == text) {
+            Some((_, n)) => *n += 1,
+            None => self.refused.push((text, 1)),
+        }
+    }
 }
 
 /// Loop timing statistics kept in the daemon, as histograms (ns).
@@ -378,6 +393,8 @@ fn run_n<const N: usize>(
     let mut sensor_missing = false;
     // A fault the loop detected, handed to the controller with the next cycle's input.
     let mut pending: Option<Fault> = None;
+    // The last tare request: its answer may come cycles later.
+    let mut tare_request: Option<OperatorRequest> = None;
     let mut sensor_seen = false;
     let joint_deadline = Duration::from_secs_f64(c.procedure.joint_state_timeout_ms * 1e-3);
     let pairing_wait = Duration::from_secs_f64(c.procedure.pairing_wait_ms * 1e-3);
@@ -710,16 +727,56 @@ fn run_n<const N: usize>(
             status.rcm_point = tr.point.into();
         }
         let _ = status_pub.send(&status);
-        if let (Some(reply), Some(req)) = (out.reply, request_msg) {
+        // A tare answers again when its average completes, cycles after its request.
+        if let Some(req) = request_msg
+            && req.action == Action::Tare as u32
+        {
+            tare_request = Some(req);
+        }
+        let answered = match (out.reply, request_msg) {
+            (Some(reply), Some(req)) if reply.seq == req.header.seq => Some((reply, req)),
+            (Some(reply), _) => tare_request
+                .filter(|req| reply.seq == req.header.seq)
+                .map(|req| (reply, req)),
+            _ => None,
+        };
+        if let Some((reply, req)) = answered {
             let mut msg = OperatorReply::new(&req, reply.ok, reply.action as u32);
             msg.set_message_truncated(reply.text);
             let _ = reply_pub.send(&msg);
+            // Every answer is in the log, a refusal as much as a transition.
+            if let Some(log) = &log {
+                let record = holder_log::OperatorReplyRecord {
+                    time_ns: js.sim_time_ns,
+                    tick: js.tick,
+                    request_seq: req.header.seq,
+                    client_id: req.client_id,
+                    action: reply.action as u32,
+                    action_name: holder_log::FixedText::new(reply.action.name()),
+                    ok: reply.ok,
+                    text: holder_log::FixedText::new(reply.text),
+                };
+                if push(log, Record::OperatorReply(record)).is_err()
+                    && controller.state() != State::Fault
+                {
+                    pending.get_or_insert(Fault::LogFailure);
+                }
+            }
             eprintln!(
-                "holderd: request {:?}: {} ({})",
-                reply.action,
+                "holderd: request {}: {} ({})",
+                reply.action.name(),
                 if reply.ok { "done" } else { "refused" },
                 reply.text
             );
+            if !reply.ok {
+                let text = format!("{}: {}", reply.action.name(), reply.text);
+                status.note_refusal(&text);
+                summary.note_refusal(text);
+            }
+        }
+        if out.state == State::CoWorking && summary.coworking_from_s.is_none() {
+            summary.coworking_from_s =
+                first_time.map(|f| js.sim_time_ns.saturating_sub(f) as f64 * 1e-9);
         }
         if let Some(tr) = out.transition {
             eprintln!(
@@ -803,6 +860,26 @@ pub fn render_summary(s: &RunSummary) -> String {
         s.overruns_cpu,
         s.late_commands,
     );
+    match s.coworking_from_s {
+        Some(t) => out.push_str(&format!("  procedure: co-working from {t:.2} s\n")),
+        None => out.push_str("  procedure: never reached co-working\n"),
+    }
+    if s.refused.is_empty() {
+        out.push_str("  refused requests: none\n");
+    } else {
+        let list: Vec<String> = s
+            .refused
+            .iter()
+            .map(|(t, n)| {
+                if *n > 1 {
+                    format!("{t} (x{n})")
+                } else {
+                    t.clone()
+                }
+            })
+            .collect();
+        out.push_str(&format!("  refused requests: {}\n", list.join("; ")));
+    }
     if s.faults.is_empty() {
         out.push_str("  faults: none\n");
     } else {

@@ -8,6 +8,7 @@
 //! - [`daemon`]: the loop: IPC, pairing, timing, logging, signals.
 //! - [`records`]: the controller's inputs and outputs as log records, both ways.
 //! - [`rt`]: real-time settings.
+//! - [`still`]: the still-arm test on filtered joint speeds and the tare's averaged bias.
 //! - [`controller`]: the procedure's state machine around rcm-core's laws, with every guard: a
 //!   pure, deterministic step (replay feeds it the logged inputs).
 //!
@@ -21,3 +22,4 @@ pub mod controller;
 pub mod daemon;
 pub mod records;
 pub mod rt;
+pub mod still;

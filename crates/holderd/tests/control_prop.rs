@@ -117,8 +117,28 @@ fn run(level: &str, steps: &[Step]) -> Result<(), TestCaseError> {
         Some((Action::Register as u32, 0.08)),
         Some((Action::Enable as u32, 0.0)),
     ];
+    // Still cycles with a steady reading first, so the scripted tare has its average.
+    const SETTLE: u64 = 110;
+    for tick in 1..=SETTLE {
+        seq += 1;
+        wrench.seq = seq;
+        wrench.stamp_ns = tick * 1_000_000;
+        c.step(&CycleInput {
+            tick,
+            robot_time_ns: tick * 1_000_000,
+            q,
+            qd: SVector::zeros(),
+            tau: SVector::zeros(),
+            joint_flags: 0,
+            wrench,
+            requests: Action::Deadman.bit(),
+            request_seq: 0,
+            request_arg: [0.0; 4],
+            raised: 0,
+        });
+    }
     for (k, s) in steps.iter().enumerate() {
-        let tick = k as u64 + 1;
+        let tick = SETTLE + k as u64 + 1;
         if s.new_sample {
             seq += 1;
             wrench = WrenchIn {

@@ -59,6 +59,8 @@ struct Rig {
     follow: bool,
     /// A body-wall force on the shaft at the registered trocar, world, N.
     wall: Vector3<f64>,
+    /// The position of the previous input: the speeds are differenced from it, as a robot's are.
+    q_prev: SVector<f64, 6>,
 }
 
 impl Rig {
@@ -86,6 +88,7 @@ impl Rig {
             request_seq: 0,
             payload: None,
             follow: true,
+            q_prev: start_q(),
             wall: Vector3::zeros(),
         }
     }
@@ -140,7 +143,7 @@ impl Rig {
             tick: self.tick,
             robot_time_ns: self.tick * 1_000_000,
             q: self.q,
-            qd: SVector::zeros(),
+            qd: (self.q - std::mem::replace(&mut self.q_prev, self.q)) / 1e-3,
             tau: SVector::zeros(),
             joint_flags: 0,
             wrench: self.last_wrench,
@@ -174,11 +177,16 @@ impl Rig {
         Shaft::new(&forward(&p.chain, &self.q), &p.tool)
     }
 
-    /// Tare, register at 8 cm and enable co-working.
-    fn enter_coworking(&mut self) {
-        for _ in 0..5 {
+    /// Still cycles enough for a tare's average (`procedure.tare_samples`, 100, and a few).
+    fn settle(&mut self) {
+        for _ in 0..110 {
             self.cycle();
         }
+    }
+
+    /// Tare, register at 8 cm and enable co-working.
+    fn enter_coworking(&mut self) {
+        self.settle();
         assert!(self.request(Action::Tare, [0.0; 4]).reply.unwrap().ok);
         let out = self.request(Action::Register, [0.08, 0.0, 0.0, 0.0]);
         assert!(out.reply.unwrap().ok, "{:?}", out.reply);
@@ -246,6 +254,7 @@ fn enabling_is_refused_while_the_sensor_reads_a_load_and_before_a_tare() {
     rig.request(Action::Register, [0.08, 0.0, 0.0, 0.0]);
     let out = rig.request(Action::Enable, [0.0; 4]);
     assert!(!out.reply.unwrap().ok && out.reply.unwrap().text.contains("tare"));
+    rig.settle();
     rig.request(Action::Tare, [0.0; 4]);
     rig.hand = Vector3::new(0.0, 5.0, 0.0);
     let out = rig.request(Action::Enable, [0.0; 4]);
@@ -366,6 +375,7 @@ fn a_fault_is_left_only_by_reset_and_co_working_needs_a_new_tare() {
     rig.request(Action::Register, [0.08, 0.0, 0.0, 0.0]);
     let out = rig.request(Action::Enable, [0.0; 4]);
     assert!(!out.reply.unwrap().ok, "tare needed after reset");
+    rig.settle();
     rig.request(Action::Tare, [0.0; 4]);
     assert_eq!(
         rig.request(Action::Enable, [0.0; 4]).state,
@@ -381,9 +391,9 @@ fn a_snapshot_restores_a_controller_that_continues_bit_for_bit() {
     for _ in 0..300 {
         rig.cycle();
     }
-    let mut buf = [0u8; 768];
+    let mut buf = [0u8; 896];
     let n = rig.c.snapshot(&mut buf).expect("fits");
-    assert!(n < 768, "snapshot of {n} bytes");
+    assert!(n < 896, "snapshot of {n} bytes");
     let mut copy = controller("");
     copy.restore(&buf[..n]).unwrap();
     for _ in 0..300 {
@@ -408,6 +418,7 @@ fn the_servo_level_runs_the_same_procedure_in_torque_mode() {
     for _ in 0..5 {
         rig.cycle();
     }
+    rig.settle();
     rig.request(Action::Tare, [0.0; 4]);
     let out = rig.request(Action::Register, [0.08, 0.0, 0.0, 0.0]);
     assert_eq!(out.state, State::Holding);
@@ -451,6 +462,11 @@ fn tool_identification_recovers_the_real_load_and_zeroes_the_external_wrench() {
         for k in 1..=400 {
             rig.q = start + (goal - start) * (k as f64 / 400.0);
             rig.cycle();
+        }
+        // A sample averages the still cycles there, as the tare does: the filtered speed first
+        // decays from the walk (about 0.3 s), then 100 still cycles.
+        for _ in 0..5 {
+            rig.settle();
         }
         let out = rig.request(Action::IdentifyTool, [0.0; 4]);
         assert!(out.reply.unwrap().ok, "{:?}", out.reply);

@@ -113,6 +113,11 @@ fn a_co_working_cycle_allocates_nothing() {
     };
     // Start-up: tare, register, enable (allocations allowed here).
     let mut tick = 1;
+    // Still cycles enough for the tare's average.
+    for _ in 0..110 {
+        c.step(&input(tick, 0, 0.0, false));
+        tick += 1;
+    }
     for (a, arg) in [
         (0, 0.0),
         (Action::Tare.bit(), 0.0),

@@ -220,6 +220,50 @@ impl Symmetric3 {
         }
     }
 
+    /// `rot I rot^T` for the symmetric `about_com` (kg m^2) in the axes `rot`: the same
+    /// inertia in the outer axes (only the upper triangle of the product is formed).
+    #[inline(always)]
+    fn rotated(rot: &Matrix3<f64>, about_com: &Matrix3<f64>) -> Self {
+        let a = if is_diagonal(about_com) {
+            let mut a = *rot;
+            for k in 0..3 {
+                for r in 0..3 {
+                    a[(r, k)] *= about_com[(k, k)];
+                }
+            }
+            a
+        } else {
+            rot * about_com
+        };
+        let entry = |i: usize, j: usize| {
+            a[(i, 0)] * rot[(j, 0)] + a[(i, 1)] * rot[(j, 1)] + a[(i, 2)] * rot[(j, 2)]
+        };
+        Self {
+            xx: entry(0, 0),
+            yy: entry(1, 1),
+            zz: entry(2, 2),
+            xy: entry(0, 1),
+            xz: entry(0, 2),
+            yz: entry(1, 2),
+        }
+    }
+
+    /// This inertia (about a body's centre of mass) moved to the origin for a body of mass
+    /// `mass` (kg) centred at `c` (m): `+ m (|c|^2 1 - c c^T)` (parallel-axis theorem).
+    #[inline(always)]
+    fn shifted(&self, mass: f64, c: &Vector3<f64>) -> Self {
+        let mc = c * mass;
+        let (xx, yy, zz) = (mc.x * c.x, mc.y * c.y, mc.z * c.z);
+        Self {
+            xx: self.xx + yy + zz,
+            yy: self.yy + xx + zz,
+            zz: self.zz + xx + yy,
+            xy: self.xy - mc.x * c.y,
+            xz: self.xz - mc.x * c.z,
+            yz: self.yz - mc.y * c.z,
+        }
+    }
+
     /// Adds `other` entry by entry.
     #[inline(always)]
     fn add(&mut self, other: &Self) {
@@ -442,28 +486,127 @@ pub fn inverse_dynamics_fk<const N: usize>(
     qdd: &SVector<f64, N>,
     external: Option<(Vector3<f64>, Vector3<f64>)>,
 ) -> SVector<f64, N> {
-    let mut frames = [LinkFrame::base(); N];
-    for (i, frame) in frames.iter_mut().enumerate() {
-        let link = &fk.links[i];
-        *frame = LinkFrame {
-            rot: quaternion_matrix(link.rotation.quaternion()),
-            origin: link.translation.vector,
-            axis: fk.axes[i],
+    FkDynamics::new(chain, fk).inverse_dynamics(chain, qd, qdd, external)
+}
+
+/// The links of one configuration in world axes, for the inverse dynamics and the mass matrix
+/// at once: each link's frame (from a forward kinematics, no sines or cosines), its centre of
+/// mass and its inertia about it in world axes, formed once and shared by
+/// [`FkDynamics::inverse_dynamics`] and [`FkDynamics::mass_matrix_with_armature`] (the servo law
+/// needs both in every step). Valid for the chain it was made from.
+#[derive(Clone, Copy)]
+pub struct FkDynamics<const N: usize> {
+    frames: [LinkFrame; N],
+    /// Each link's centre of mass less its frame origin, world axes, m.
+    com_offsets: [Vector3<f64>; N],
+    /// Each link's inertia about its centre of mass, world axes, kg m^2.
+    inertias: [Symmetric3; N],
+}
+
+impl<const N: usize> FkDynamics<N> {
+    /// The links of `chain` at the configuration `fk = forward(chain, q)`.
+    #[inline]
+    pub fn new(chain: &Chain<N>, fk: &Fk<N>) -> Self {
+        // Filled in place: arrays built apart and moved in would be copied.
+        let mut out = Self {
+            frames: [LinkFrame::base(); N],
+            com_offsets: [Vector3::zeros(); N],
+            inertias: [Symmetric3::default(); N],
         };
+        for i in 0..N {
+            let link = &fk.links[i];
+            let rot = quaternion_matrix(link.rotation.quaternion());
+            let body = &chain.joints[i].inertia;
+            out.com_offsets[i] = rot * body.com;
+            out.inertias[i] = Symmetric3::rotated(&rot, &body.inertia);
+            out.frames[i] = LinkFrame {
+                rot,
+                origin: link.translation.vector,
+                axis: fk.axes[i],
+            };
+        }
+        out
     }
-    let mut tau = rnea_frames(
-        chain,
-        &frames,
-        &chain.base.translation.vector,
-        &chain.gravity,
-        qd,
-        qdd,
-        external,
-    );
-    for i in 0..N {
-        tau[i] += chain.joints[i].armature * qdd[i];
+
+    /// [`inverse_dynamics_fk`]: the RNEA with Euler's equation in world axes
+    /// (`I_w wdot + w x I_w w`, `I_w` the link's inertia about its centre in world axes), plus
+    /// the armature.
+    pub fn inverse_dynamics(
+        &self,
+        chain: &Chain<N>,
+        qd: &SVector<f64, N>,
+        qdd: &SVector<f64, N>,
+        external: Option<(Vector3<f64>, Vector3<f64>)>,
+    ) -> SVector<f64, N> {
+        let mut forces = [Vector3::zeros(); N];
+        let mut moments = [Vector3::zeros(); N];
+        // As in `rnea_frames`: the base accelerated upwards by -g.
+        let mut parent_origin = chain.base.translation.vector;
+        let mut w = Vector3::zeros();
+        let mut wd = Vector3::zeros();
+        let mut acc = -chain.gravity;
+        for i in 0..N {
+            let joint = &chain.joints[i];
+            let child = &self.frames[i];
+            let d = child.origin - parent_origin;
+            acc += wd.cross(&d) + w.cross(&w.cross(&d));
+            match joint.kind {
+                JointKind::Revolute => {
+                    let wz = child.axis * qd[i];
+                    wd += child.axis * qdd[i] + w.cross(&wz);
+                    w += wz;
+                }
+                JointKind::Prismatic => {
+                    acc += w.cross(&child.axis) * (2.0 * qd[i]) + child.axis * qdd[i];
+                }
+            }
+            let r = self.com_offsets[i];
+            let force = (acc + wd.cross(&r) + w.cross(&w.cross(&r))) * joint.inertia.mass;
+            let inertia = &self.inertias[i];
+            let euler = inertia.mul(&wd) + w.cross(&inertia.mul(&w));
+            moments[i] = euler + (child.origin + r).cross(&force);
+            forces[i] = force;
+            parent_origin = child.origin;
+        }
+        if let (Some((f_ext, m_ext)), Some(last)) = (external, N.checked_sub(1)) {
+            forces[last] -= f_ext;
+            moments[last] -= m_ext;
+        }
+        let mut tau = SVector::<f64, N>::zeros();
+        let mut f_sum = Vector3::zeros();
+        let mut m_sum = Vector3::zeros();
+        for i in (0..N).rev() {
+            f_sum += forces[i];
+            m_sum += moments[i];
+            let joint = &chain.joints[i];
+            let axis = &self.frames[i].axis;
+            tau[i] = match joint.kind {
+                JointKind::Revolute => axis.dot(&(m_sum - self.frames[i].origin.cross(&f_sum))),
+                JointKind::Prismatic => axis.dot(&f_sum),
+            } + joint.armature * qdd[i];
+        }
+        tau
     }
-    tau
+
+    /// [`mass_matrix_fk`]: the CRBA on the shared links.
+    pub fn mass_matrix(&self, chain: &Chain<N>) -> SMatrix<f64, N, N> {
+        let mut about_origin = [Symmetric3::default(); N];
+        for i in 0..N {
+            let body = &chain.joints[i].inertia;
+            let c = self.frames[i].origin + self.com_offsets[i];
+            about_origin[i] = self.inertias[i].shifted(body.mass, &c);
+        }
+        crba_composite(chain, &self.frames, &self.com_offsets, &about_origin)
+    }
+
+    /// [`mass_matrix_with_armature_fk`]: the CRBA on the shared links, plus the armature.
+    pub fn mass_matrix_with_armature(&self, chain: &Chain<N>) -> SMatrix<f64, N, N> {
+        let mut m = self.mass_matrix(chain);
+        for i in 0..N {
+            m[(i, i)] += chain.joints[i].armature;
+        }
+        m
+    }
 }
 
 /// Gravity torques `G(q)` (N m or N): the torques that hold the chain still at `q` (rad or m),
@@ -557,6 +700,70 @@ pub fn mass_matrix<const N: usize>(chain: &Chain<N>, q: &SVector<f64, N>) -> SMa
         rot_inertia.add(&rot_inertias[i]);
         // Its momentum (moment about the base origin, linear) when only joint i moves at unit
         // speed.
+        let moment = rot_inertia.mul(&s_ang[i]) + first_moment.cross(&s_lin[i]);
+        let linear = s_lin[i] * mass + s_ang[i].cross(&first_moment);
+        m[(i, i)] = s_ang[i].dot(&moment) + s_lin[i].dot(&linear);
+        for j in 0..i {
+            let mij = s_ang[j].dot(&moment) + s_lin[j].dot(&linear);
+            m[(i, j)] = mij;
+            m[(j, i)] = mij;
+        }
+    }
+    m
+}
+
+/// [`mass_matrix`] at the positions `fk` was computed for (`fk = forward(chain, q)`), from its
+/// link frames instead of computing them again (no sines or cosines): the same matrix up to
+/// rounding. With [`inverse_dynamics_fk`] on the same `fk`, one forward kinematics serves both.
+pub fn mass_matrix_fk<const N: usize>(chain: &Chain<N>, fk: &Fk<N>) -> SMatrix<f64, N, N> {
+    FkDynamics::new(chain, fk).mass_matrix(chain)
+}
+
+/// [`mass_matrix_fk`] plus `diag(armature)`: the mass matrix the drives see (see
+/// [`FkDynamics`] to share the work with the inverse dynamics).
+pub fn mass_matrix_with_armature_fk<const N: usize>(
+    chain: &Chain<N>,
+    fk: &Fk<N>,
+) -> SMatrix<f64, N, N> {
+    FkDynamics::new(chain, fk).mass_matrix_with_armature(chain)
+}
+
+/// The CRBA's composite pass: each joint's motion subspace as a spatial velocity about the
+/// frames' origin (angular part, linear part) and each link's spatial inertia about that origin
+/// (mass kg, first moment `m c` kg m, rotational inertia `about_origin` kg m^2; `c` the frame
+/// origin plus `com_offsets`), summed outwards-in and projected on the joints.
+#[inline(always)]
+fn crba_composite<const N: usize>(
+    chain: &Chain<N>,
+    frames: &[LinkFrame; N],
+    com_offsets: &[Vector3<f64>; N],
+    about_origin: &[Symmetric3; N],
+) -> SMatrix<f64, N, N> {
+    let mut s_ang = [Vector3::zeros(); N];
+    let mut s_lin = [Vector3::zeros(); N];
+    for i in 0..N {
+        let child = &frames[i];
+        match chain.joints[i].kind {
+            JointKind::Revolute => {
+                s_ang[i] = child.axis;
+                s_lin[i] = child.origin.cross(&child.axis);
+            }
+            JointKind::Prismatic => {
+                s_lin[i] = child.axis;
+            }
+        }
+    }
+    let mut m = SMatrix::<f64, N, N>::zeros();
+    let mut mass = 0.0;
+    let mut first_moment = Vector3::zeros();
+    let mut rot_inertia = Symmetric3::default();
+    for i in (0..N).rev() {
+        // Composite inertia of links i+1..N, all about the frames' origin: a plain sum.
+        let body_mass = chain.joints[i].inertia.mass;
+        mass += body_mass;
+        first_moment += (frames[i].origin + com_offsets[i]) * body_mass;
+        rot_inertia.add(&about_origin[i]);
+        // Its momentum (moment about the origin, linear) when only joint i moves at unit speed.
         let moment = rot_inertia.mul(&s_ang[i]) + first_moment.cross(&s_lin[i]);
         let linear = s_lin[i] * mass + s_ang[i].cross(&first_moment);
         m[(i, i)] = s_ang[i].dot(&moment) + s_lin[i].dot(&linear);

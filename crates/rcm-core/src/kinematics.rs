@@ -240,7 +240,8 @@ impl<const N: usize> Fk<N> {
 }
 
 /// The last link's motion: its spatial velocity at the world origin and that velocity's time
-/// derivative at `q_ddot = 0` (m/s, rad/s, m/s^2, rad/s^2).
+/// derivative at `q_ddot = 0` (m/s, rad/s, m/s^2, rad/s^2); or any rigid motion so described
+/// (its time derivatives then at whatever accelerations it has).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Motion {
     /// Velocity of the body point passing through the world origin.

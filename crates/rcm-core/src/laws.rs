@@ -13,15 +13,91 @@
 //!   construction; closed-loop differential IK from the last command gives the joint position
 //!   command. Output: a joint position command.
 //! - [`servo_step`]: the RCM at the servo level (eq. 22):
-//!   `q_ddot = J_c+ (K_p e + K_d e_dot - Jdot_c q_dot) + (I - J_c+ J_c) xi_2`, with `xi_2` the joint
-//!   acceleration that tracks the same admittance's task reference (pivot, roll, insertion)
-//!   through the task Jacobian and its own drift term, optionally in task-priority form
-//!   `(J_t N_c)+`. Torques by inverse dynamics (eq. 9/15):
-//!   `tau = RNEA(q, q_dot, q_ddot) + armature q_ddot - k_ext J_s^T w_ext`, where `w_ext` is the
-//!   external wrench on the tool (world axes, about the sensor origin) and `J_s` the Jacobian at
-//!   the sensor origin: the robot's dynamics read `M q_ddot + h = tau + J_s^T w_ext`, so
-//!   `k_ext = 1` cancels the measured external load and the arm follows the admittance.
-//!   Output: a joint torque command.
+//!   `q_ddot = J_c+ (Lambda_c^-1 (K e + D e_dot) - Jdot_c q_dot) + (I - J_c+ J_c) xi_2`, with
+//!   `Lambda_c = (J_c M^-1 J_c^T)^-1` the inertia at the port (2 x 2, kg), `K` the RCM stiffness
+//!   (N/m) and `D = 2 zeta sqrt(K) Lambda_c^(1/2)` its damping (see [`ServoGains::rcm_stiffness`]),
+//!   and `xi_2` the joint acceleration that tracks the same admittance's task reference (pivot,
+//!   roll, insertion) through the task Jacobian and its own drift term, optionally in
+//!   task-priority form `(J_t N_c)+`. Torques by inverse dynamics (eq. 9/15):
+//!   `tau = RNEA(q, q_dot, q_ddot - d) + armature (q_ddot - d) - k_ext J_s^T w_ext`, where `d` is
+//!   the joint-space disturbance observer's estimate ([`ServoGains::disturbance_filter`]),
+//!   `w_ext` the external wrench on the tool (world axes, about the sensor origin) and `J_s` the
+//!   Jacobian at the sensor origin: the robot's dynamics read `M q_ddot + h = tau + J_s^T w_ext`,
+//!   so `k_ext = 1` cancels the measured external load and the arm follows the admittance.
+//!   `w_ext` is the wrench as the admittance feels it: split along the shaft as the admittance
+//!   splits it, the pivot and roll moments and the axial force each through the admittance's
+//!   deadband (so a reading the admittance ignores, such as residual sensor bias, feeds no
+//!   torque), the lateral force at the trocar in full (no deadband: what is not fed forward
+//!   the RCM loop alone must resist), and ramped in
+//!   linearly over [`ServoGains::feedforward_ramp`] after [`ServoState::start`] or
+//!   [`ServoState::restart_feedforward`] (so enabling co-working after holding on the quiet
+//!   reading does not step the torques). Output: a joint torque command.
+//!
+//! ## The payload's inertia, counted once
+//! The load cell sits between the arm and the payload (bracket, scope, camera): it reads the
+//! hand and the body wall less the force and moment that accelerate the payload. Both RCM laws
+//! add that inertial wrench back ([`wrench::external_wrench_inertial`], scaled by
+//! [`Params::payload_inertia_compensation`]) before the reading is used, so the admittance, the
+//! feed-forward, the status and the port-force bounds see the external wrench alone.
+//! - Servo level: the model's last link already carries the payload, so the inverse dynamics
+//!   supplies its inertial force; the reading's inertial part fed forward again would count it
+//!   twice, and the admittance, seeing the reading short of it, adds the tool's inertia about
+//!   the trocar to the virtual mass (a configured 0.1 kg m^2 fitted 0.132 with a 1 kg tool,
+//!   `tests/payload_inertia.rs`). The payload's accelerations are the reference's, as at the
+//!   command level below: the arm tracks the reference, and with the external wrench fed
+//!   forward it executes the reference's acceleration exactly. The joint accelerations the law
+//!   commanded at its previous step would also contain the RCM and task loops' corrections,
+//!   which the arm does not execute whenever something else acts on it (the feed-forward off,
+//!   friction, a delay, saturation): fed back through the admittance they ran away (the RCM
+//!   error reached 6 cm within 0.1 s under a 2 N push at the port with the feed-forward off),
+//!   while the reference's acceleration is the admittance's own output. (The measured
+//!   acceleration is too noisy on a real arm.) The same limit as at the command level applies.
+//! - Command level: the arm follows the pose reference, so the payload's accelerations are the
+//!   reference's, from the trocar kinematics: angular acceleration `alpha` (the change of the
+//!   reference's `omega` over its last step), insertion acceleration, and with them the
+//!   classical acceleration `alpha x r + w x (w x r) + 2 d_dot w x z + d_ddot z` of every point
+//!   `r` from the trocar. The previous step's (stored in [`CommandState`]) are used: a position
+//!   servo reaches the command issued at one step at the next at best, so that is what the
+//!   reading reflects; zero at [`CommandState::start`]. (The previous command's joint
+//!   accelerations would say the same plus the IK's corrections; the reference's need no
+//!   Jacobian.) Without this the tool's own inertia about the trocar `I_t` (about 0.03 kg m^2
+//!   for the 0.35 kg endoscope) adds to the rotational virtual mass `M`.
+//!
+//!   The floor. The arm reaches the reference late (its servo's lag, the position interface's
+//!   latency), and the reading carries `-I_t alpha_arm`: a feedback of the reference's own
+//!   acceleration, delayed, with the loop gain `I_t / M`. On a stiff position servo
+//!   (computed torque at 250 rad/s, `tests/payload_inertia.rs`' plant, a 1 kg tool of
+//!   `I_t` = 0.07 kg m^2) the admittance oscillates for `M` below about `I_t` with 1 to 2
+//!   cycles of latency and below about 1.4 `I_t` with 3 to 8, compensated or not: a
+//!   position-controlled arm cannot make the tool feel lighter than that. The compensation
+//!   adds `+s I_t alpha_ref` one step late, which cancels the reading's term where the arm
+//!   follows and doubles the loop where it does not; without a limit it moves the onset of
+//!   oscillation up to `M` = 1.4 `I_t` (no latency) and 2 to 3 `I_t` (1 to 5 cycles). So the
+//!   share `s` added back is limited per admittance coordinate to keep
+//!   `(1 + s) I / M <= 0.8` ([`PAYLOAD_COMPENSATION_LOOP_GAIN`]): in full from `M >= 2.5 I`,
+//!   not at all below `M = 1.25 I` (`I`: for the rotation, a bound on the payload's largest
+//!   principal inertia about the trocar, [`payload_inertia_about_trocar`]; for the insertion,
+//!   its mass); the velocity terms (`w x (w x r)`, `2 d_dot w x z`, `w x I w`) are always added
+//!   back. With that limit the compensated holder
+//!   was stable wherever the uncompensated one was (latency 0 to 8 cycles, servo at 80 and
+//!   250 rad/s, `M` from 0.7 to 4 `I_t`). The hand feels `M + (1 - s) I_t`.
+//!   [`payload_inertia_about_trocar`] gives (a bound on) `I_t` for a configuration check.
+//! - The translation law ([`translate_step`]) subtracts the static weight only.
+//!
+//! ## The body wall's force at the trocar
+//! The sensor sees the surgeon's hand and the body wall together, and the hand's height on the
+//! shaft is unknown. The wall pushes at the trocar (no moment about it); a hand at the height
+//! `h` above the trocar pushing laterally with `H` has the moment `-h z x H`, so every height
+//! `h` in `[Limits::hand_min_height, h_sensor]` (`h_sensor`: the sensor origin's height above
+//! the trocar along the shaft, from the pose at each step: the hand can hold nothing above the
+//! sensor and still be measured) gives a wall force `W(h) = F_lat - (z x M_p) / h` consistent
+//! with the reading ([`wrench::wall_force_bounds`]). [`Status::trocar_force`] is the least of
+//! them: the force the wall exerts at least, whatever the hand's height, which is what a
+//! port-force guard may fault on without false alarms from a hand off the grasp point. The
+//! estimate that assumes the hand at [`Limits::grasp_point`] is reported beside it
+//! ([`Status::trocar_force_at_grasp`]), and so is the largest consistent force
+//! ([`Status::trocar_force_upper`]). Trocar force relief ([`Relief`]) moves the RCM only for the
+//! least consistent force vector, so a misread hand can never drive it.
 //!
 //! Every law enforces the Cartesian speed limit at each named point (tool origin, scope tip, grasp
 //! point), the joint limits and joint speed limits (no joint moves more than `q_dot_max dt` in one
@@ -36,7 +112,7 @@ use crate::linalg::{self, PinvConfig};
 use crate::mass_damper::Admittance;
 use crate::rcm::{self, Shaft, Trocar};
 use crate::wrench::{self, Wrench};
-use nalgebra::{Isometry3, SVector, Translation3, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Isometry3, SMatrix, SVector, Translation3, UnitQuaternion, Vector2, Vector3};
 
 /// Status flag: a Cartesian speed limit scaled the commanded motion down.
 pub const FLAG_SPEED_LIMITED: u32 = 1 << 0;
@@ -61,6 +137,14 @@ pub const FLAG_NEAR_SINGULAR: u32 = 1 << 8;
 /// Status flag: a joint approaching its position limit (minus margin) slowed the whole motion.
 pub const FLAG_JOINT_APPROACH: u32 = 1 << 10;
 
+/// The largest loop gain `(1 + s) I / M` that the payload's inertia compensation may leave the
+/// admittance (both RCM laws), `I` the payload's inertia along the admittance's coordinate (a
+/// bound on its largest principal inertia about the trocar, or its mass for insertion), `M` the
+/// virtual mass there and `s` the share of the inertial wrench added back: so
+/// `s = clamp(0.8 M / I - 1, 0, 1)` (see the module docs; full compensation from `M >= 2.5 I`,
+/// none below `M = 1.25 I`).
+pub const PAYLOAD_COMPENSATION_LOOP_GAIN: f64 = 0.8;
+
 /// Rate (1/s) at which the reference may approach a patient-side limit, per unit of room left:
 /// the approach slows exponentially with a 0.2 s time constant.
 pub const LIMIT_APPROACH_RATE: f64 = 5.0;
@@ -75,9 +159,14 @@ pub struct Limits {
     /// Speed limit at the grasp point, m/s.
     pub grasp_speed: f64,
     /// Where the surgeon holds the holder, in the tool frame, m (default: on the shaft 0.12 m
-    /// past the tool origin, above the port). It also separates the hand's lateral force from
-    /// the body wall's in the trocar-force estimate.
+    /// past the tool origin, above the port). It names the point of the grasp speed limit, and
+    /// the hand's assumed height in [`Status::trocar_force_at_grasp`] (the guard's figure,
+    /// [`Status::trocar_force`], does not assume it).
     pub grasp_point: Vector3<f64>,
+    /// The lowest height above the trocar, along the shaft, at which the surgeon's hand may push
+    /// the tool, m (default 0.03: the hand is outside the patient, above the port). The highest
+    /// is the sensor origin's height, from the pose at each step. Finite and > 0.
+    pub hand_min_height: f64,
     /// Minimum insertion depth (tip past the trocar), m: the tip never leaves through the port.
     pub depth_min: f64,
     /// Maximum insertion depth, m.
@@ -101,6 +190,7 @@ impl Default for Limits {
             tip_speed: 0.05,
             grasp_speed: 0.25,
             grasp_point: Vector3::new(0.0, 0.0, 0.12),
+            hand_min_height: 0.03,
             depth_min: 0.02,
             depth_max: 0.25,
             pivot_cone: core::f64::consts::FRAC_PI_3,
@@ -115,8 +205,10 @@ impl Default for Limits {
 /// Trocar force relief: the registered RCM yields slowly toward where the body wall pushes the
 /// shaft, so a misregistered or shifting port does not keep loading the patient's tissue.
 ///
-/// The wall pushes the shaft toward its rest point with a force `F` (the estimate of
-/// [`trocar_force_estimate`]); with a wall stiffness `k`, the rest point is `F / k` away. The
+/// The wall pushes the shaft toward its rest point with a force `F`; with a wall stiffness `k`,
+/// the rest point is `F / k` away. `F` is the least wall force consistent with the reading for
+/// any hand height ([`trocar_force_bounds`]): relief moves the RCM only as far as the wall is
+/// sure to push, so a hand anywhere on the shaft, alone, moves it not at all. The
 /// RCM moves toward it at `rate` (1/s) times that offset, at most `speed` (m/s), and never more
 /// than `max_offset` (m) from where it was registered.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -132,8 +224,10 @@ pub struct Relief {
 }
 
 impl Default for Relief {
-    /// Off (`rate` 0): the estimate of the wall's force relies on the hand being at the grasp
-    /// point, and a hand elsewhere would make the RCM wander (within its bound). Switched on with
+    /// Off (`rate` 0): moving the registered RCM is left to the configuration. Relief acts only
+    /// on the least wall force consistent with the reading, so a hand alone never moves the RCM;
+    /// a hand pushing while the wall pushes can make it yield to less than the wall's whole
+    /// force, never more. Switched on with
     /// `rate` = 8/s, a 9 N port force (18 mm at 0.5 N/mm) falls below 0.2 N in 0.7 s; 60 mm/s
     /// keeps the RCM slower than a surgeon's hand; 20 mm bounds it (the misalignment above which
     /// port forces become damaging).
@@ -165,13 +259,40 @@ impl Default for IkParams {
     }
 }
 
-/// Gains of the servo-level law (eq. 22), each pair a second-order loop `s^2 + kd s + kp`.
+/// Gains of the servo-level law (eq. 22): the RCM hold in physical units, the task's tracking
+/// loops (each pair a second-order loop `s^2 + kd s + kp`), the feed-forward and the
+/// disturbance observer.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ServoGains {
-    /// RCM error stiffness `K_p`, 1/s^2.
-    pub kp_rcm: f64,
-    /// RCM error damping `K_d`, 1/s.
-    pub kd_rcm: f64,
+    /// RCM stiffness at the port `K`, N/m (default 500). The law commands
+    /// `e_ddot = -Lambda_c^-1 (K e + D e_dot)` with `Lambda_c = (J_c M^-1 J_c^T)^-1` the inertia
+    /// at the port (2 x 2; on the shipped RA605-710 model with its endoscope 0.27 to 0.84 kg with
+    /// the tip 8 cm past the trocar, down to 0.20 kg at 2 cm; `M` with the
+    /// armature) and `D = 2 zeta sqrt(K) Lambda_c^(1/2)`, so a lateral force `f` at the port
+    /// that is not fed forward meets `Lambda_c e_ddot + D e_dot + K e = -f`: a spring of `K`
+    /// N/m, damped with the ratio `zeta` along both principal directions of `Lambda_c`, and a
+    /// static deflection `|f| / K` (below the disturbance observer's bandwidth the observer
+    /// takes even that away, see [`ServoGains::disturbance_filter`]). The acceleration gains are
+    /// derived, not configured ([`ServoGains::rcm_acceleration_gains`]): along a principal
+    /// inertia `lambda`, `K / lambda` (1/s^2) and `2 zeta sqrt(K / lambda)` (1/s).
+    ///
+    /// The default, 500 N/m with `zeta = 1`: at a port inertia of 0.27 kg, 1850 1/s^2
+    /// (`w_n` = 43 rad/s) and 86 1/s; at 0.19 kg (the lightest seen, on the test model),
+    /// 2630 1/s^2 (51 rad/s) and 103 1/s; at 0.66 kg, 760 1/s^2 (28 rad/s) and 55 1/s. The loop
+    /// `(D s + K) / (lambda s^2)` with `zeta = 1` crosses over at `sqrt(2 + sqrt 5) w_n`, 106
+    /// rad/s at 0.19 kg, with 76 degrees of phase margin; two cycles of torque delay at 1 kHz
+    /// plus the zero-order hold's half cycle (2.5 ms) take 15 degrees of it, three cycles 21.
+    /// Checked on the rigid-body plant with friction and a mass error (`tests/disturbance.rs`):
+    /// with the disturbance observer the law holds with up to 3 cycles of torque delay, without
+    /// it up to 5. 2000 N/m (`w_n` = 102 rad/s at 0.19 kg, 46 degrees left after 2.5 ms on
+    /// paper) oscillated there with 2 cycles: the observer and the payload's inertia
+    /// compensation, which both compare what the arm does with what was commanded a step
+    /// earlier, take more phase under a delay than the loop alone. (The former fixed 900 1/s^2
+    /// and 60 1/s gave 240 to 600 N/m depending on the pose.) Finite and > 0.
+    pub rcm_stiffness: f64,
+    /// Damping ratio `zeta` of the RCM hold (default 1, critical), dimensionless; finite and
+    /// >= 0.
+    pub rcm_damping_ratio: f64,
     /// Orientation tracking stiffness, 1/s^2.
     pub kp_rot: f64,
     /// Orientation tracking damping, 1/s.
@@ -184,19 +305,44 @@ pub struct ServoGains {
     pub drift_correction: bool,
     /// Task-priority form `(J_t N_c)+` for `xi_2` instead of `J_t+`.
     pub task_priority: bool,
-    /// Fraction of the measured external wrench cancelled by the torques, [0, 1].
+    /// Fraction of the external wrench cancelled by the torques, [0, 1]. The wrench is the one
+    /// the admittance feels (the pivot, roll and axial parts through their deadbands, the
+    /// lateral force at the trocar in full; see the module docs).
     pub external_feedforward: f64,
+    /// Time over which the external-wrench feed-forward ramps in linearly from zero after
+    /// [`ServoState::start`] or [`ServoState::restart_feedforward`], s (default 0.2; 0 = no
+    /// ramp, full at once). Finite and >= 0.
+    pub feedforward_ramp: f64,
+    /// Time constant `T` of the joint-space disturbance observer, s (default 0.02; 0 = off).
+    ///
+    /// Per joint, `d = low-pass(q_ddot_meas - q_ddot_applied)` (rad/s^2), with
+    /// `q_ddot_meas = (q_dot - q_dot_prev) / dt` over the last step and
+    /// `q_ddot_applied = q_ddot_cmd_prev - d_prev` what the inverse dynamics was fed there; by
+    /// backward Euler, `d += dt / (T + dt) (q_ddot_meas - q_ddot_cmd_prev)`: the integral of the
+    /// acceleration error, so a constant disturbance (joint friction, a mass error of the model,
+    /// an external load not fed forward) leaves no steady RCM or tracking error. `d` is clamped
+    /// per joint to `+-max_joint_accel` (anti-windup), and the inverse dynamics is fed
+    /// `q_ddot - d`. Its state lives in [`ServoState`]; the first step after
+    /// [`ServoState::start`] has no measured acceleration yet and leaves `d` at zero.
+    /// Below the bandwidth `1/T` the observer holds the RCM against any such load, so the
+    /// [`ServoGains::rcm_stiffness`] is the port's stiffness above it. It assumes the
+    /// acceleration measured over a step is the one the inverse dynamics was asked for at the
+    /// step before: with a torque delay of `D` cycles it reads the change of the command over
+    /// `D` steps as a disturbance too, which costs phase in the RCM loop (on the test plant it
+    /// held with up to 3 cycles at the default stiffness and oscillated with 4). Finite and
+    /// >= 0.
+    pub disturbance_filter: f64,
     /// Joint damping in the null space left by both tasks, 1/s (only a redundant arm has one).
     pub null_damping: f64,
-    /// Largest joint acceleration commanded, rad/s^2.
+    /// Largest joint acceleration commanded, rad/s^2 (also the disturbance observer's clamp).
     pub max_joint_accel: f64,
 }
 
 impl Default for ServoGains {
     fn default() -> Self {
         Self {
-            kp_rcm: 900.0,
-            kd_rcm: 60.0,
+            rcm_stiffness: 500.0,
+            rcm_damping_ratio: 1.0,
             kp_rot: 400.0,
             kd_rot: 40.0,
             kp_depth: 400.0,
@@ -204,9 +350,29 @@ impl Default for ServoGains {
             drift_correction: true,
             task_priority: true,
             external_feedforward: 1.0,
+            feedforward_ramp: 0.2,
+            disturbance_filter: 0.02,
             null_damping: 10.0,
             max_joint_accel: 50.0,
         }
+    }
+}
+
+impl ServoGains {
+    /// The RCM loop's acceleration gains along a principal direction of the port inertia
+    /// `lambda` (kg): `(K / lambda, 2 zeta sqrt(K / lambda))` in 1/s^2 and 1/s (derived from
+    /// [`ServoGains::rcm_stiffness`] and [`ServoGains::rcm_damping_ratio`], for display; see
+    /// [`rcm_port_inertia`] for `lambda`). Non-positive `lambda` gives infinite gains.
+    pub fn rcm_acceleration_gains(&self, lambda: f64) -> (f64, f64) {
+        let kp = if lambda > 0.0 {
+            self.rcm_stiffness / lambda
+        } else {
+            f64::INFINITY
+        };
+        (
+            kp,
+            2.0 * self.rcm_damping_ratio * nalgebra::ComplexField::sqrt(kp),
+        )
     }
 }
 
@@ -227,6 +393,12 @@ pub struct Params<const N: usize> {
     pub servo: ServoGains,
     /// Trocar force relief.
     pub relief: Relief,
+    /// Fraction, [0, 1], of the payload's modelled inertial wrench that the RCM laws add back to
+    /// the reading before using it (default 1: the payload's inertia is counted once; 0: only
+    /// its static weight is subtracted, the earlier behaviour, for comparison). See the module
+    /// docs; at the command level the share is further limited by
+    /// [`PAYLOAD_COMPENSATION_LOOP_GAIN`].
+    pub payload_inertia_compensation: f64,
 }
 
 impl<const N: usize> Params<N> {
@@ -240,6 +412,7 @@ impl<const N: usize> Params<N> {
             ik: IkParams::default(),
             servo: ServoGains::default(),
             relief: Relief::default(),
+            payload_inertia_compensation: 1.0,
         }
     }
 
@@ -262,6 +435,9 @@ impl<const N: usize> Params<N> {
         if !(l.joint_margin.is_finite() && l.joint_margin >= 0.0) {
             return Err(CoreError::InvalidParameter("joint_margin"));
         }
+        if !positive(l.hand_min_height) {
+            return Err(CoreError::InvalidParameter("hand_min_height"));
+        }
         let r = &self.relief;
         if !(r.rate.is_finite()
             && r.rate >= 0.0
@@ -276,15 +452,25 @@ impl<const N: usize> Params<N> {
         }
         let g = &self.servo;
         let gains = [
-            g.kp_rcm, g.kd_rcm, g.kp_rot, g.kd_rot, g.kp_depth, g.kd_depth,
+            g.rcm_damping_ratio,
+            g.kp_rot,
+            g.kd_rot,
+            g.kp_depth,
+            g.kd_depth,
         ];
         let non_negative = |x: f64| x.is_finite() && x >= 0.0;
         if !gains.iter().all(|k| non_negative(*k))
+            || !positive(g.rcm_stiffness)
             || !(0.0..=1.0).contains(&g.external_feedforward)
+            || !non_negative(g.feedforward_ramp)
+            || !non_negative(g.disturbance_filter)
             || !non_negative(g.null_damping)
             || !positive(g.max_joint_accel)
         {
             return Err(CoreError::InvalidParameter("servo gains"));
+        }
+        if !(0.0..=1.0).contains(&self.payload_inertia_compensation) {
+            return Err(CoreError::InvalidParameter("payload_inertia_compensation"));
         }
         for j in &self.chain.joints {
             if !(positive(j.velocity) && j.lower <= j.upper && positive(j.effort)) {
@@ -346,8 +532,16 @@ pub struct Status {
     /// The external wrench on the tool, world axes, moments about the trocar (translate: about
     /// the tool origin), N and N m.
     pub external: Wrench,
-    /// Magnitude of the lateral force at the trocar (the body-wall force estimate), N.
+    /// The least body-wall force at the trocar consistent with the reading for a hand anywhere
+    /// in its height range, N (see the module docs): the wall pushes at least this hard. The
+    /// figure a port-force guard faults on. Zero in translate.
     pub trocar_force: f64,
+    /// The body-wall force at the trocar if the hand is at [`Limits::grasp_point`], N (the
+    /// single estimate of [`trocar_force_estimate`]; wrong when the hand is elsewhere).
+    pub trocar_force_at_grasp: f64,
+    /// The largest body-wall force consistent with the reading, N (the upper bound matching
+    /// `trocar_force`).
+    pub trocar_force_upper: f64,
     /// Commanded speed of the tool origin, m/s.
     pub tool_speed: f64,
     /// Commanded speed of the scope tip, m/s.
@@ -370,6 +564,8 @@ impl Status {
             condition: 1.0,
             external: Wrench::zero(),
             trocar_force: 0.0,
+            trocar_force_at_grasp: 0.0,
+            trocar_force_upper: 0.0,
             tool_speed: 0.0,
             tip_speed: 0.0,
             flags: 0,
@@ -425,9 +621,65 @@ pub fn external_wrench_world<const N: usize>(
     wrench::to_world_about(&ext, &sensor, point)
 }
 
-/// The raw reading that would mean "no external wrench" at `q`: the bias plus the payload's
-/// weight. Feeding it to a law holds the reference still (the holding state: stiff, RCM locked)
-/// through the very code path that co-working uses, so switching between them is bumpless.
+/// [`external_wrench_world`] on a moving tool: the fraction `share` of the payload's inertial
+/// wrench (the force and moment that accelerate it, which the reading lacks) added back, the
+/// payload moving with the last link's `motion` (world; its time derivatives at the joint
+/// accelerations the payload has, see [`kinematics::Motion::accelerated`]). `share = 0` is
+/// [`external_wrench_world`]; `share = 1` is [`wrench::external_wrench_inertial`] in the world.
+pub fn external_wrench_world_moving<const N: usize>(
+    params: &Params<N>,
+    fk: &Fk<N>,
+    measured: &Wrench,
+    bias: &Wrench,
+    point: &Vector3<f64>,
+    motion: &kinematics::Motion,
+    share: f64,
+) -> Wrench {
+    let sensor = fk.frame(&params.tool.sensor);
+    let ext = *measured - *bias - payload_reading(params, &sensor, motion, share);
+    wrench::to_world_about(&ext, &sensor, point)
+}
+
+/// What the payload alone makes the sensor read (sensor frame, about its origin) as the laws
+/// model it: its weight less the share `share` of the force and moment that accelerate it in
+/// the motion `motion`. The share 1 is [`wrench::payload_inertial_wrench`] itself, the share 0
+/// [`wrench::payload_wrench`]. `sensor` is the sensor frame's world pose.
+fn payload_reading<const N: usize>(
+    params: &Params<N>,
+    sensor: &Isometry3<f64>,
+    motion: &kinematics::Motion,
+    share: f64,
+) -> Wrench {
+    let (payload, g) = (&params.tool.payload, &params.chain.gravity);
+    let still = wrench::payload_wrench(payload, &sensor.rotation, g);
+    if share == 0.0 {
+        return still;
+    }
+    let moving = wrench::payload_inertial_wrench(
+        payload,
+        &sensor.rotation,
+        g,
+        &motion.acceleration(&sensor.translation.vector),
+        &motion.w,
+        &motion.wdot,
+    );
+    if share == 1.0 {
+        return moving;
+    }
+    let inertial = still - moving;
+    Wrench::new(
+        still.force - inertial.force * share,
+        still.torque - inertial.torque * share,
+    )
+}
+
+/// The raw reading that would mean "no external wrench" at `q` with the payload at rest: the
+/// bias plus the payload's weight. Feeding it to a law holds the reference still (the holding
+/// state: stiff, RCM locked) through the very code path that co-working uses, so switching
+/// between them is bumpless. The RCM laws count the payload's inertia too (see the module
+/// docs): for them, [`CommandState::quiet_reading`] and [`ServoState::quiet_reading`] give the
+/// reading that means no external wrench while the payload moves (this one would read the
+/// payload's inertial wrench as an external one); at rest all three agree.
 pub fn quiet_reading<const N: usize>(
     params: &Params<N>,
     q: &SVector<f64, N>,
@@ -740,26 +992,40 @@ impl RcmReference {
     }
 }
 
-/// Advance an RCM reference under an external wrench (world, about the trocar): the small-mass
-/// model in RCM coordinates, the hold springs, the speed limits per named point, the insertion
-/// range and the pivot cone. Returns the flags raised and the commanded tool-origin and tip
-/// speeds.
+/// The external wrench `ext` (world, about the trocar) as the admittance feels it, split along
+/// the shaft direction `z` (the reference's, unit): the pivot moment through the moment deadband
+/// as a vector, the roll moment through it as a scalar, the axial force through the force
+/// deadband as a scalar. A part inside its deadband is exactly zero. The lateral force at the
+/// trocar drives no motion and has no deadband: only the servo law's feed-forward uses it, and
+/// what the feed-forward leaves of it the RCM loop alone must resist (a deadband of 0.75 N there
+/// cost 1 to 3 mm of RCM error under a push; a residual lateral bias of a tenth of a newton
+/// fed forward moves the RCM by a tenth of a newton over the RCM stiffness).
+fn felt_wrench(adm: &Admittance, ext: &Wrench, z: &Vector3<f64>) -> wrench::RcmWrench {
+    let parts = wrench::rcm_decompose(ext, &nalgebra::Unit::new_unchecked(*z));
+    wrench::RcmWrench {
+        pivot_moment: adm.moment_deadband.apply_vec(parts.pivot_moment),
+        roll_moment: adm.moment_deadband.apply(parts.roll_moment),
+        axial_force: adm.force_deadband.apply(parts.axial_force),
+        lateral_force: parts.lateral_force,
+    }
+}
+
+/// Advance an RCM reference under the felt wrench ([`felt_wrench`], split along the reference's
+/// shaft): the small-mass model in RCM coordinates, the hold springs, the speed limits per named
+/// point, the insertion range and the pivot cone. Returns the flags raised and the commanded
+/// tool-origin and tip speeds.
 fn advance_reference(
     adm: &Admittance,
     limits: &Limits,
     tip_offset: f64,
     r: &mut RcmReference,
-    ext: &Wrench,
+    felt: &wrench::RcmWrench,
     dt: f64,
 ) -> (u32, f64, f64) {
     let z = r.rotation * Vector3::z();
-    let unit_z = nalgebra::Unit::new_unchecked(z);
-    let parts = wrench::rcm_decompose(ext, &unit_z);
     // Moments about the trocar drive the pivot and roll, the axial force the insertion; the
     // lateral force at the trocar drives nothing (the projector N_p of eq. 21).
-    let pivot = adm.moment_deadband.apply_vec(parts.pivot_moment);
-    let roll = adm.moment_deadband.apply(parts.roll_moment);
-    let axial = adm.force_deadband.apply(parts.axial_force);
+    let (pivot, roll, axial) = (felt.pivot_moment, felt.roll_moment, felt.axial_force);
     let spring_rot = kinematics::log_rotation(&(r.hold_rotation * r.rotation.inverse()));
     let moment = pivot + z * roll + spring_rot * adm.hold_stiffness_rot;
     let force = axial + (r.hold_depth - r.depth) * adm.hold_stiffness;
@@ -827,10 +1093,18 @@ pub struct CommandState<const N: usize> {
     pub q_cmd: SVector<f64, N>,
     /// The daemon-side sensor bias (sensor frame).
     pub bias: Wrench,
+    /// The reference's angular acceleration over its last step, rad/s^2, world: the change of
+    /// its `omega` divided by that step's `dt` (zero at [`CommandState::start`]). With
+    /// `depth_accel` it gives the payload's inertial wrench of the next step (see the module
+    /// docs).
+    pub alpha: Vector3<f64>,
+    /// The reference's insertion acceleration over its last step, m/s^2 (zero at start).
+    pub depth_accel: f64,
 }
 
 impl<const N: usize> CommandState<N> {
-    /// Bumpless start at the measured configuration with a registered trocar.
+    /// Bumpless start at the measured configuration with a registered trocar: the reference at
+    /// rest at the measured pose, no acceleration.
     pub fn start(params: &Params<N>, q: &SVector<f64, N>, trocar: Trocar, bias: Wrench) -> Self {
         let fk = kinematics::forward(&params.chain, q);
         let shaft = Shaft::new(&fk, &params.tool);
@@ -838,11 +1112,126 @@ impl<const N: usize> CommandState<N> {
             reference: RcmReference::start(trocar, &shaft),
             q_cmd: *q,
             bias,
+            alpha: Vector3::zeros(),
+            depth_accel: 0.0,
         }
+    }
+
+    /// The raw reading that [`command_step`] at the joint positions `q` reads as no external
+    /// wrench: the bias, the payload's weight, less the share of its inertial wrench that the
+    /// law adds back (see the module docs). The holding state's input.
+    pub fn quiet_reading(&self, params: &Params<N>, q: &SVector<f64, N>) -> Wrench {
+        let fk = kinematics::forward(&params.chain, q);
+        let sensor = fk.frame(&params.tool.sensor);
+        let (motion, share) =
+            payload_parts(params, &fk, &self.reference, &self.alpha, self.depth_accel);
+        payload_reading(params, &sensor, &motion, share) + self.bias
     }
 }
 
-/// Measurements at the trocar shared by both RCM laws.
+/// The payload's motion an RCM law assumes at its next step and the share of its inertial
+/// wrench added back: the reference `r`'s over its last step about the trocar
+/// ([`trocar_motion`]; `alpha` and `depth_accel` its accelerations over that step), with the
+/// angular and the insertion acceleration each scaled by the share
+/// [`PAYLOAD_COMPENSATION_LOOP_GAIN`] allows against the admittance's virtual mass (the
+/// velocity terms are kept whole: they feed back no acceleration), all times
+/// [`Params::payload_inertia_compensation`]. (The inertial wrench is its velocity terms plus
+/// terms linear in the accelerations, so scaling the accelerations scales their share alone.)
+fn payload_parts<const N: usize>(
+    params: &Params<N>,
+    fk: &Fk<N>,
+    r: &RcmReference,
+    alpha: &Vector3<f64>,
+    depth_accel: f64,
+) -> (kinematics::Motion, f64) {
+    let p = &r.trocar.point;
+    let adm = &params.admittance;
+    let s_rot = compensable_share(payload_inertia_bound(params, fk, p), adm.rotation.mass());
+    let s_depth = compensable_share(params.tool.payload.mass, adm.translation.mass());
+    let motion = trocar_motion(
+        p,
+        &(r.rotation * Vector3::z()),
+        &r.omega,
+        &(alpha * s_rot),
+        r.depth_rate,
+        depth_accel * s_depth,
+    );
+    (motion, params.payload_inertia_compensation)
+}
+
+/// The motion of a tool that pivots about the trocar `p_r` with the angular velocity `w` and
+/// acceleration `alpha` (rad/s, rad/s^2, world) and slides along its shaft direction `z` (unit,
+/// world) at the insertion rate `d_dot` and acceleration `d_ddot` (m/s, m/s^2), as the last
+/// link's [`kinematics::Motion`]: every body point `p` moves at `w x (p - p_r) + d_dot z` and
+/// accelerates at `alpha x r + w x (w x r) + 2 d_dot w x z + d_ddot z`, `r = p - p_r` (`z`
+/// turns at `w x z`). The body point at the world origin moves at `p_r x w + d_dot z`, and its
+/// velocity changes at `p_r x alpha + d_dot w x z + d_ddot z`.
+pub fn trocar_motion(
+    trocar: &Vector3<f64>,
+    z: &Vector3<f64>,
+    w: &Vector3<f64>,
+    alpha: &Vector3<f64>,
+    d_dot: f64,
+    d_ddot: f64,
+) -> kinematics::Motion {
+    kinematics::Motion {
+        v0: trocar.cross(w) + z * d_dot,
+        w: *w,
+        v0dot: trocar.cross(alpha) + w.cross(z) * d_dot + z * d_ddot,
+        wdot: *alpha,
+    }
+}
+
+/// An upper bound on the payload's largest principal inertia about the world point `trocar` at
+/// the pose `fk`, kg m^2: `lambda_max(I_c) + m |c|^2` (`I_c` its inertia about its centre of
+/// mass, bounded by its largest Gershgorin row sum, exact for a diagonal tensor; `c` its centre
+/// from the trocar), since `m (|c|^2 1 - c c^T) <= m |c|^2`. Exact when the centre of mass lies
+/// on a principal axis of `I_c` with the largest inertia perpendicular to it, as for a scope
+/// whose centre of mass is on its shaft; otherwise larger, which only lowers the compensated
+/// share.
+fn payload_inertia_bound<const N: usize>(
+    params: &Params<N>,
+    fk: &Fk<N>,
+    trocar: &Vector3<f64>,
+) -> f64 {
+    let payload = &params.tool.payload;
+    let i = &payload.inertia;
+    let mut largest: f64 = 0.0;
+    for r in 0..3 {
+        largest = largest.max(i[(r, 0)].abs() + i[(r, 1)].abs() + i[(r, 2)].abs());
+    }
+    let c = fk.frame(&params.tool.sensor) * nalgebra::Point3::from(payload.com)
+        - nalgebra::Point3::from(*trocar);
+    largest + payload.mass * c.norm_squared()
+}
+
+/// The bound on the payload's largest principal inertia about the trocar point `trocar`
+/// (world, m) at the joint positions `q` that the RCM laws compare their rotational virtual
+/// mass with, kg m^2 (see [`PAYLOAD_COMPENSATION_LOOP_GAIN`] and the module docs' floor: a
+/// virtual mass below about 1.4 times the tool's inertia about the trocar is not stable on a
+/// stiff position servo with a few cycles of latency, whatever the compensation).
+pub fn payload_inertia_about_trocar<const N: usize>(
+    params: &Params<N>,
+    q: &SVector<f64, N>,
+    trocar: &Vector3<f64>,
+) -> f64 {
+    payload_inertia_bound(params, &kinematics::forward(&params.chain, q), trocar)
+}
+
+/// The share `clamp(0.8 M / I - 1, 0, 1)` of an inertia `inertia` that the command level may
+/// compensate against the virtual mass `virtual_mass` ([`PAYLOAD_COMPENSATION_LOOP_GAIN`]).
+fn compensable_share(inertia: f64, virtual_mass: f64) -> f64 {
+    if !(inertia > 0.0) {
+        return 1.0;
+    }
+    let share = PAYLOAD_COMPENSATION_LOOP_GAIN * virtual_mass / inertia - 1.0;
+    // Written out so that a NaN (which validated parameters cannot produce) gives 0.
+    if share > 0.0 { share.min(1.0) } else { 0.0 }
+}
+
+/// Measurements at the trocar shared by both RCM laws: the status, the external wrench (world,
+/// about the trocar; the payload moving with `payload.0`, the share `payload.1` of its inertial
+/// wrench added back) and the least body-wall force consistent with it (the one relief acts on).
 fn rcm_status<const N: usize>(
     params: &Params<N>,
     fk: &Fk<N>,
@@ -850,8 +1239,18 @@ fn rcm_status<const N: usize>(
     input: &Input<N>,
     bias: &Wrench,
     trocar: &Trocar,
+    payload: &(kinematics::Motion, f64),
 ) -> (Status, Wrench, Vector3<f64>) {
-    let ext = external_wrench_world(params, fk, &input.wrench, bias, &trocar.point);
+    let (motion, share) = payload;
+    let ext = external_wrench_world_moving(
+        params,
+        fk,
+        &input.wrench,
+        bias,
+        &trocar.point,
+        motion,
+        *share,
+    );
     let z = nalgebra::Unit::new_unchecked(shaft.z);
     let parts = wrench::rcm_decompose(&ext, &z);
     let mut status = Status::empty();
@@ -859,9 +1258,11 @@ fn rcm_status<const N: usize>(
     status.depth = shaft.depth(&trocar.point);
     status.pivot_angle = shaft.pivot_angle(&trocar.axis);
     status.external = ext;
-    let wall = trocar_force_estimate(params, shaft, trocar, &parts);
-    status.trocar_force = wall.norm();
-    (status, ext, wall)
+    let wall = trocar_force_bounds(params, fk, shaft, trocar, &parts);
+    status.trocar_force = wall.lower;
+    status.trocar_force_upper = wall.upper;
+    status.trocar_force_at_grasp = trocar_force_estimate(params, shaft, trocar, &parts).norm();
+    (status, ext, wall.least)
 }
 
 /// Move the registered RCM toward the body wall's rest point (see [`Relief`]). Returns whether
@@ -886,14 +1287,48 @@ fn relieve(relief: &Relief, r: &mut RcmReference, wall: &Vector3<f64>, dt: f64) 
     moved
 }
 
-/// The body wall's lateral force on the shaft at the trocar, world, N, estimated from the
-/// external wrench.
+/// The range of heights above the trocar, along the shaft, at which the surgeon's hand may push
+/// the tool and be measured, m: from [`Limits::hand_min_height`] to the sensor origin's height
+/// (from the pose `fk`; it falls as the scope goes in). The range is empty (`lo >= hi`) when the
+/// sensor is that close to the trocar or below it.
+pub fn hand_height_range<const N: usize>(
+    params: &Params<N>,
+    fk: &Fk<N>,
+    shaft: &Shaft,
+    trocar: &Trocar,
+) -> (f64, f64) {
+    let sensor = fk.frame(&params.tool.sensor).translation.vector;
+    (
+        params.limits.hand_min_height,
+        (trocar.point - sensor).dot(&shaft.z),
+    )
+}
+
+/// The body wall's lateral forces on the shaft at the trocar consistent with the external
+/// wrench `parts` (world, about the trocar, split along the measured shaft) for a hand at any
+/// height in [`hand_height_range`]: the least (vector and magnitude) and the largest magnitude,
+/// N ([`wrench::wall_force_bounds`]). An empty height range gives the whole lateral force.
+pub fn trocar_force_bounds<const N: usize>(
+    params: &Params<N>,
+    fk: &Fk<N>,
+    shaft: &Shaft,
+    trocar: &Trocar,
+    parts: &wrench::RcmWrench,
+) -> wrench::WallForce {
+    let (lo, hi) = hand_height_range(params, fk, shaft, trocar);
+    wrench::wall_force_bounds(parts, &nalgebra::Unit::new_unchecked(shaft.z), lo, hi)
+}
+
+/// The body wall's lateral force on the shaft at the trocar, world, N, if the hand is at the
+/// grasp point ([`Limits::grasp_point`]).
 ///
 /// The sensor sees the hand and the body wall together. The wall pushes at the trocar, so it
 /// has no moment about it; a hand at the grasp point, a distance `l` above the trocar along the
 /// shaft, pushing with a lateral force `F` has the moment `M = -l z x F` about it, so
 /// `F = (z x M) / l`. What remains of the lateral force is the wall's. With the grasp point at or
 /// below the trocar the hand cannot be told apart and the whole lateral force is reported.
+/// A hand elsewhere makes this estimate wrong by `F (l_hand - l) / l`; [`trocar_force_bounds`]
+/// does not assume where the hand is.
 pub fn trocar_force_estimate<const N: usize>(
     params: &Params<N>,
     shaft: &Shaft,
@@ -920,6 +1355,14 @@ pub fn command_step<const N: usize>(
     let dt = input.dt;
     let fk = kinematics::forward(&params.chain, &input.q);
     let shaft = Shaft::new(&fk, &params.tool);
+    // The payload moves as the reference did over its last step (see the module docs).
+    let payload = payload_parts(
+        params,
+        &fk,
+        &state.reference,
+        &state.alpha,
+        state.depth_accel,
+    );
     let (mut status, ext, wall) = rcm_status(
         params,
         &fk,
@@ -927,15 +1370,21 @@ pub fn command_step<const N: usize>(
         input,
         &state.bias,
         &state.reference.trocar,
+        &payload,
     );
     let mut reference = state.reference;
     let relieved = relieve(&params.relief, &mut reference, &wall, dt);
+    let felt = felt_wrench(
+        &params.admittance,
+        &ext,
+        &(reference.rotation * Vector3::z()),
+    );
     let (mut flags, v_origin, v_tip) = advance_reference(
         &params.admittance,
         &params.limits,
         params.tool.tip_offset,
         &mut reference,
-        &ext,
+        &felt,
         dt,
     );
     if relieved {
@@ -961,6 +1410,8 @@ pub fn command_step<const N: usize>(
     }
     let qd = (q_cmd - state.q_cmd) / dt;
     *state = CommandState {
+        alpha: (reference.omega - state.reference.omega) / dt,
+        depth_accel: (reference.depth_rate - state.reference.depth_rate) / dt,
         reference,
         q_cmd,
         bias: state.bias,
@@ -978,29 +1429,154 @@ pub fn command_step<const N: usize>(
     })
 }
 
-/// State of the servo-level RCM law.
+/// State of the servo-level RCM law (`N` joints).
+///
+/// Besides the admittance's reference it carries the previous step's commanded joint
+/// accelerations, measured joint velocities and the disturbance observer's estimate: a
+/// snapshot that restores the law bit-exactly must carry them all.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ServoState {
+pub struct ServoState<const N: usize> {
     /// The admittance's reference in RCM coordinates.
     pub reference: RcmReference,
     /// The daemon-side sensor bias (sensor frame).
     pub bias: Wrench,
+    /// Fraction of the external-wrench feed-forward applied at the last step, [0, 1]: 0 at
+    /// [`ServoState::start`] and after [`ServoState::restart_feedforward`], then
+    /// `min(n dt / feedforward_ramp, 1)` at the `n`-th step of a constant `dt` (see
+    /// [`ServoGains::feedforward_ramp`]).
+    pub feedforward_scale: f64,
+    /// The joint accelerations the law commanded at its last step, after its bounds and before
+    /// the disturbance observer's correction, rad/s^2 (zero at start): what the observer
+    /// compares the measured acceleration with.
+    pub qdd_cmd: SVector<f64, N>,
+    /// The measured joint velocities of the last step, rad/s (zero at start, and not used
+    /// until [`ServoState::observer_primed`]).
+    pub qd_prev: SVector<f64, N>,
+    /// The disturbance observer's estimate per joint, rad/s^2 (see
+    /// [`ServoGains::disturbance_filter`]): the inverse dynamics is fed `q_ddot - disturbance`.
+    /// Zero at start; zero while the observer is off.
+    pub disturbance: SVector<f64, N>,
+    /// Whether `qd_prev` holds a measurement: false at [`ServoState::start`], so the first step
+    /// after a start makes no observer update (it has no measured acceleration yet).
+    pub observer_primed: bool,
+    /// The reference's angular acceleration over its last step, rad/s^2, world (zero at
+    /// start): with `depth_accel`, the payload's accelerations in the next step's reading (see
+    /// the module docs).
+    pub alpha: Vector3<f64>,
+    /// The reference's insertion acceleration over its last step, m/s^2 (zero at start).
+    pub depth_accel: f64,
 }
 
-impl ServoState {
-    /// Bumpless start at the measured configuration with a registered trocar.
-    pub fn start<const N: usize>(
-        params: &Params<N>,
-        q: &SVector<f64, N>,
-        trocar: Trocar,
-        bias: Wrench,
-    ) -> Self {
+impl<const N: usize> ServoState<N> {
+    /// Bumpless start at the measured configuration with a registered trocar: the reference at
+    /// rest at the measured pose, no feed-forward yet, no commanded acceleration, the
+    /// disturbance observer empty and unprimed.
+    pub fn start(params: &Params<N>, q: &SVector<f64, N>, trocar: Trocar, bias: Wrench) -> Self {
         let fk = kinematics::forward(&params.chain, q);
         let shaft = Shaft::new(&fk, &params.tool);
         Self {
             reference: RcmReference::start(trocar, &shaft),
             bias,
+            feedforward_scale: 0.0,
+            qdd_cmd: SVector::zeros(),
+            qd_prev: SVector::zeros(),
+            disturbance: SVector::zeros(),
+            observer_primed: false,
+            alpha: Vector3::zeros(),
+            depth_accel: 0.0,
         }
+    }
+
+    /// Ramp the external-wrench feed-forward in again from zero (call it when co-working is
+    /// enabled after holding on the quiet reading, so the torques do not step).
+    pub fn restart_feedforward(&mut self) {
+        self.feedforward_scale = 0.0;
+    }
+
+    /// The raw reading that [`servo_step`] at the joint positions `q` reads as no external
+    /// wrench: the bias, the payload's weight, less the share of its inertial wrench that the
+    /// law adds back for its reference's last motion (see the module docs). The holding state's
+    /// input.
+    pub fn quiet_reading(&self, params: &Params<N>, q: &SVector<f64, N>) -> Wrench {
+        let fk = kinematics::forward(&params.chain, q);
+        let sensor = fk.frame(&params.tool.sensor);
+        let (motion, share) =
+            payload_parts(params, &fk, &self.reference, &self.alpha, self.depth_accel);
+        payload_reading(params, &sensor, &motion, share) + self.bias
+    }
+}
+
+/// The disturbance observer's next estimate (see [`ServoGains::disturbance_filter`]), rad/s^2
+/// per joint: `d + dt / (T + dt) (q_ddot_meas - q_ddot_cmd_prev)`, clamped to
+/// `+-max_joint_accel`. Off (`T = 0`) it is zero; unprimed (the first step after a start) it
+/// stays where it was.
+fn observe<const N: usize>(
+    g: &ServoGains,
+    state: &ServoState<N>,
+    input: &Input<N>,
+) -> SVector<f64, N> {
+    if !(g.disturbance_filter > 0.0) {
+        return SVector::zeros();
+    }
+    if !state.observer_primed {
+        return state.disturbance;
+    }
+    let dt = input.dt;
+    let gain = dt / (g.disturbance_filter + dt);
+    let limit = g.max_joint_accel;
+    let mut d = state.disturbance;
+    for i in 0..N {
+        let measured = (input.qd[i] - state.qd_prev[i]) / dt;
+        // `max` then `min` (not `clamp`): a NaN, which finite inputs cannot produce, would not
+        // panic either.
+        d[i] = (d[i] + gain * (measured - state.qdd_cmd[i]))
+            .max(-limit)
+            .min(limit);
+    }
+    d
+}
+
+/// `J_c M^-1 J_c^T` (1/kg), the inverse of the inertia at the port `Lambda_c`, for the
+/// constraint Jacobian `jc` at the configuration of `links`, with `M` the mass matrix with the
+/// armature. `None` when `M` is not positive definite.
+fn port_mobility<const N: usize>(
+    chain: &Chain<N>,
+    links: &dynamics::FkDynamics<N>,
+    jc: &SMatrix<f64, 2, N>,
+) -> Option<nalgebra::Matrix2<f64>> {
+    let m = links.mass_matrix_with_armature(chain);
+    linalg::spd_congruence_inverse(&m, &jc.transpose())
+}
+
+/// The inertia at the port `Lambda_c = (J_c M^-1 J_c^T)^-1` (2 x 2, kg, in the tool's x and y
+/// axes), with `M` the mass matrix with the armature, at the joint positions `q` for the
+/// trocar point `trocar` (world, m): what a lateral force at the port accelerates, and with
+/// [`ServoGains::rcm_acceleration_gains`] along its eigenvalues the servo law's derived RCM
+/// gains. `None` when `M` is not positive definite or `J_c` loses rank.
+pub fn rcm_port_inertia<const N: usize>(
+    params: &Params<N>,
+    q: &SVector<f64, N>,
+    trocar: &Vector3<f64>,
+) -> Option<nalgebra::Matrix2<f64>> {
+    let fk = kinematics::forward(&params.chain, q);
+    let shaft = Shaft::new(&fk, &params.tool);
+    let rk = rcm::rcm_kinematics_of(&fk, &shaft, trocar, &SVector::zeros());
+    let links = dynamics::FkDynamics::new(&params.chain, &fk);
+    port_mobility(&params.chain, &links, &rk.jc)?.try_inverse()
+}
+
+/// The feed-forward ramp's next value from `previous` (sanitised into [0, 1]; non-finite counts
+/// as 0): up by `dt / ramp`, at most 1; a ramp of 0 gives 1 at once.
+fn next_feedforward_scale(previous: f64, dt: f64, ramp: f64) -> f64 {
+    let previous = if previous.is_finite() {
+        previous.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    if ramp > 0.0 {
+        (previous + dt / ramp).min(1.0)
+    } else {
+        1.0
     }
 }
 
@@ -1020,133 +1596,97 @@ enum TaskSolution<const N: usize> {
     },
 }
 
-/// The servo-level RCM law (eq. 22) with inverse dynamics.
-pub fn servo_step<const N: usize>(
-    params: &Params<N>,
-    state: &mut ServoState,
-    input: &Input<N>,
-) -> Result<Output<N>, CoreError> {
-    check_input(&params.chain, input)?;
-    let dt = input.dt;
-    let g = &params.servo;
-    let fk = kinematics::forward(&params.chain, &input.q);
-    let trocar = state.reference.trocar;
-    let shaft = Shaft::new(&fk, &params.tool);
-    let (mut status, ext, wall) = rcm_status(params, &fk, &shaft, input, &state.bias, &trocar);
-    let rk = rcm::rcm_kinematics_of(&fk, &shaft, &trocar.point, &input.qd);
-
-    // The task reference from the same admittance as the command level.
-    let mut reference = state.reference;
-    let relieved = relieve(&params.relief, &mut reference, &wall, dt);
-    let omega_prev = reference.omega;
-    let rate_prev = reference.depth_rate;
-    let (mut flags, v_origin, v_tip) = advance_reference(
-        &params.admittance,
-        &params.limits,
-        params.tool.tip_offset,
-        &mut reference,
-        &ext,
-        dt,
-    );
-    if relieved {
-        flags |= FLAG_RELIEVING;
+impl<const N: usize> TaskSolution<N> {
+    /// The task's joint accelerations and the condition of the Jacobian inverted for them.
+    fn xi_and_condition(&self) -> (SVector<f64, N>, f64) {
+        match *self {
+            TaskSolution::Priority { xi, condition, .. }
+            | TaskSolution::Plain { xi, condition } => (xi, condition),
+        }
     }
-    let alpha_ref = (reference.omega - omega_prev) / dt;
-    let depth_acc_ref = (reference.depth_rate - rate_prev) / dt;
+}
 
-    // RCM constraint: e_ddot = -J_c q_ddot - Jdot_c q_dot shall equal -K_p e - K_d e_dot.
-    let drift = if g.drift_correction { 1.0 } else { 0.0 };
-    let svd_c = linalg::svd(&rk.jc);
-    let pc = svd_c.range_inverse(&PinvConfig::default());
-    if !(pc.condition <= params.limits.cond_max) {
-        return Err(CoreError::Singular);
-    }
-    let rhs_c = rk.e * g.kp_rcm + rk.e_dot * g.kd_rcm - rk.jc_dot_qd * drift;
-    let qdd_c = pc.pinv * rhs_c;
+/// The RCM constraint's SVD and its numerical rank, shared by the task and self-motion terms of
+/// the servo law.
+struct Constraint<'a, const N: usize> {
+    svd: &'a linalg::Svd<2, N>,
+    rank: usize,
+}
 
-    // Task: orientation (3) and insertion (1) tracking the reference.
-    let rot_err = kinematics::log_rotation(&(reference.rotation * rk.shaft.rotation.inverse()));
-    let acc_rot = alpha_ref + (reference.omega - rk.w) * g.kd_rot + rot_err * g.kp_rot;
-    let acc_depth = depth_acc_ref
-        + (reference.depth_rate - rk.depth_rate) * g.kd_depth
-        + (reference.depth - rk.depth) * g.kp_depth;
-    let a_t =
-        nalgebra::Vector4::new(acc_rot.x, acc_rot.y, acc_rot.z, acc_depth) - rk.jt_dot_qd * drift;
-    // The task's Jacobian that is inverted, guarded by its own conditioning: `J_t N_c` in the
-    // task-priority form, `J_t` in the plain one.
-    //
-    // In the task-priority form `A = J_t N_c` is inverted through its Gram matrix
-    // `A A^T = J_t N_c J_t^T = J_t J_t^T - (J_t V_c^T)(J_t V_c^T)^T`, with `V_c` the retained right
-    // singular vectors of `J_c` (`N_c = I - V_c^T V_c`): a 4 x 4 Cholesky solve, and the 4 x 4
-    // eigenvalues for the condition, in place of the SVD of a 4 x N matrix; neither `N_c` nor `A`
-    // is formed. `A+ b = N_c J_t^T (A A^T)^-1 b` already lies in the null space of `J_c`, so
-    // `N_c A+ b = A+ b`. A rank-deficient `A` shows as an infinite condition, refused below.
-    let task = if g.task_priority {
-        let jt = &rk.jt;
+/// The task's joint accelerations `xi_2` for the task acceleration `a_t`, in the null space of
+/// the RCM constraint, given the constraint's own accelerations `qdd_c`.
+///
+/// In the task-priority form `A = J_t N_c` is inverted through its Gram matrix
+/// `A A^T = J_t N_c J_t^T = J_t J_t^T - (J_t V_c^T)(J_t V_c^T)^T`, with `V_c` the retained right
+/// singular vectors of `J_c` (`N_c = I - V_c^T V_c`): a 4 x 4 Cholesky solve, and the 4 x 4
+/// eigenvalues for the condition, in place of the SVD of a 4 x N matrix; neither `N_c` nor `A`
+/// is formed. `A+ b = N_c J_t^T (A A^T)^-1 b` already lies in the null space of `J_c`, so
+/// `N_c A+ b = A+ b`. A rank-deficient `A` shows as an infinite condition, refused by the caller.
+/// In the plain form `J_t` is inverted and the result projected.
+fn task_term<const N: usize>(
+    task_priority: bool,
+    jt: &SMatrix<f64, 4, N>,
+    c: &Constraint<'_, N>,
+    qdd_c: &SVector<f64, N>,
+    a_t: &nalgebra::Vector4<f64>,
+) -> TaskSolution<N> {
+    if task_priority {
         let mut gram = jt * jt.transpose();
-        for k in 0..pc.rank {
-            let w = jt * svd_c.vt.row(k).transpose();
+        for k in 0..c.rank {
+            let w = jt * c.svd.vt.row(k).transpose();
             gram -= w * w.transpose();
         }
         let solver = linalg::GramSolver::new(&gram);
         let y = solver.solve(&(a_t - jt * qdd_c));
-        let xi = svd_c.project_null(pc.rank, &(jt.transpose() * y));
+        let xi = c.svd.project_null(c.rank, &(jt.transpose() * y));
         TaskSolution::Priority {
             xi,
             condition: solver.condition,
             solver,
         }
     } else {
-        let tc = linalg::svd(&rk.jt).range_inverse(&PinvConfig::default());
+        let tc = linalg::svd(jt).range_inverse(&PinvConfig::default());
         TaskSolution::Plain {
-            xi: svd_c.project_null(pc.rank, &(tc.pinv * a_t)),
+            xi: c.svd.project_null(c.rank, &(tc.pinv * a_t)),
             condition: tc.condition,
         }
-    };
-    let (xi, task_condition) = match task {
-        TaskSolution::Priority { xi, condition, .. } | TaskSolution::Plain { xi, condition } => {
-            (xi, condition)
+    }
+}
+
+/// A redundant arm's self-motion `q_dot` projected into the null space of both tasks. In the
+/// task-priority form that projector is `N_c - A^T (A A^T)+ A` (the rows of `A` lie in the
+/// range of `N_c`), applied to `q_dot` without being formed.
+fn self_motion<const N: usize>(
+    task: &TaskSolution<N>,
+    rk: &rcm::RcmKinematics<N>,
+    c: &Constraint<'_, N>,
+    qd: &SVector<f64, N>,
+) -> SVector<f64, N> {
+    match task {
+        TaskSolution::Priority { solver, .. } => {
+            let nq = c.svd.project_null(c.rank, qd);
+            let back = rk.jt.transpose() * solver.solve(&(rk.jt * nq));
+            nq - c.svd.project_null(c.rank, &back)
         }
-    };
-    let mut condition = pc.condition.max(task_condition);
-    if !(condition <= params.limits.cond_max) {
-        return Err(CoreError::Singular);
+        TaskSolution::Plain { .. } => {
+            let mut stacked = SMatrix::<f64, 6, N>::zeros();
+            stacked.fixed_rows_mut::<2>(0).copy_from(&rk.jc);
+            stacked.fixed_rows_mut::<4>(2).copy_from(&rk.jt);
+            linalg::pinv(&stacked, &PinvConfig::default()).null * qd
+        }
     }
-    let mut qdd = qdd_c + xi;
+}
 
-    // Near a joint's position limit the whole motion slows (see `joint_approach_scale`): the
-    // speed after this step is scaled, and so is the reference's motion, so it does not run on
-    // ahead of an arm that has stopped.
-    let qd_next = input.qd + qdd * dt;
-    let approach = joint_approach_scale(params, &input.q, &qd_next);
-    if approach < 1.0 {
-        qdd = (qd_next * approach - input.qd) / dt;
-        reference = state.reference.part_way(&reference, approach);
-        flags |= FLAG_JOINT_APPROACH;
-    }
-
-    // A redundant arm keeps a self-motion: damp it in the null space of both tasks. In the
-    // task-priority form that projector is `N_c - A^T (A A^T)+ A` (the rows of `A` lie in the
-    // range of `N_c`), applied to `q_dot` without being formed.
-    if g.null_damping > 0.0 && N > 6 {
-        let self_motion = match task {
-            TaskSolution::Priority { solver, .. } => {
-                let nq = svd_c.project_null(pc.rank, &input.qd);
-                let back = rk.jt.transpose() * solver.solve(&(rk.jt * nq));
-                nq - svd_c.project_null(pc.rank, &back)
-            }
-            TaskSolution::Plain { .. } => {
-                let mut stacked = nalgebra::SMatrix::<f64, 6, N>::zeros();
-                stacked.fixed_rows_mut::<2>(0).copy_from(&rk.jc);
-                stacked.fixed_rows_mut::<4>(2).copy_from(&rk.jt);
-                linalg::pinv(&stacked, &PinvConfig::default()).null * input.qd
-            }
-        };
-        qdd -= self_motion * g.null_damping;
-    }
-
-    // Joint acceleration bound, then the joint speed and position limits as acceleration bounds
-    // over one step.
+/// The joint acceleration bound, then the joint speed and position limits as acceleration
+/// bounds over one step, applied to `qdd` in place. Returns the flags raised.
+fn bound_accelerations<const N: usize>(
+    params: &Params<N>,
+    input: &Input<N>,
+    qdd: &mut SVector<f64, N>,
+) -> u32 {
+    let g = &params.servo;
+    let dt = input.dt;
+    let mut flags = 0;
     for i in 0..N {
         let j = &params.chain.joints[i];
         let vmax = j.velocity * params.limits.joint_speed_scale;
@@ -1165,19 +1705,42 @@ pub fn servo_step<const N: usize>(
             flags |= FLAG_JOINT_LIMITED;
         }
     }
+    flags
+}
 
-    // Inverse dynamics (eq. 9/15 with the pseudoinverse in place of J^-1), less
-    // `k_ext J_s^T w_ext`: the external wrench, on the tool and so on the last link, enters the
-    // RNEA's backward pass with its moment about the world origin, which gives the same torques
-    // as the sensor Jacobian's transpose without forming it.
-    let external = (g.external_feedforward > 0.0).then(|| {
-        let w = ext.moved(&trocar.point, &Vector3::zeros());
-        (
-            w.force * g.external_feedforward,
-            w.torque * g.external_feedforward,
-        )
+/// The servo law's external-wrench feed-forward: the felt wrench ([`felt_wrench`], split along
+/// the unit `z`, moments about the world point `about`) times `gain` (`k_ext` times the ramp).
+struct Feedforward<'a> {
+    felt: &'a wrench::RcmWrench,
+    z: &'a Vector3<f64>,
+    about: &'a Vector3<f64>,
+    gain: f64,
+}
+
+/// Inverse dynamics (eq. 9/15 with the pseudoinverse in place of J^-1), less
+/// `k_ext J_s^T w_ext`, clamped to the drives' effort limits. The external wrench, on the tool
+/// and so on the last link, enters the RNEA's backward pass with its moment about the world
+/// origin, which gives the same torques as the sensor Jacobian's transpose without forming it.
+/// Returns the torques and the flags raised.
+fn servo_torques<const N: usize>(
+    params: &Params<N>,
+    links: &dynamics::FkDynamics<N>,
+    qd: &SVector<f64, N>,
+    qdd: &SVector<f64, N>,
+    ff: &Feedforward<'_>,
+) -> (SVector<f64, N>, u32) {
+    let k = ff.gain;
+    let external = (k > 0.0).then(|| {
+        let (felt, z) = (ff.felt, ff.z);
+        let about_trocar = Wrench::new(
+            z * felt.axial_force + felt.lateral_force,
+            felt.pivot_moment + z * felt.roll_moment,
+        );
+        let w = about_trocar.moved(ff.about, &Vector3::zeros());
+        (w.force * k, w.torque * k)
     });
-    let mut tau = dynamics::inverse_dynamics_fk(&params.chain, &fk, &input.qd, &qdd, external);
+    let mut tau = links.inverse_dynamics(&params.chain, qd, qdd, external);
+    let mut flags = 0;
     for i in 0..N {
         let e = params.chain.joints[i].effort;
         if tau[i].abs() > e {
@@ -1185,11 +1748,196 @@ pub fn servo_step<const N: usize>(
             flags |= FLAG_TORQUE_SATURATED;
         }
     }
+    (tau, flags)
+}
+
+/// The servo law's RCM hold: the constraint Jacobian's SVD and pseudoinverse (refused beyond
+/// the condition guard, or when the mass matrix is not positive definite) and the joint
+/// accelerations `J_c+ (Lambda_c^-1 (K e + D e_dot) - Jdot_c q_dot)` that give
+/// `Lambda_c e_ddot + D e_dot + K e = 0`, with `D = 2 zeta sqrt(K) Lambda_c^(1/2)`, so
+/// `Lambda_c^-1 D = 2 zeta sqrt(K) (J_c M^-1 J_c^T)^(1/2)`: only `Lambda_c^-1` is formed, and
+/// its square root in closed form.
+fn rcm_hold<const N: usize>(
+    params: &Params<N>,
+    links: &dynamics::FkDynamics<N>,
+    rk: &rcm::RcmKinematics<N>,
+) -> Result<
+    (
+        linalg::Svd<2, N>,
+        linalg::RangeInverse<2, N>,
+        SVector<f64, N>,
+    ),
+    CoreError,
+> {
+    let g = &params.servo;
+    let svd_c = linalg::svd(&rk.jc);
+    let pc = svd_c.range_inverse(&PinvConfig::default());
+    if !(pc.condition <= params.limits.cond_max) {
+        return Err(CoreError::Singular);
+    }
+    let mobility = port_mobility(&params.chain, links, &rk.jc).ok_or(CoreError::Singular)?;
+    let k = g.rcm_stiffness;
+    let d = 2.0 * g.rcm_damping_ratio * nalgebra::ComplexField::sqrt(k);
+    let drift = if g.drift_correction { 1.0 } else { 0.0 };
+    let rhs_c = mobility * (rk.e * k) + linalg::spd_sqrt2(&mobility) * (rk.e_dot * d)
+        - rk.jc_dot_qd * drift;
+    let qdd_c = pc.pinv * rhs_c;
+    Ok((svd_c, pc, qdd_c))
+}
+
+/// The task acceleration the servo law asks of orientation (3, rad/s^2) and insertion (1,
+/// m/s^2): the reference's own acceleration (`alpha_ref`, `depth_acc_ref`) plus the tracking
+/// loops on its rate and position errors, less the task's drift term `Jdot_t q_dot`.
+fn task_acceleration<const N: usize>(
+    g: &ServoGains,
+    rk: &rcm::RcmKinematics<N>,
+    reference: &RcmReference,
+    alpha_ref: &Vector3<f64>,
+    depth_acc_ref: f64,
+) -> nalgebra::Vector4<f64> {
+    let drift = if g.drift_correction { 1.0 } else { 0.0 };
+    let rot_err = kinematics::log_rotation(&(reference.rotation * rk.shaft.rotation.inverse()));
+    let acc_rot = alpha_ref + (reference.omega - rk.w) * g.kd_rot + rot_err * g.kp_rot;
+    let acc_depth = depth_acc_ref
+        + (reference.depth_rate - rk.depth_rate) * g.kd_depth
+        + (reference.depth - rk.depth) * g.kp_depth;
+    nalgebra::Vector4::new(acc_rot.x, acc_rot.y, acc_rot.z, acc_depth) - rk.jt_dot_qd * drift
+}
+
+/// The servo law's joint accelerations before the joint limits: the RCM hold
+/// ([`rcm_hold`]: `e_ddot = -J_c q_ddot - Jdot_c q_dot` shall equal
+/// `-Lambda_c^-1 (K e + D e_dot)`) plus the task acceleration `a_t` through the task's Jacobian
+/// in its null space (`J_t N_c` in the task-priority form, `J_t` in the plain one), guarded by
+/// its own conditioning. Returns them, the largest condition number, and a redundant arm's
+/// self-motion damping (zero for N <= 6), to be subtracted after the joint-approach scaling.
+fn servo_accelerations<const N: usize>(
+    params: &Params<N>,
+    input: &Input<N>,
+    rk: &rcm::RcmKinematics<N>,
+    links: &dynamics::FkDynamics<N>,
+    a_t: &nalgebra::Vector4<f64>,
+) -> Result<(SVector<f64, N>, f64, SVector<f64, N>), CoreError> {
+    let g = &params.servo;
+    let (svd_c, pc, qdd_c) = rcm_hold(params, links, rk)?;
+    let constraint = Constraint {
+        svd: &svd_c,
+        rank: pc.rank,
+    };
+    let task = task_term(g.task_priority, &rk.jt, &constraint, &qdd_c, a_t);
+    let (xi, task_condition) = task.xi_and_condition();
+    let condition = pc.condition.max(task_condition);
+    if !(condition <= params.limits.cond_max) {
+        return Err(CoreError::Singular);
+    }
+    // A redundant arm keeps a self-motion: damp it in the null space of both tasks.
+    let self_damping = if g.null_damping > 0.0 && N > 6 {
+        self_motion(&task, rk, &constraint, &input.qd) * g.null_damping
+    } else {
+        SVector::zeros()
+    };
+    Ok((qdd_c + xi, condition, self_damping))
+}
+
+/// The servo-level RCM law (eq. 22) with inverse dynamics, the payload's inertia counted once
+/// and the joint-space disturbance observer (see the module docs and [`ServoGains`]).
+pub fn servo_step<const N: usize>(
+    params: &Params<N>,
+    state: &mut ServoState<N>,
+    input: &Input<N>,
+) -> Result<Output<N>, CoreError> {
+    check_input(&params.chain, input)?;
+    let dt = input.dt;
+    let g = &params.servo;
+    let fk = kinematics::forward(&params.chain, &input.q);
+    let trocar = state.reference.trocar;
+    let shaft = Shaft::new(&fk, &params.tool);
+    let rk = rcm::rcm_kinematics_of(&fk, &shaft, &trocar.point, &input.qd);
+    // The payload moves as the reference did over its last step (see the module docs).
+    let payload = payload_parts(
+        params,
+        &fk,
+        &state.reference,
+        &state.alpha,
+        state.depth_accel,
+    );
+    let (mut status, ext, wall) =
+        rcm_status(params, &fk, &shaft, input, &state.bias, &trocar, &payload);
+
+    // The task reference from the same admittance as the command level.
+    let mut reference = state.reference;
+    let relieved = relieve(&params.relief, &mut reference, &wall, dt);
+    let omega_prev = reference.omega;
+    let rate_prev = reference.depth_rate;
+    let z_ref = reference.rotation * Vector3::z();
+    let felt = felt_wrench(&params.admittance, &ext, &z_ref);
+    let (mut flags, v_origin, v_tip) = advance_reference(
+        &params.admittance,
+        &params.limits,
+        params.tool.tip_offset,
+        &mut reference,
+        &felt,
+        dt,
+    );
+    if relieved {
+        flags |= FLAG_RELIEVING;
+    }
+    let alpha_ref = (reference.omega - omega_prev) / dt;
+    let depth_acc_ref = (reference.depth_rate - rate_prev) / dt;
+
+    // The RCM hold and the task in its null space; one pass over the links serves the port
+    // inertia there and the inverse dynamics below.
+    let links = dynamics::FkDynamics::new(&params.chain, &fk);
+    let a_t = task_acceleration(g, &rk, &reference, &alpha_ref, depth_acc_ref);
+    let (mut qdd, mut condition, self_damping) =
+        servo_accelerations(params, input, &rk, &links, &a_t)?;
+
+    // Near a joint's position limit the whole motion slows (see `joint_approach_scale`): the
+    // speed after this step is scaled, and so is the reference's motion, so it does not run on
+    // ahead of an arm that has stopped.
+    let qd_next = input.qd + qdd * dt;
+    let approach = joint_approach_scale(params, &input.q, &qd_next);
+    if approach < 1.0 {
+        qdd = (qd_next * approach - input.qd) / dt;
+        reference = state.reference.part_way(&reference, approach);
+        flags |= FLAG_JOINT_APPROACH;
+    }
+    qdd -= self_damping;
+    flags |= bound_accelerations(params, input, &mut qdd);
+
+    // Torques: inverse dynamics of the commanded acceleration less the observed disturbance,
+    // less the feed-forward of the felt wrench (the admittance's deadbands), ramped in after a
+    // (re)start.
+    let disturbance = observe(g, state, input);
+    let ramp = next_feedforward_scale(state.feedforward_scale, dt, g.feedforward_ramp);
+    let feedforward = Feedforward {
+        felt: &felt,
+        z: &z_ref,
+        about: &trocar.point,
+        gain: g.external_feedforward * ramp,
+    };
+    let (tau, f) = servo_torques(
+        params,
+        &links,
+        &input.qd,
+        &(qdd - disturbance),
+        &feedforward,
+    );
+    flags |= f;
     if condition > 0.5 * params.limits.cond_max {
         flags |= FLAG_NEAR_SINGULAR;
     }
     condition = condition.max(1.0);
-    state.reference = reference;
+    *state = ServoState {
+        reference,
+        bias: state.bias,
+        feedforward_scale: ramp,
+        qdd_cmd: qdd,
+        qd_prev: input.qd,
+        disturbance,
+        observer_primed: true,
+        alpha: (reference.omega - state.reference.omega) / dt,
+        depth_accel: (reference.depth_rate - state.reference.depth_rate) / dt,
+    };
     status.condition = condition;
     status.tool_speed = v_origin;
     status.tip_speed = v_tip;

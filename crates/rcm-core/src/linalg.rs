@@ -711,6 +711,8 @@ impl<const M: usize> GramSolver<M> {
         } else {
             f64::INFINITY
         };
+        // A spread of eigenvalues beyond the range of f64 is as singular as a zero one.
+        positive &= condition.is_finite();
         if !positive {
             l = [[0.0; M]; M];
             inv_diag = [0.0; M];
@@ -722,7 +724,7 @@ impl<const M: usize> GramSolver<M> {
         }
     }
 
-    /// `G^-1 b` (zero when `G` is not positive definite).
+    /// `G^-1 b` (zero when `G` is not positive definite, or the solution overflows).
     pub fn solve(&self, b: &SVector<f64, M>) -> SVector<f64, M> {
         let mut y = [0.0f64; M];
         for i in 0..M {
@@ -740,7 +742,13 @@ impl<const M: usize> GramSolver<M> {
             }
             x[i] = sum * self.inv_diag[i];
         }
-        x
+        // A nearly singular `G` with a tiny smallest eigenvalue can overflow the solution (and
+        // `0 * inf` then gives NaN): that is no solution either.
+        if x.iter().all(|v| v.is_finite()) {
+            x
+        } else {
+            SVector::zeros()
+        }
     }
 }
 
@@ -750,4 +758,88 @@ pub fn pinv<const M: usize, const N: usize>(
     cfg: &PinvConfig,
 ) -> Pinv<M, N> {
     svd(a).pinv(cfg)
+}
+
+/// The square root of a symmetric positive semi-definite 2 x 2 matrix `a` (its two
+/// off-diagonal entries are averaged): the symmetric positive
+/// semi-definite `S` with `S S = a`, in closed form. With `s = sqrt(det a)` and
+/// `t = sqrt(tr a + 2 s)`, `S = (a + s I) / t` (Cayley-Hamilton: `S^2 - tr(S) S + det(S) I = 0`
+/// with `det S = s` and `tr S = t`). A slightly negative determinant from rounding counts as
+/// zero; the zero matrix (or one with `t` not positive) gives zero. Never panics; non-finite
+/// input gives non-finite output.
+pub fn spd_sqrt2(a: &nalgebra::Matrix2<f64>) -> nalgebra::Matrix2<f64> {
+    let off = 0.5 * (a[(0, 1)] + a[(1, 0)]);
+    let det = a[(0, 0)] * a[(1, 1)] - off * off;
+    let s = ComplexField::sqrt(det.max(0.0));
+    let t2 = a[(0, 0)] + a[(1, 1)] + 2.0 * s;
+    if !(t2 > 0.0) {
+        return if t2.is_nan() {
+            nalgebra::Matrix2::repeat(f64::NAN)
+        } else {
+            nalgebra::Matrix2::zeros()
+        };
+    }
+    let inv_t = 1.0 / ComplexField::sqrt(t2);
+    nalgebra::Matrix2::new(
+        (a[(0, 0)] + s) * inv_t,
+        off * inv_t,
+        off * inv_t,
+        (a[(1, 1)] + s) * inv_t,
+    )
+}
+
+/// `B^T A^-1 B` for a symmetric positive definite N x N matrix `a` and an N x K matrix `b`
+/// (`a` read in its lower triangle), through the Cholesky factor `A = L L^T`: with
+/// `Y = L^-1 B` by forward substitution, `B^T A^-1 B = Y^T Y`, symmetric by construction. No
+/// back substitution, no inverse formed. `None` when `a` is not positive definite (a pivot not
+/// above zero, or not finite). Never panics.
+pub fn spd_congruence_inverse<const N: usize, const K: usize>(
+    a: &SMatrix<f64, N, N>,
+    b: &SMatrix<f64, N, K>,
+) -> Option<SMatrix<f64, K, K>> {
+    // Row by row: row i of L needs only rows 0..i, and so does row i of Y = L^-1 B, so both are
+    // formed in one pass.
+    let mut l = [[0.0f64; N]; N];
+    let mut y = [[0.0f64; K]; N];
+    let mut out = [[0.0f64; K]; K];
+    for i in 0..N {
+        let (done, rest) = l.split_at_mut(i);
+        let row = &mut rest[0];
+        for j in 0..i {
+            let lj = &done[j];
+            let mut sum = a[(i, j)];
+            for k in 0..j {
+                sum -= row[k] * lj[k];
+            }
+            row[j] = sum / lj[j];
+        }
+        let mut d2 = a[(i, i)];
+        for x in row.iter().take(i) {
+            d2 -= x * x;
+        }
+        // Also refuses NaN and infinity.
+        if !(d2 > 0.0 && d2 <= f64::MAX) {
+            return None;
+        }
+        let d = ComplexField::sqrt(d2);
+        row[i] = d;
+        let inv = 1.0 / d;
+        let mut yi = [0.0f64; K];
+        for (c, v) in yi.iter_mut().enumerate() {
+            let mut sum = b[(i, c)];
+            for k in 0..i {
+                sum -= row[k] * y[k][c];
+            }
+            *v = sum * inv;
+        }
+        y[i] = yi;
+        for r in 0..K {
+            for c in r..K {
+                out[r][c] += yi[r] * yi[c];
+            }
+        }
+    }
+    Some(SMatrix::<f64, K, K>::from_fn(|r, c| {
+        out[r.min(c)][r.max(c)]
+    }))
 }

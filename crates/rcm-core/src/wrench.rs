@@ -22,6 +22,16 @@
 //! point: taken about the trocar, the moment perpendicular to the shaft is the surgeon's pivoting
 //! intent alone ([`rcm_decompose`]).
 //!
+//! ## The body wall's force, whatever the hand's height
+//! The sensor sees the hand and the body wall together. The wall pushes laterally at the trocar
+//! (no moment about it); a hand at the height `h` above the trocar along the shaft pushing
+//! laterally with `H` has the moment `M_p = -h z x H` about it, so `H = (z x M_p) / h` and the
+//! wall's force is `W(h) = F_lat - (z x M_p) / h`. With `h` known only to lie in
+//! `[h_lo, h_hi]`, the wall forces consistent with one reading form the segment
+//! `W = F_lat - s u`, `u = z x M_p`, `s = 1/h` in `[1/h_hi, 1/h_lo]`; [`wall_force_bounds`]
+//! gives its point closest to the origin (the least wall force the reading proves) and its
+//! farthest magnitude, in closed form.
+//!
 //! Units: forces in N, moments in N m, lengths in m, accelerations in m/s^2.
 
 use core::ops::{Add, Neg, Sub};
@@ -267,5 +277,57 @@ pub fn rcm_decompose(
         roll_moment,
         axial_force,
         lateral_force: w_world_about_trocar.force - z * axial_force,
+    }
+}
+
+/// The body wall's lateral forces at the trocar that one reading is consistent with, given
+/// only that the hand is somewhere in a range of heights above the trocar (see the module docs).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WallForce {
+    /// The consistent wall force of least magnitude, world axes, N: the wall pushes at least
+    /// this hard. Zero when a hand in the range alone explains the reading.
+    pub least: Vector3<f64>,
+    /// `|least|`, N: the lower bound on the wall's force.
+    pub lower: f64,
+    /// The largest magnitude of a consistent wall force, N (the farther end of the segment).
+    pub upper: f64,
+}
+
+/// The wall forces consistent with the reading `parts` (about the trocar, split along the
+/// shaft direction `shaft_axis_world`) for a hand pushing laterally at any height in
+/// `[h_lo, h_hi]` (m above the trocar along the shaft).
+///
+/// The candidates are `W(s) = F_lat - s u`, `u = z x M_p`, `s` in `[1/h_hi, 1/h_lo]`; the least
+/// is at `s* = (F_lat . u) / |u|^2` clamped into that interval (the segment's closest point to
+/// the origin), the largest at one of the ends (the norm is convex in `s`). With no pivot moment
+/// every candidate is `F_lat` itself. A degenerate range (not `0 < h_lo < h_hi`, e.g. the trocar
+/// above the sensor) cannot tell the hand from the wall: the whole lateral force is returned.
+/// Never panics; non-finite inputs give non-finite outputs.
+pub fn wall_force_bounds(
+    parts: &RcmWrench,
+    shaft_axis_world: &Unit<Vector3<f64>>,
+    h_lo: f64,
+    h_hi: f64,
+) -> WallForce {
+    let f = parts.lateral_force;
+    if !(h_lo > 0.0 && h_lo < h_hi) {
+        let n = f.norm();
+        return WallForce {
+            least: f,
+            lower: n,
+            upper: n,
+        };
+    }
+    let u = shaft_axis_world.cross(&parts.pivot_moment);
+    let (s_lo, s_hi) = (1.0 / h_hi, 1.0 / h_lo);
+    let uu = u.norm_squared();
+    // `max` then `min` (not `clamp`, which panics on NaN): a NaN `s*` falls back to `s_lo`.
+    let s = if uu > 0.0 { f.dot(&u) / uu } else { s_lo };
+    let s = s.max(s_lo).min(s_hi);
+    let least = f - u * s;
+    WallForce {
+        least,
+        lower: least.norm(),
+        upper: (f - u * s_lo).norm().max((f - u * s_hi).norm()),
     }
 }

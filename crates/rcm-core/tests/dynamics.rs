@@ -20,7 +20,8 @@ use nalgebra::{Isometry3, Matrix3, SMatrix, SVector, Translation3, Unit, UnitQua
 use rcm_core::chain::STANDARD_GRAVITY;
 use rcm_core::dynamics::{
     bias_forces, gravity, inverse_dynamics, inverse_dynamics_fk, kinetic_energy, mass_matrix,
-    mass_matrix_with_armature, potential_energy, rnea, rnea_with_external,
+    mass_matrix_fk, mass_matrix_with_armature, mass_matrix_with_armature_fk, potential_energy,
+    rnea, rnea_with_external,
 };
 use rcm_core::{Chain, Inertia, Joint, JointKind};
 
@@ -712,6 +713,24 @@ fn check_dynamics_from_fk<const N: usize>(chain: &Chain<N>, seed: u64) {
             "{c} against {expected}"
         );
         assert!(max_abs(&(c - b)) > 1e-3, "the wrench changed the torques");
+        // The mass matrix from the same frames (world axes) equals the base-frame CRBA's.
+        let m = mass_matrix(chain, &q);
+        let m_fk = mass_matrix_fk(chain, &fk);
+        assert!(
+            max_abs(&(m - m_fk)) < 1e-12 * (1.0 + m.norm()),
+            "{m} against {m_fk}"
+        );
+        let ma = mass_matrix_with_armature_fk(chain, &fk) - m_fk;
+        for i in 0..N {
+            for j in 0..N {
+                let expected = if i == j {
+                    chain.joints[i].armature
+                } else {
+                    0.0
+                };
+                assert!((ma[(i, j)] - expected).abs() < 1e-12 * (1.0 + m.norm()));
+            }
+        }
     }
 }
 

@@ -12,9 +12,12 @@ use rcm_core::laws::{
     self, CommandMode, CommandState, Input, Params, Relief, ServoState, TranslateState,
     command_step, servo_step, translate_step,
 };
+use rcm_core::mass_damper::Deadband;
 use rcm_core::rcm::{Shaft, Trocar};
 use rcm_core::wrench::{self, Wrench};
 use rcm_core::{Chain, CoreError};
+
+use common::plant::Plant;
 
 const DT: f64 = 0.001;
 
@@ -244,50 +247,50 @@ fn translate_moves_the_tool_and_holds_its_attitude() {
     );
 }
 
-/// A rigid-body plant from rcm-core's dynamics: M(q) q_ddot = tau - h + J_s^T w_ext.
-fn plant_step(
-    p: &Params<6>,
-    q: &mut SVector<f64, 6>,
-    qd: &mut SVector<f64, 6>,
-    tau: &SVector<f64, 6>,
-    force: Vector3<f64>,
-    at: Vector3<f64>,
-) {
-    let m = dynamics::mass_matrix_with_armature(&p.chain, q);
-    let h = dynamics::bias_forces(&p.chain, q, qd);
-    let fk = forward(&p.chain, q);
-    let j = fk.jacobian(&at);
-    let ext = j.fixed_rows::<3>(0).transpose() * force;
-    let qdd = m.cholesky().unwrap().solve(&(tau - h + ext));
-    *qd += qdd * DT;
-    *q += *qd * DT;
+/// The servo law with the external-wrench feed-forward cancelling the whole external load at
+/// once: no deadbands (the admittance's deadbands also shape the feed-forward, leaving up to
+/// `threshold + ramp/2` of a push to the servo's stiffness) and no ramp-in (the tests push from
+/// the first step). What the exact law achieves on an exact plant.
+fn exact_feedforward(p: &mut Params<6>) {
+    p.admittance.force_deadband = Deadband::none();
+    p.admittance.moment_deadband = Deadband::none();
+    p.servo.feedforward_ramp = 0.0;
+}
+
+/// The rigid-body plant of `tests/common/plant.rs` for the model `p`: its load cell reads the
+/// payload's inertia as a real one does.
+fn servo_plant(p: &Params<6>, q0: SVector<f64, 6>) -> Plant<6> {
+    Plant::new(p.chain, p.tool.payload, p.tool.sensor, q0, DT)
 }
 
 fn run_servo(drift: bool, seconds: f64) -> (f64, f64, f64) {
     let q0 = common::ra605_pose();
     let (mut params, trocar) = setup(common::ra605(), q0);
     params.servo.drift_correction = drift;
+    exact_feedforward(&mut params);
     let mut state = ServoState::start(&params, &q0, trocar, Wrench::zero());
-    let (mut q, mut qd) = (q0, SVector::<f64, 6>::zeros());
+    let mut plant = servo_plant(&params, q0);
     let shaft0 = Shaft::new(&forward(&params.chain, &q0), &params.tool);
     let push = shaft0.x * 1.0;
     let mut max_e = 0.0f64;
     let steps = (seconds / DT) as usize;
     for _ in 0..steps {
-        let shaft = Shaft::new(&forward(&params.chain, &q), &params.tool);
+        let shaft = Shaft::new(&forward(&params.chain, &plant.q), &params.tool);
         let at = trocar.point - shaft.z * 0.24;
         let input = Input {
-            q,
-            qd,
-            wrench: reading(&params, &q, push, at, Wrench::zero()),
+            q: plant.q,
+            qd: plant.qd,
+            wrench: plant.reading(push, at, Wrench::zero()),
             dt: DT,
         };
         let out = servo_step(&params, &mut state, &input).unwrap();
         assert_eq!(out.mode, CommandMode::Torque);
-        plant_step(&params, &mut q, &mut qd, &out.tau, push, at);
-        let e = Shaft::new(&forward(&params.chain, &q), &params.tool).rcm_error(&trocar.point);
+        plant.step_torque(&out.tau, push, at);
+        let e =
+            Shaft::new(&forward(&params.chain, &plant.q), &params.tool).rcm_error(&trocar.point);
         max_e = max_e.max(e.norm());
     }
+    let q = plant.q;
     let angle = Shaft::new(&forward(&params.chain, &q), &params.tool).pivot_angle(&trocar.axis);
     (max_e, angle, predicted_angle(&params, 0.24, seconds))
 }
@@ -585,6 +588,14 @@ fn the_trocar_force_estimate_separates_the_hand_from_the_body_wall() {
         "estimate {}",
         out.status.trocar_force
     );
+    // The hand at the grasp point, perpendicular to the wall: the grasp estimate is exact and
+    // the least consistent wall force is the wall itself.
+    assert!(
+        (out.status.trocar_force_at_grasp - 2.0).abs() < 1e-6,
+        "at the grasp point {}",
+        out.status.trocar_force_at_grasp
+    );
+    assert!(out.status.trocar_force_upper >= 2.0 - 1e-6);
     // The hand alone: no wall force.
     let mut state = CommandState::start(&params, &q0, trocar, Wrench::zero());
     let input = Input {
@@ -599,6 +610,7 @@ fn the_trocar_force_estimate_separates_the_hand_from_the_body_wall() {
         "estimate {}",
         out.status.trocar_force
     );
+    assert!(out.status.trocar_force_at_grasp < 1e-6);
 }
 
 /// The wall's force on the shaft when the true port is at `port` (a lateral spring, N/m).
@@ -755,16 +767,18 @@ fn both_rcm_laws_stop_at_the_edge_of_a_joints_reach_without_a_fault() {
     assert!(left, "pushed back, it moves away from the edge unhindered");
 
     // Servo level on the rigid-body plant.
+    exact_feedforward(&mut params);
     let mut state = ServoState::start(&params, &q0, trocar, Wrench::zero());
-    let (mut q, mut qd) = (q0, SVector::<f64, 6>::zeros());
+    let mut plant = servo_plant(&params, q0);
     let (mut max_e, mut approached, mut closest) = (0.0f64, false, f64::MAX);
     for _ in 0..3000 {
+        let q = plant.q;
         let shaft = Shaft::new(&forward(&params.chain, &q), &params.tool);
         let at = trocar.point - shaft.z * 0.24;
         let input = Input {
             q,
-            qd,
-            wrench: reading(&params, &q, push, at, Wrench::zero()),
+            qd: plant.qd,
+            wrench: plant.reading(push, at, Wrench::zero()),
             dt: DT,
         };
         let out = servo_step(&params, &mut state, &input).unwrap();
@@ -774,7 +788,8 @@ fn both_rcm_laws_stop_at_the_edge_of_a_joints_reach_without_a_fault() {
             "no limit hit"
         );
         approached |= out.status.flags & laws::FLAG_JOINT_APPROACH != 0;
-        plant_step(&params, &mut q, &mut qd, &out.tau, push, at);
+        plant.step_torque(&out.tau, push, at);
+        let q = plant.q;
         closest = closest.min(-past(q[i]));
         let e = Shaft::new(&forward(&params.chain, &q), &params.tool).rcm_error(&trocar.point);
         max_e = max_e.max(e.norm());
@@ -785,6 +800,10 @@ fn both_rcm_laws_stop_at_the_edge_of_a_joints_reach_without_a_fault() {
         closest < 0.005,
         "it came close to the edge: {closest} rad short"
     );
-    assert!(qd[i].abs() < 1e-3, "and stopped there: {} rad/s", qd[i]);
+    assert!(
+        plant.qd[i].abs() < 1e-3,
+        "and stopped there: {} rad/s",
+        plant.qd[i]
+    );
     assert!(max_e < 1e-4, "the RCM held: {max_e} m");
 }

@@ -6,7 +6,9 @@ mod common;
 use common::Rng;
 use nalgebra::{Matrix4, SMatrix, SVector, Vector4};
 use proptest::prelude::*;
-use rcm_core::linalg::{GramSolver, PinvConfig, pinv, svd, sym_eigenvalues};
+use rcm_core::linalg::{
+    GramSolver, PinvConfig, pinv, spd_congruence_inverse, spd_sqrt2, svd, sym_eigenvalues,
+};
 
 fn random<const M: usize, const N: usize>(rng: &mut Rng) -> SMatrix<f64, M, N> {
     SMatrix::<f64, M, N>::from_fn(|_, _| rng.unit())
@@ -512,4 +514,62 @@ proptest! {
         prop_assert!(solver.condition >= 1.0 || solver.condition.is_infinite());
         prop_assert!(solver.solve(&Vector4::new(1.0, 2.0, 3.0, 4.0)).iter().all(|v| !v.is_nan()));
     }
+}
+
+#[test]
+fn the_square_root_of_a_2x2_spd_matrix_squares_back() {
+    let mut rng = Rng(77);
+    for k in 0..200 {
+        let b = random::<2, 2>(&mut rng);
+        // Positive definite, then semi-definite (rank one) and badly scaled ones.
+        let a = match k % 3 {
+            0 => b * b.transpose() + nalgebra::Matrix2::identity() * 1e-3,
+            1 => {
+                let v = b.column(0).into_owned();
+                v * v.transpose()
+            }
+            _ => b * b.transpose() * 1e-6,
+        };
+        let s = spd_sqrt2(&a);
+        assert_eq!(s[(0, 1)], s[(1, 0)], "symmetric");
+        let scale = a.norm().max(1e-300);
+        assert!(
+            (s * s - a).norm() < 1e-12 * scale,
+            "{s} squared against {a}"
+        );
+        let e = s.symmetric_eigenvalues();
+        assert!(e.min() >= -1e-9 * scale.sqrt(), "semi-definite: {e}");
+    }
+    assert_eq!(
+        spd_sqrt2(&nalgebra::Matrix2::zeros()),
+        nalgebra::Matrix2::zeros()
+    );
+    assert_eq!(
+        spd_sqrt2(&nalgebra::Matrix2::new(4.0, 0.0, 0.0, 9.0)),
+        nalgebra::Matrix2::new(2.0, 0.0, 0.0, 3.0)
+    );
+    assert!(spd_sqrt2(&nalgebra::Matrix2::repeat(f64::NAN))[(0, 0)].is_nan());
+}
+
+#[test]
+fn the_congruence_with_the_inverse_matches_nalgebra() {
+    let mut rng = Rng(78);
+    for _ in 0..100 {
+        let r = random::<6, 6>(&mut rng);
+        let a = r * r.transpose() + SMatrix::<f64, 6, 6>::identity() * 0.05;
+        let b = random::<6, 2>(&mut rng);
+        let got = spd_congruence_inverse(&a, &b).unwrap();
+        let expected = b.transpose() * a.try_inverse().unwrap() * b;
+        assert!(
+            (got - expected).norm() < 1e-9 * expected.norm(),
+            "{got} against {expected}"
+        );
+        assert_eq!(got[(0, 1)], got[(1, 0)]);
+    }
+    // Not positive definite, or not finite: refused.
+    let mut a = SMatrix::<f64, 3, 3>::identity();
+    a[(2, 2)] = -1.0;
+    assert!(spd_congruence_inverse(&a, &SMatrix::<f64, 3, 1>::repeat(1.0)).is_none());
+    a[(2, 2)] = f64::NAN;
+    assert!(spd_congruence_inverse(&a, &SMatrix::<f64, 3, 1>::repeat(1.0)).is_none());
 }

@@ -77,19 +77,6 @@ pub struct RunSpec {
     pub sim_args: Vec<String>,
 }
 
-/// Daemon settings every run on a plant needs. The realistic plant's wrist joints chatter
-/// at the encoder's resolution in the servo's hold (its two-cycle torque delay against the hold
-/// gains), which reads as up to 0.016 rad/s on joint 6 of a still arm; the tare's stillness
-/// threshold is raised above it there, or the operator's tare is refused and co-working never
-/// starts.
-pub fn plant_sets(plant: &str) -> Vec<String> {
-    if plant == "nominal" {
-        Vec::new()
-    } else {
-        vec!["procedure.still_speed=0.05".into()]
-    }
-}
-
 /// The daemon's log queue for a comparison's runs, entries: a lockstep run goes as fast as the
 /// CPU allows, and on a loaded machine the log writer can fall behind the control loop by more
 /// than the default queue (4096 entries, about 4 s of cycles), which faults the run with a
@@ -130,7 +117,6 @@ fn spec(
     };
     let mut all = vec![LOG_QUEUE.to_string()];
     all.extend(LOCKSTEP_SETS.map(String::from));
-    all.extend(plant_sets(plant));
     all.extend(sets);
     RunSpec {
         id: format!("{scenario}-{level}-{plant}{tag}").replace(
@@ -306,7 +292,9 @@ pub fn plan(size: Size, root: &Path, dir: &Path) -> Result<Vec<RunSpec>> {
 
     // Sensitivity, on push-x and the nominal plant unless said otherwise.
     for level in LEVELS {
-        for rate in [250.0, 500.0, 2000.0, 4000.0] {
+        // Not 250 Hz: the scenarios' operator enables at 0.3 s, before a tare's 100 still
+        // cycles (0.4 s at 250 Hz) are in, and the procedure would never start.
+        for rate in [500.0, 2000.0, 4000.0] {
             let mut s = spec(
                 Group::Study("rate", format!("{rate}")),
                 "push-x",
@@ -356,12 +344,19 @@ pub fn plan(size: Size, root: &Path, dir: &Path) -> Result<Vec<RunSpec>> {
             ("push-x", 10.0),
             ("hands-off", 10.0),
         ] {
+            // The tare refuses a reading that spreads more than the sensor's noise (0.3 N,
+            // 0.015 N m by default against 0.03 N and 0.0008 N m): a noisier sensor needs the
+            // bound scaled with it, as a lab would set it for its sensor.
+            let spread = f64::max(scale, 1.0);
             let mut s = spec(
                 Group::Study("noise", format!("x{scale}")),
                 scenario,
                 level,
                 "nominal",
-                vec![],
+                vec![
+                    format!("procedure.tare_spread_force={:?}", 0.3 * spread),
+                    format!("procedure.tare_spread_moment={:?}", 0.015 * spread),
+                ],
             );
             s.sim_args = vec!["--noise-scale".into(), format!("{scale:?}")];
             runs.push(s);
@@ -422,31 +417,32 @@ pub fn plan(size: Size, root: &Path, dir: &Path) -> Result<Vec<RunSpec>> {
             vec!["relief.rate=8.0".into()],
         ));
     }
-    for (kp, kd) in [(100.0, 20.0), (400.0, 40.0), (3600.0, 120.0)] {
+    for k in [250.0, 1000.0, 2000.0] {
         runs.push(spec(
-            Group::Study("servo-gains", format!("{kp}/{kd}")),
+            Group::Study("servo-gains", format!("{k} N/m")),
             "push-x",
             "servo",
             "nominal",
-            vec![
-                format!("controller.kp_rcm={kp:?}"),
-                format!("controller.kd_rcm={kd:?}"),
-            ],
+            vec![format!("controller.rcm_stiffness={k:?}")],
         ));
     }
-    // The servo level on the realistic plant with stiffer RCM gains.
-    for (kp, kd) in [(3600.0, 120.0), (10000.0, 200.0)] {
+    // The servo level on the realistic plant with a stiffer RCM hold, and without the observer.
+    for k in [1000.0, 2000.0] {
         runs.push(spec(
-            Group::Study("servo-gains-realistic", format!("{kp}/{kd}")),
+            Group::Study("servo-gains-realistic", format!("{k} N/m")),
             "push-x",
             "servo",
             "realistic",
-            vec![
-                format!("controller.kp_rcm={kp:?}"),
-                format!("controller.kd_rcm={kd:?}"),
-            ],
+            vec![format!("controller.rcm_stiffness={k:?}")],
         ));
     }
+    runs.push(spec(
+        Group::Study("servo-gains-realistic", "no observer".into()),
+        "push-x",
+        "servo",
+        "realistic",
+        vec!["controller.disturbance_filter_s=0.0".into()],
+    ));
     // Hands-off on the realistic plant with a wider deadband.
     for level in LEVELS {
         runs.push(spec(

@@ -383,10 +383,8 @@ pub fn write(
          start of co-working to the end; compute time of the control step as the daemon \
          logged it (machine dependent). `-`: the figure does not apply (no hand force, or the \
          tip moved less than 1 mm).\n\n\
-         The realistic plant runs with `procedure.still_speed = 0.05` rad/s: its wrist joints \
-         chatter at the encoder's resolution in the servo's hold (a two-cycle torque delay \
-         against the hold gains), reading up to 0.016 rad/s on joint 6 of a still arm, and the \
-         default threshold (0.01 rad/s) refuses the operator's tare. Every run widens the \
+         Both plants run with the shipped still test and tare (filtered joint speeds, 100 \
+         still cycles averaged). Every run widens the \
          daemon's wall-clock watchdogs (robot, deadman, sensor pairing: 2 s) and its log queue \
          (16384 entries, one per cycle): they guard a real robot's cycle, which a lockstep simulator on a \
          shared machine does not keep, and without them a descheduled process faults a run \
@@ -460,9 +458,10 @@ pub fn write(
             &mut s,
             "rate",
             "Loop rate",
-            "push-x on the nominal plant at 250 Hz to 4 kHz (the baseline is 1 kHz). The \
+            "push-x on the nominal plant at 500 Hz to 4 kHz (the baseline is 1 kHz). The \
              simulator's physics and its joint servo step at the same rate, so the lowest rate \
-             tests the simulated servo as much as the control law.",
+             tests the simulated servo as much as the control law. (Not 250 Hz: the scenarios' \
+             operator enables at 0.3 s, before a tare's 100 still cycles, 0.4 s there, are in.)",
         );
         study(
             results,
@@ -502,15 +501,17 @@ pub fn write(
             &mut s,
             "servo-gains",
             "Servo-level RCM gains",
-            "kp_rcm / kd_rcm (1/s^2, 1/s) at the servo level; the baseline is 900 / 60.",
+            "The RCM hold's stiffness at the port (N/m, damping ratio 1) at the servo level; the \
+             baseline is the shipped 500 N/m.",
         );
         study(
             results,
             &mut s,
             "servo-gains-realistic",
             "Servo-level RCM gains on the realistic plant",
-            "kp_rcm / kd_rcm at the servo level, push-x on the realistic plant; the baseline is \
-             the table's realistic run (900 / 60).",
+            "The RCM hold's stiffness at the servo level, and the disturbance observer off, \
+             push-x on the realistic plant; the baseline is the table's realistic run (500 N/m, \
+             observer 20 ms).",
         );
         study(
             results,

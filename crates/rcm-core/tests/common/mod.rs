@@ -9,6 +9,8 @@ use rcm_core::chain::STANDARD_GRAVITY;
 use rcm_core::mass_damper::Admittance;
 use rcm_core::{Chain, Inertia, Joint, JointKind, ToolFrames};
 
+pub mod plant;
+
 fn inertia(mass: f64, com: [f64; 3], diag: [f64; 3]) -> Inertia {
     Inertia {
         mass,
@@ -60,10 +62,25 @@ pub fn tool() -> ToolFrames {
     }
 }
 
+/// [`tool`] carrying another payload (sensor frame).
+pub fn tool_with(payload: Inertia) -> ToolFrames {
+    ToolFrames { payload, ..tool() }
+}
+
+/// A payload of `mass` kg at `com` (sensor frame, m) with the principal inertia `diag` about it
+/// (kg m^2, sensor axes).
+pub fn payload(mass: f64, com: [f64; 3], diag: [f64; 3]) -> Inertia {
+    inertia(mass, com, diag)
+}
+
 /// An RA605-710-like arm (kinematics from the reference, inertias the estimates; the tool's
 /// mass folded into the last link).
 pub fn ra605() -> Chain<6> {
-    let t = tool();
+    ra605_carrying(&tool())
+}
+
+/// [`ra605`] with the payload of the tool `t` folded into its last link.
+pub fn ra605_carrying(t: &ToolFrames) -> Chain<6> {
     let link6 = inertia(0.2, [0.0, -0.008, 0.0], [5e-5, 9e-5, 5e-5])
         .combined(&t.payload.transformed(&t.sensor));
     Chain {

@@ -14,10 +14,17 @@ use rcm_core::wrench::Wrench;
 use sha2::{Digest, Sha256};
 
 /// Digests of the translate, command-level and servo-level runs.
+///
+/// Last changed on purpose: the command and servo levels add the payload's inertial wrench back
+/// to the reading (from the reference's accelerations, limited against the virtual mass), and
+/// the servo level holds the RCM as a stiffness in N/m through the port's inertia (500 N/m),
+/// feeds the lateral force at the trocar forward without a deadband, corrects its inverse
+/// dynamics by the disturbance observer and computes its inverse dynamics with Euler's
+/// equation in world axes (shared with the mass matrix). The translation law did not change.
 pub const EXPECTED: [&str; 3] = [
-    "48f79dba58e4667f6a9e2e15997d5d28d0008046999d0cf46d2e9438d8291b81",
-    "c987d0d39ac258eec165259c87b368658e22e05f178c15bd48b41d4d1036caea",
-    "209c28ca821f3674e5d52272a7dd23b55ffb7a4f95b3f61d2932c189f72f722b",
+    "558f87ce080ffd155a07c782073b9c1e79b7979977eb24a12630d7669fc83c01",
+    "2512eed441c5c2688fad9d534a0acb5d64d642ae2d891c78787b5e15f06f8625",
+    "a877d94ef4a8b806805fbc988422da2c2fd4b1b8a955c2e4cd5854f0f6c010a2",
 ];
 
 /// Steps per golden run.
@@ -67,6 +74,8 @@ fn absorb(h: &mut Sha256, out: &Result<Output<6>, rcm_core::CoreError>) -> bool 
                 s.pivot_angle,
                 s.condition,
                 s.trocar_force,
+                s.trocar_force_at_grasp,
+                s.trocar_force_upper,
                 s.tool_speed,
                 s.tip_speed,
             ] {
