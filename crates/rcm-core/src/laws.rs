@@ -1121,12 +1121,25 @@ impl<const N: usize> CommandState<N> {
     /// wrench: the bias, the payload's weight, less the share of its inertial wrench that the
     /// law adds back (see the module docs). The holding state's input.
     pub fn quiet_reading(&self, params: &Params<N>, q: &SVector<f64, N>) -> Wrench {
-        let fk = kinematics::forward(&params.chain, q);
-        let sensor = fk.frame(&params.tool.sensor);
-        let (motion, share) =
-            payload_parts(params, &fk, &self.reference, &self.alpha, self.depth_accel);
-        payload_reading(params, &sensor, &motion, share) + self.bias
+        moving_quiet_reading(params, q, &self.reference, &self.alpha, self.depth_accel) + self.bias
     }
+}
+
+/// What the sensor reads from the payload alone at the joint positions `q` while the reference
+/// `r` moves with the accelerations `alpha` and `depth_accel`: its weight less the share of its
+/// inertial wrench an RCM law adds back ([`payload_parts`]). Both laws' quiet readings, less
+/// the bias.
+fn moving_quiet_reading<const N: usize>(
+    params: &Params<N>,
+    q: &SVector<f64, N>,
+    r: &RcmReference,
+    alpha: &Vector3<f64>,
+    depth_accel: f64,
+) -> Wrench {
+    let fk = kinematics::forward(&params.chain, q);
+    let sensor = fk.frame(&params.tool.sensor);
+    let (motion, share) = payload_parts(params, &fk, r, alpha, depth_accel);
+    payload_reading(params, &sensor, &motion, share)
 }
 
 /// The payload's motion an RCM law assumes at its next step and the share of its inertial
@@ -1498,11 +1511,7 @@ impl<const N: usize> ServoState<N> {
     /// law adds back for its reference's last motion (see the module docs). The holding state's
     /// input.
     pub fn quiet_reading(&self, params: &Params<N>, q: &SVector<f64, N>) -> Wrench {
-        let fk = kinematics::forward(&params.chain, q);
-        let sensor = fk.frame(&params.tool.sensor);
-        let (motion, share) =
-            payload_parts(params, &fk, &self.reference, &self.alpha, self.depth_accel);
-        payload_reading(params, &sensor, &motion, share) + self.bias
+        moving_quiet_reading(params, q, &self.reference, &self.alpha, self.depth_accel) + self.bias
     }
 }
 
