@@ -191,33 +191,7 @@ impl Symmetric3 {
         mass: f64,
         c: &Vector3<f64>,
     ) -> Self {
-        let i = about_com;
-        // A tensor in principal axes (the common case) scales the columns of `rot`; the full
-        // product is needed otherwise.
-        let a = if is_diagonal(i) {
-            let mut a = *rot;
-            for k in 0..3 {
-                for r in 0..3 {
-                    a[(r, k)] *= i[(k, k)];
-                }
-            }
-            a
-        } else {
-            rot * about_com
-        };
-        let entry = |i: usize, j: usize| {
-            a[(i, 0)] * rot[(j, 0)] + a[(i, 1)] * rot[(j, 1)] + a[(i, 2)] * rot[(j, 2)]
-        };
-        let mc = c * mass;
-        let (xx, yy, zz) = (mc.x * c.x, mc.y * c.y, mc.z * c.z);
-        Self {
-            xx: entry(0, 0) + yy + zz,
-            yy: entry(1, 1) + xx + zz,
-            zz: entry(2, 2) + xx + yy,
-            xy: entry(0, 1) - mc.x * c.y,
-            xz: entry(0, 2) - mc.x * c.z,
-            yz: entry(1, 2) - mc.y * c.z,
-        }
+        Self::rotated(rot, about_com).shifted(mass, c)
     }
 
     /// `rot I rot^T` for the symmetric `about_com` (kg m^2) in the axes `rot`: the same
