@@ -276,16 +276,20 @@ pub struct ServoGains {
     /// derived, not configured ([`ServoGains::rcm_acceleration_gains`]): along a principal
     /// inertia `lambda`, `K / lambda` (1/s^2) and `2 zeta sqrt(K / lambda)` (1/s).
     ///
-    /// The default, 500 N/m with `zeta = 1`: at a port inertia of 0.27 kg, 1850 1/s^2
-    /// (`w_n` = 43 rad/s) and 86 1/s; at 0.19 kg (the lightest seen, on the test model),
-    /// 2630 1/s^2 (51 rad/s) and 103 1/s; at 0.66 kg, 760 1/s^2 (28 rad/s) and 55 1/s. The loop
-    /// `(D s + K) / (lambda s^2)` with `zeta = 1` crosses over at `sqrt(2 + sqrt 5) w_n`, 106
+    /// The default, 800 N/m with `zeta = 1` (above the body wall's 500 N/m, so the port, not the
+    /// patient, takes most of a lateral load): at a port inertia of 0.27 kg, 2960 1/s^2 (`w_n`
+    /// = 54 rad/s) and 109 1/s; at 0.19 kg (the lightest seen, on the test model), 4210 1/s^2
+    /// (65 rad/s) and 130 1/s; at 0.66 kg, 1210 1/s^2 (35 rad/s) and 70 1/s. The loop
+    /// `(D s + K) / (lambda s^2)` with `zeta = 1` crosses over at `sqrt(2 + sqrt 5) w_n`, 134
     /// rad/s at 0.19 kg, with 76 degrees of phase margin; two cycles of torque delay at 1 kHz
-    /// plus the zero-order hold's half cycle (2.5 ms) take 15 degrees of it, three cycles 21.
+    /// plus the zero-order hold's half cycle (2.5 ms) take 19 degrees of it, three cycles 27.
+    /// On holder-sim's realistic plant (joint friction, model error, two cycles of delay) it
+    /// keeps the true RCM error of the pushes under 0.45 mm, where 500 N/m left 0.61 mm.
     /// Checked on the rigid-body plant with friction and a mass error (`tests/disturbance.rs`):
     /// with the disturbance observer the law holds with up to 3 cycles of torque delay, without
-    /// it up to 5. 2000 N/m (`w_n` = 102 rad/s at 0.19 kg, 46 degrees left after 2.5 ms on
-    /// paper) oscillated there with 2 cycles: the observer and the payload's inertia
+    /// it up to 5. From 900 N/m the observer's estimate starts to ripple there with 2 cycles (a
+    /// friction limit cycle of 0.1 rad/s^2), and 2000 N/m (`w_n` = 102 rad/s at 0.19 kg, 46
+    /// degrees left after 2.5 ms on paper) oscillated: the observer and the payload's inertia
     /// compensation, which both compare what the arm does with what was commanded a step
     /// earlier, take more phase under a delay than the loop alone. (The former fixed 900 1/s^2
     /// and 60 1/s gave 240 to 600 N/m depending on the pose.) Finite and > 0.
@@ -341,7 +345,7 @@ pub struct ServoGains {
 impl Default for ServoGains {
     fn default() -> Self {
         Self {
-            rcm_stiffness: 500.0,
+            rcm_stiffness: 800.0,
             rcm_damping_ratio: 1.0,
             kp_rot: 400.0,
             kd_rot: 40.0,
@@ -749,24 +753,26 @@ fn bound_command<const N: usize>(
 }
 
 /// The factor (0 to 1) by which joint velocities `v` (rad/s or m/s) at positions `q` must be
-/// scaled so that no joint approaches its position limit (minus the margin) faster than
-/// `LIMIT_APPROACH_RATE` times the room it has left. Scaling every joint alike keeps the
-/// motion's direction, so an RCM-consistent motion stays RCM-consistent: the holder slows to a
-/// stop at the edge of its reach, as at the pivot cone, instead of running into the limit.
-/// Joints moving away from their limits never slow anything down.
+/// scaled so that no joint approaches its stop line (its position limit less the margin and
+/// `clearance`) faster than `LIMIT_APPROACH_RATE` times the room it has left. Scaling every
+/// joint alike keeps the motion's direction, so an RCM-consistent motion stays RCM-consistent:
+/// the holder slows to a stop at the edge of its reach, as at the pivot cone, instead of running
+/// into the limit. Joints moving away from their limits never slow anything down.
 fn joint_approach_scale<const N: usize>(
     params: &Params<N>,
     q: &SVector<f64, N>,
     v: &SVector<f64, N>,
+    clearance: f64,
 ) -> f64 {
     let l = &params.limits;
     let mut scale: f64 = 1.0;
     for i in 0..N {
         let j = &params.chain.joints[i];
+        let inset = l.joint_margin + clearance;
         let room = if v[i] > 0.0 {
-            j.upper - l.joint_margin - q[i]
+            j.upper - inset - q[i]
         } else {
-            q[i] - (j.lower + l.joint_margin)
+            q[i] - (j.lower + inset)
         };
         let allowed = LIMIT_APPROACH_RATE * room.max(0.0);
         let speed = v[i].abs();
@@ -777,6 +783,11 @@ fn joint_approach_scale<const N: usize>(
     scale
 }
 
+/// The servo law's stop line lies this fraction of the joint margin inside the margin: the
+/// servo level measures its joints instead of commanding them, and an arm that follows its
+/// reference to a stop may settle a little past it; past the margin is a fault.
+const SERVO_STOP_CLEARANCE: f64 = 0.5;
+
 /// The step from `q_prev` to `q_new` scaled once more if it still approaches a limit too fast:
 /// solved again for part of the reference, a redundant arm's least-norm step can move a joint
 /// that the first solution did not.
@@ -786,7 +797,7 @@ fn approach_bound<const N: usize>(
     q_new: &SVector<f64, N>,
     dt: f64,
 ) -> SVector<f64, N> {
-    let s = joint_approach_scale(params, q_prev, &((q_new - q_prev) / dt));
+    let s = joint_approach_scale(params, q_prev, &((q_new - q_prev) / dt), 0.0);
     if s < 1.0 {
         q_prev + (q_new - q_prev) * s
     } else {
@@ -910,7 +921,7 @@ pub fn translate_step<const N: usize>(
     reference.translation.vector += v * dt;
     let (mut q_ik, mut cond) = ik_step(params, &state.q_cmd, &state.reference, &reference)?;
     // Slow down at the edge of the joints' reach, as the RCM laws do.
-    let approach = joint_approach_scale(params, &state.q_cmd, &((q_ik - state.q_cmd) / dt));
+    let approach = joint_approach_scale(params, &state.q_cmd, &((q_ik - state.q_cmd) / dt), 0.0);
     if approach < 1.0 {
         v *= approach;
         reference = state.reference;
@@ -1406,7 +1417,7 @@ pub fn command_step<const N: usize>(
     let target = reference.tool_pose(params.tool.tip_offset);
     let previous = state.reference.tool_pose(params.tool.tip_offset);
     let (mut q_ik, mut cond) = ik_step(params, &state.q_cmd, &previous, &target)?;
-    let approach = joint_approach_scale(params, &state.q_cmd, &((q_ik - state.q_cmd) / dt));
+    let approach = joint_approach_scale(params, &state.q_cmd, &((q_ik - state.q_cmd) / dt), 0.0);
     if approach < 1.0 {
         // Only part of the reference's motion, solved again so that the IK still corrects the
         // whole residual (scaling the joint step would scale the RCM's correction too).
@@ -1590,8 +1601,9 @@ fn next_feedforward_scale(previous: f64, dt: f64, ramp: f64) -> f64 {
 }
 
 /// The servo law's task term: its joint accelerations in the null space of the RCM constraint,
-/// the condition of the inverted Jacobian, and for the task-priority form the solver of its Gram
-/// matrix (reused for the self-motion of a redundant arm).
+/// the condition of the inverted Jacobian, and the inverse that gave them (the Gram matrix's
+/// solver in the task-priority form, reused for a slowed reference and for the self-motion of a
+/// redundant arm; the task Jacobian's pseudoinverse in the plain form).
 #[derive(Clone, Copy)]
 enum TaskSolution<const N: usize> {
     Priority {
@@ -1602,6 +1614,7 @@ enum TaskSolution<const N: usize> {
     Plain {
         xi: SVector<f64, N>,
         condition: f64,
+        pinv: SMatrix<f64, N, 4>,
     },
 }
 
@@ -1610,7 +1623,26 @@ impl<const N: usize> TaskSolution<N> {
     fn xi_and_condition(&self) -> (SVector<f64, N>, f64) {
         match *self {
             TaskSolution::Priority { xi, condition, .. }
-            | TaskSolution::Plain { xi, condition } => (xi, condition),
+            | TaskSolution::Plain { xi, condition, .. } => (xi, condition),
+        }
+    }
+
+    /// The joint accelerations (or velocities) in the null space of the constraint that give
+    /// the task `a_t`, on top of the constraint's own `qdd_c`, through the inverse this
+    /// solution holds.
+    fn through(
+        &self,
+        jt: &SMatrix<f64, 4, N>,
+        c: &Constraint<'_, N>,
+        qdd_c: &SVector<f64, N>,
+        a_t: &nalgebra::Vector4<f64>,
+    ) -> SVector<f64, N> {
+        match self {
+            TaskSolution::Priority { solver, .. } => {
+                let y = solver.solve(&(a_t - jt * qdd_c));
+                c.svd.project_null(c.rank, &(jt.transpose() * y))
+            }
+            TaskSolution::Plain { pinv, .. } => c.svd.project_null(c.rank, &(pinv * a_t)),
         }
     }
 }
@@ -1639,27 +1671,31 @@ fn task_term<const N: usize>(
     qdd_c: &SVector<f64, N>,
     a_t: &nalgebra::Vector4<f64>,
 ) -> TaskSolution<N> {
-    if task_priority {
+    let mut task = if task_priority {
         let mut gram = jt * jt.transpose();
         for k in 0..c.rank {
             let w = jt * c.svd.vt.row(k).transpose();
             gram -= w * w.transpose();
         }
         let solver = linalg::GramSolver::new(&gram);
-        let y = solver.solve(&(a_t - jt * qdd_c));
-        let xi = c.svd.project_null(c.rank, &(jt.transpose() * y));
         TaskSolution::Priority {
-            xi,
+            xi: SVector::zeros(),
             condition: solver.condition,
             solver,
         }
     } else {
         let tc = linalg::svd(jt).range_inverse(&PinvConfig::default());
         TaskSolution::Plain {
-            xi: c.svd.project_null(c.rank, &(tc.pinv * a_t)),
+            xi: SVector::zeros(),
             condition: tc.condition,
+            pinv: tc.pinv,
         }
+    };
+    let xi_new = task.through(jt, c, qdd_c, a_t);
+    match &mut task {
+        TaskSolution::Priority { xi, .. } | TaskSolution::Plain { xi, .. } => *xi = xi_new,
     }
+    task
 }
 
 /// A redundant arm's self-motion `q_dot` projected into the null space of both tasks. In the
@@ -1686,35 +1722,77 @@ fn self_motion<const N: usize>(
     }
 }
 
-/// The joint acceleration bound, then the joint speed and position limits as acceleration
-/// bounds over one step, applied to `qdd` in place. Returns the flags raised.
-fn bound_accelerations<const N: usize>(
+/// Status flag: a joint's acceleration or torque bound scaled the task term down (the RCM hold
+/// kept whole).
+pub const FLAG_TASK_SCALED: u32 = 1 << 11;
+
+/// The largest `s` in [0, 1] for which `base + s task` stays within `[lo, hi]` in every joint:
+/// how much of a task term fits when the constraint's own term `base` must stay whole. Zero when
+/// `base` alone is outside in some joint (then the caller clamps, as a last resort).
+fn task_scale<const N: usize>(
+    base: &SVector<f64, N>,
+    task: &SVector<f64, N>,
+    lo: &SVector<f64, N>,
+    hi: &SVector<f64, N>,
+) -> f64 {
+    let mut s: f64 = 1.0;
+    for i in 0..N {
+        let (b, t) = (base[i], task[i]);
+        if !(b >= lo[i] && b <= hi[i]) {
+            return 0.0;
+        }
+        // `b` is inside, so `t` is positive (negative) when `b + t` is above (below).
+        if b + t > hi[i] {
+            s = s.min((hi[i] - b) / t);
+        } else if b + t < lo[i] {
+            s = s.min((lo[i] - b) / t);
+        }
+    }
+    s.max(0.0)
+}
+
+/// Clamp `v` into `[lo, hi]` joint by joint; whether anything was clamped.
+fn clamp_joints<const N: usize>(
+    v: &mut SVector<f64, N>,
+    lo: &SVector<f64, N>,
+    hi: &SVector<f64, N>,
+) -> bool {
+    let mut clamped = false;
+    for i in 0..N {
+        if v[i] > hi[i] || v[i] < lo[i] {
+            v[i] = v[i].max(lo[i]).min(hi[i]);
+            clamped = true;
+        }
+    }
+    clamped
+}
+
+/// The servo law's joint acceleration bounds: the largest joint acceleration, and the joint
+/// speed limit as an acceleration bound over one step. Returns the bounds and the flags of the
+/// measured state (a joint too fast, a joint past its position limit and moving outward).
+fn acceleration_bounds<const N: usize>(
     params: &Params<N>,
     input: &Input<N>,
-    qdd: &mut SVector<f64, N>,
-) -> u32 {
-    let g = &params.servo;
-    let dt = input.dt;
+) -> (SVector<f64, N>, SVector<f64, N>, u32) {
+    let a_max = params.servo.max_joint_accel;
+    let (mut lo, mut hi) = (SVector::zeros(), SVector::zeros());
     let mut flags = 0;
     for i in 0..N {
         let j = &params.chain.joints[i];
         let vmax = j.velocity * params.limits.joint_speed_scale;
-        let a_hi = ((vmax - input.qd[i]) / dt).min(g.max_joint_accel);
-        let a_lo = ((-vmax - input.qd[i]) / dt).max(-g.max_joint_accel);
-        if qdd[i] > a_hi || qdd[i] < a_lo {
-            qdd[i] = qdd[i].clamp(a_lo.min(a_hi), a_hi.max(a_lo));
-            flags |= FLAG_JOINT_STEP_LIMITED;
-        }
+        let a_hi = ((vmax - input.qd[i]) / input.dt).min(a_max);
+        let a_lo = ((-vmax - input.qd[i]) / input.dt).max(-a_max);
+        (lo[i], hi[i]) = (a_lo.min(a_hi), a_hi.max(a_lo));
         if input.qd[i].abs() > vmax {
             flags |= FLAG_JOINT_SPEED;
         }
-        let lo = j.lower + params.limits.joint_margin;
-        let hi = j.upper - params.limits.joint_margin;
-        if (input.q[i] < lo && input.qd[i] < 0.0) || (input.q[i] > hi && input.qd[i] > 0.0) {
+        let lo_q = j.lower + params.limits.joint_margin;
+        let hi_q = j.upper - params.limits.joint_margin;
+        if (input.q[i] < lo_q && input.qd[i] < 0.0) || (input.q[i] > hi_q && input.qd[i] > 0.0) {
             flags |= FLAG_JOINT_LIMITED;
         }
     }
-    flags
+    (lo, hi, flags)
 }
 
 /// The servo law's external-wrench feed-forward: the felt wrench ([`felt_wrench`], split along
@@ -1726,18 +1804,21 @@ struct Feedforward<'a> {
     gain: f64,
 }
 
-/// Inverse dynamics (eq. 9/15 with the pseudoinverse in place of J^-1), less
-/// `k_ext J_s^T w_ext`, clamped to the drives' effort limits. The external wrench, on the tool
-/// and so on the last link, enters the RNEA's backward pass with its moment about the world
-/// origin, which gives the same torques as the sensor Jacobian's transpose without forming it.
-/// Returns the torques and the flags raised.
+/// Inverse dynamics (eq. 9/15 with the pseudoinverse in place of J^-1) of the joint
+/// accelerations `base + task` less the observed `disturbance`, less `k_ext J_s^T w_ext`. The
+/// external wrench, on the tool and so on the last link, enters the RNEA's backward pass with its
+/// moment about the world origin, which gives the same torques as the sensor Jacobian's transpose
+/// without forming it. When a torque passes its drive's effort limit the task term is scaled down
+/// until all fit (the torques are affine in it, so a second pass for `base` alone gives them
+/// exactly), and only what `base` alone cannot fit is clamped. Returns the torques, the joint
+/// accelerations they realise (before the disturbance correction) and the flags raised.
 fn servo_torques<const N: usize>(
     params: &Params<N>,
     links: &dynamics::FkDynamics<N>,
     qd: &SVector<f64, N>,
-    qdd: &SVector<f64, N>,
+    (base, task, disturbance): (&SVector<f64, N>, &SVector<f64, N>, &SVector<f64, N>),
     ff: &Feedforward<'_>,
-) -> (SVector<f64, N>, u32) {
+) -> (SVector<f64, N>, SVector<f64, N>, u32) {
     let k = ff.gain;
     let external = (k > 0.0).then(|| {
         let (felt, z) = (ff.felt, ff.z);
@@ -1748,16 +1829,21 @@ fn servo_torques<const N: usize>(
         let w = about_trocar.moved(ff.about, &Vector3::zeros());
         (w.force * k, w.torque * k)
     });
-    let mut tau = links.inverse_dynamics(&params.chain, qd, qdd, external);
-    let mut flags = 0;
-    for i in 0..N {
-        let e = params.chain.joints[i].effort;
-        if tau[i].abs() > e {
-            tau[i] = e.copysign(tau[i]);
-            flags |= FLAG_TORQUE_SATURATED;
-        }
+    let qdd = base + task;
+    let mut tau = links.inverse_dynamics(&params.chain, qd, &(qdd - disturbance), external);
+    let effort = SVector::<f64, N>::from_fn(|i, _| params.chain.joints[i].effort);
+    let fits = (0..N).all(|i| tau[i].abs() <= effort[i]);
+    if fits {
+        return (tau, qdd, 0);
     }
-    (tau, flags)
+    let tau_base = links.inverse_dynamics(&params.chain, qd, &(base - disturbance), external);
+    let s = task_scale(&tau_base, &(tau - tau_base), &-effort, &effort);
+    tau = tau_base + (tau - tau_base) * s;
+    let mut flags = FLAG_TASK_SCALED;
+    if clamp_joints(&mut tau, &-effort, &effort) {
+        flags |= FLAG_TORQUE_SATURATED;
+    }
+    (tau, base + task * s, flags)
 }
 
 /// The servo law's RCM hold: the constraint Jacobian's SVD and pseudoinverse (refused beyond
@@ -1813,38 +1899,78 @@ fn task_acceleration<const N: usize>(
     nalgebra::Vector4::new(acc_rot.x, acc_rot.y, acc_rot.z, acc_depth) - rk.jt_dot_qd * drift
 }
 
-/// The servo law's joint accelerations before the joint limits: the RCM hold
-/// ([`rcm_hold`]: `e_ddot = -J_c q_ddot - Jdot_c q_dot` shall equal
-/// `-Lambda_c^-1 (K e + D e_dot)`) plus the task acceleration `a_t` through the task's Jacobian
-/// in its null space (`J_t N_c` in the task-priority form, `J_t` in the plain one), guarded by
-/// its own conditioning. Returns them, the largest condition number, and a redundant arm's
-/// self-motion damping (zero for N <= 6), to be subtracted after the joint-approach scaling.
-fn servo_accelerations<const N: usize>(
-    params: &Params<N>,
-    input: &Input<N>,
-    rk: &rcm::RcmKinematics<N>,
-    links: &dynamics::FkDynamics<N>,
-    a_t: &nalgebra::Vector4<f64>,
-) -> Result<(SVector<f64, N>, f64, SVector<f64, N>), CoreError> {
-    let g = &params.servo;
-    let (svd_c, pc, qdd_c) = rcm_hold(params, links, rk)?;
-    let constraint = Constraint {
-        svd: &svd_c,
-        rank: pc.rank,
-    };
-    let task = task_term(g.task_priority, &rk.jt, &constraint, &qdd_c, a_t);
-    let (xi, task_condition) = task.xi_and_condition();
-    let condition = pc.condition.max(task_condition);
-    if !(condition <= params.limits.cond_max) {
-        return Err(CoreError::Singular);
+/// The servo law's joint accelerations before the joint limits, in two parts: the RCM hold's
+/// ([`rcm_hold`]: `e_ddot = -J_c q_ddot - Jdot_c q_dot` shall equal `-Lambda_c^-1 (K e + D
+/// e_dot)`), and the task's, the task acceleration `a_t` through the task's Jacobian in its null
+/// space (`J_t N_c` in the task-priority form, `J_t` in the plain one), guarded by its own
+/// conditioning; with a redundant arm's self-motion damping (zero for N <= 6).
+struct ServoTerms<const N: usize> {
+    svd_c: linalg::Svd<2, N>,
+    rank_c: usize,
+    qdd_c: SVector<f64, N>,
+    task: TaskSolution<N>,
+    condition: f64,
+    self_damping: SVector<f64, N>,
+}
+
+impl<const N: usize> ServoTerms<N> {
+    fn new(
+        params: &Params<N>,
+        input: &Input<N>,
+        rk: &rcm::RcmKinematics<N>,
+        links: &dynamics::FkDynamics<N>,
+        a_t: &nalgebra::Vector4<f64>,
+    ) -> Result<Self, CoreError> {
+        let g = &params.servo;
+        let (svd_c, pc, qdd_c) = rcm_hold(params, links, rk)?;
+        let constraint = Constraint {
+            svd: &svd_c,
+            rank: pc.rank,
+        };
+        let task = task_term(g.task_priority, &rk.jt, &constraint, &qdd_c, a_t);
+        let condition = pc.condition.max(task.xi_and_condition().1);
+        if !(condition <= params.limits.cond_max) {
+            return Err(CoreError::Singular);
+        }
+        // A redundant arm keeps a self-motion: damp it in the null space of both tasks.
+        let self_damping = if g.null_damping > 0.0 && N > 6 {
+            self_motion(&task, rk, &constraint, &input.qd) * g.null_damping
+        } else {
+            SVector::zeros()
+        };
+        Ok(Self {
+            svd_c,
+            rank_c: pc.rank,
+            qdd_c,
+            task,
+            condition,
+            self_damping,
+        })
     }
-    // A redundant arm keeps a self-motion: damp it in the null space of both tasks.
-    let self_damping = if g.null_damping > 0.0 && N > 6 {
-        self_motion(&task, rk, &constraint, &input.qd) * g.null_damping
-    } else {
-        SVector::zeros()
-    };
-    Ok((qdd_c + xi, condition, self_damping))
+
+    fn constraint(&self) -> Constraint<'_, N> {
+        Constraint {
+            svd: &self.svd_c,
+            rank: self.rank_c,
+        }
+    }
+
+    /// The task's joint accelerations for the task acceleration `a_t`.
+    fn xi(&self, rk: &rcm::RcmKinematics<N>, a_t: &nalgebra::Vector4<f64>) -> SVector<f64, N> {
+        self.task
+            .through(&rk.jt, &self.constraint(), &self.qdd_c, a_t)
+    }
+
+    /// The joint velocities that give the reference's task rates with the port at rest.
+    fn reference_joint_speeds(
+        &self,
+        rk: &rcm::RcmKinematics<N>,
+        r: &RcmReference,
+    ) -> SVector<f64, N> {
+        let v_t = nalgebra::Vector4::new(r.omega.x, r.omega.y, r.omega.z, r.depth_rate);
+        self.task
+            .through(&rk.jt, &self.constraint(), &SVector::zeros(), &v_t)
+    }
 }
 
 /// The servo-level RCM law (eq. 22) with inverse dynamics, the payload's inertia counted once
@@ -1896,22 +2022,45 @@ pub fn servo_step<const N: usize>(
     // The RCM hold and the task in its null space; one pass over the links serves the port
     // inertia there and the inverse dynamics below.
     let links = dynamics::FkDynamics::new(&params.chain, &fk);
-    let a_t = task_acceleration(g, &rk, &reference, &alpha_ref, depth_acc_ref);
-    let (mut qdd, mut condition, self_damping) =
-        servo_accelerations(params, input, &rk, &links, &a_t)?;
+    let mut a_t = task_acceleration(g, &rk, &reference, &alpha_ref, depth_acc_ref);
+    let terms = ServoTerms::new(params, input, &rk, &links, &a_t)?;
+    let mut xi = terms.task.xi_and_condition().0;
+    let mut condition = terms.condition;
 
-    // Near a joint's position limit the whole motion slows (see `joint_approach_scale`): the
-    // speed after this step is scaled, and so is the reference's motion, so it does not run on
-    // ahead of an arm that has stopped.
-    let qd_next = input.qd + qdd * dt;
-    let approach = joint_approach_scale(params, &input.q, &qd_next);
-    if approach < 1.0 {
-        qdd = (qd_next * approach - input.qd) / dt;
-        reference = state.reference.part_way(&reference, approach);
-        flags |= FLAG_JOINT_APPROACH;
+    // Near a joint's position limit the reference slows (see `joint_approach_scale`, judged on
+    // the joint speeds the reference itself asks for), so the arm comes to a stop through the
+    // task's own tracking loops and the RCM hold stays whole. Cheap test first: the speeds this
+    // step would leave.
+    let qd_next = input.qd + (terms.qdd_c + xi) * dt;
+    let clearance = SERVO_STOP_CLEARANCE * params.limits.joint_margin;
+    if joint_approach_scale(params, &input.q, &qd_next, clearance) < 1.0 {
+        let v_ref = terms.reference_joint_speeds(&rk, &reference);
+        let approach = joint_approach_scale(params, &input.q, &v_ref, clearance);
+        if approach < 1.0 {
+            reference = state.reference.part_way(&reference, approach);
+            let alpha_ref = (reference.omega - omega_prev) / dt;
+            let depth_acc_ref = (reference.depth_rate - rate_prev) / dt;
+            a_t = task_acceleration(g, &rk, &reference, &alpha_ref, depth_acc_ref);
+            xi = terms.xi(&rk, &a_t);
+            flags |= FLAG_JOINT_APPROACH;
+        }
     }
-    qdd -= self_damping;
-    flags |= bound_accelerations(params, input, &mut qdd);
+
+    // The joints' acceleration bounds scale the task term, not the RCM hold; only what the hold
+    // alone cannot fit is clamped.
+    let base = terms.qdd_c - terms.self_damping;
+    let (lo, hi, f) = acceleration_bounds(params, input);
+    flags |= f;
+    let s = task_scale(&base, &xi, &lo, &hi);
+    if s < 1.0 {
+        xi *= s;
+        flags |= FLAG_TASK_SCALED;
+    }
+    let mut base_bounded = base;
+    if clamp_joints(&mut base_bounded, &lo, &hi) {
+        xi = SVector::zeros();
+        flags |= FLAG_JOINT_STEP_LIMITED;
+    }
 
     // Torques: inverse dynamics of the commanded acceleration less the observed disturbance,
     // less the feed-forward of the felt wrench (the admittance's deadbands), ramped in after a
@@ -1924,11 +2073,11 @@ pub fn servo_step<const N: usize>(
         about: &trocar.point,
         gain: g.external_feedforward * ramp,
     };
-    let (tau, f) = servo_torques(
+    let (tau, qdd, f) = servo_torques(
         params,
         &links,
         &input.qd,
-        &(qdd - disturbance),
+        (&base_bounded, &xi, &disturbance),
         &feedforward,
     );
     flags |= f;

@@ -796,9 +796,11 @@ fn both_rcm_laws_stop_at_the_edge_of_a_joints_reach_without_a_fault() {
     }
     assert!(approached, "the approach slowed the motion");
     assert!(closest >= 0.0, "never past the margin: {closest} rad short");
+    // The servo level stops half a margin inside the margin (it measures its joints, and one
+    // that settles a little past its stop line must still be short of the fault).
     assert!(
-        closest < 0.005,
-        "it came close to the edge: {closest} rad short"
+        closest > 0.25 * margin && closest < 0.5 * margin + 0.005,
+        "it came close to its stop line: {closest} rad short of the margin"
     );
     assert!(
         plant.qd[i].abs() < 1e-3,

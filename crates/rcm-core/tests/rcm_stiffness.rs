@@ -71,10 +71,10 @@ fn a_static_lateral_force_at_the_port_deflects_the_rcm_by_force_over_stiffness()
     params.servo.disturbance_filter = 0.0;
     params.validate().unwrap();
     let k = params.servo.rcm_stiffness;
-    assert_eq!(k, 500.0);
-    // The derived gains at the brief's lightest port inertia, 0.27 kg: 1852 1/s^2 and 86 1/s.
+    assert_eq!(k, 800.0);
+    // The derived gains at the brief's lightest port inertia, 0.27 kg: 2963 1/s^2 and 109 1/s.
     let (kp, kd) = params.servo.rcm_acceleration_gains(0.27);
-    assert!((kp - 500.0 / 0.27).abs() < 1e-9 && (kd - 2.0 * kp.sqrt()).abs() < 1e-9);
+    assert!((kp - 800.0 / 0.27).abs() < 1e-9 && (kd - 2.0 * kp.sqrt()).abs() < 1e-9);
     for q0 in poses() {
         let shaft = Shaft::new(&forward(&params.chain, &q0), &params.tool);
         let trocar = shaft.tip - shaft.z * 0.08;
@@ -116,11 +116,11 @@ fn a_static_lateral_force_at_the_port_deflects_the_rcm_by_force_over_stiffness()
 #[test]
 fn the_stiffness_scales_the_deflection() {
     // Half the stiffness, twice the deflection: the figure is the configured N/m, not a gain
-    // in 1/s^2 divided by some pose's inertia. (Measured: 3.979 mm at 500 N/m, see the test's
-    // output for 250 N/m.)
+    // in 1/s^2 divided by some pose's inertia.
     let mut params = Params::new(common::ra605(), common::tool(), common::admittance());
     params.servo.external_feedforward = 0.0;
     params.servo.disturbance_filter = 0.0;
+    params.servo.rcm_stiffness = 500.0;
     let q0 = common::ra605_pose();
     let stiff = deflection(&params, q0, 2.0).0.norm();
     params.servo.rcm_stiffness = 250.0;

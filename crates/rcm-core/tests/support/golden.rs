@@ -15,16 +15,15 @@ use sha2::{Digest, Sha256};
 
 /// Digests of the translate, command-level and servo-level runs.
 ///
-/// Last changed on purpose: the command and servo levels add the payload's inertial wrench back
-/// to the reading (from the reference's accelerations, limited against the virtual mass), and
-/// the servo level holds the RCM as a stiffness in N/m through the port's inertia (500 N/m),
-/// feeds the lateral force at the trocar forward without a deadband, corrects its inverse
-/// dynamics by the disturbance observer and computes its inverse dynamics with Euler's
-/// equation in world axes (shared with the mass matrix). The translation law did not change.
+/// Last changed on purpose: the servo level's joint limits no longer cut into the RCM hold. Its
+/// acceleration and torque bounds scale the task term down (the golden run's synthetic pushes
+/// saturate the joint accelerations from step 112), a joint near its position limit slows the
+/// reference instead of the arm, and the RCM stiffness is 800 N/m (was 500). The translation
+/// and command-level laws did not change.
 pub const EXPECTED: [&str; 3] = [
     "558f87ce080ffd155a07c782073b9c1e79b7979977eb24a12630d7669fc83c01",
     "2512eed441c5c2688fad9d534a0acb5d64d642ae2d891c78787b5e15f06f8625",
-    "a877d94ef4a8b806805fbc988422da2c2fd4b1b8a955c2e4cd5854f0f6c010a2",
+    "c6bab28c1f1827e8012dd459586fb2570f9b907825eb7363fc0cd6c49e67235f",
 ];
 
 /// Steps per golden run.
