@@ -277,6 +277,10 @@ pub struct ReliefConfig {
     pub max_offset: f64,
     /// Estimated lateral stiffness of the body wall, N/m.
     pub wall_stiffness: f64,
+    /// Time constant of the filter on the wall force relief acts on, s.
+    pub filter_s: f64,
+    /// Filtered wall force below which relief does not act, N.
+    pub deadband: f64,
 }
 
 impl Default for ReliefConfig {
@@ -287,6 +291,8 @@ impl Default for ReliefConfig {
             speed: r.speed,
             max_offset: r.max_offset,
             wall_stiffness: r.wall_stiffness,
+            filter_s: r.filter,
+            deadband: r.deadband,
         }
     }
 }
@@ -677,6 +683,8 @@ impl Loaded {
         positive("relief.speed", c.relief.speed)?;
         positive("relief.max_offset", c.relief.max_offset)?;
         positive("relief.wall_stiffness", c.relief.wall_stiffness)?;
+        positive("relief.filter_s", c.relief.filter_s)?;
+        non_negative("relief.deadband", c.relief.deadband)?;
         let p = &c.procedure;
         if p.wrench_timeout_cycles == 0 {
             return Err(self.invalid("procedure.wrench_timeout_cycles", "must be at least 1"));
@@ -842,6 +850,8 @@ impl Loaded {
             speed: r.speed,
             max_offset: r.max_offset,
             wall_stiffness: r.wall_stiffness,
+            filter: r.filter_s,
+            deadband: r.deadband,
         };
         params
             .validate()

@@ -1236,7 +1236,7 @@ fn empty_status() -> Status {
 }
 
 /// Version of the snapshot layout.
-pub const SNAPSHOT_VERSION: u8 = 3;
+pub const SNAPSHOT_VERSION: u8 = 4;
 
 /// Why a snapshot cannot be restored.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -1326,9 +1326,11 @@ fn write_reference(w: &mut Writer<'_>, r: &laws::RcmReference) {
     w.fs(r.hold_rotation.coords.as_slice());
     w.f(r.hold_depth);
     w.fs(r.registered.as_slice());
+    // Version 4: relief's filtered wall force.
+    w.fs(r.wall.as_slice());
 }
 
-fn read_reference(r: &mut Reader<'_>) -> Option<laws::RcmReference> {
+fn read_reference(r: &mut Reader<'_>, version: u8) -> Option<laws::RcmReference> {
     let quat = |c: [f64; 4]| {
         nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(c[3], c[0], c[1], c[2]))
     };
@@ -1341,6 +1343,11 @@ fn read_reference(r: &mut Reader<'_>) -> Option<laws::RcmReference> {
     let hold_rotation = quat(r.fs::<4>()?);
     let hold_depth = r.f()?;
     let registered = Vector3::from(r.fs::<3>()?);
+    let wall = if version >= 4 {
+        Vector3::from(r.fs::<3>()?)
+    } else {
+        Vector3::zeros()
+    };
     Some(laws::RcmReference {
         trocar: Trocar { point, axis },
         rotation,
@@ -1350,6 +1357,7 @@ fn read_reference(r: &mut Reader<'_>) -> Option<laws::RcmReference> {
         hold_rotation,
         hold_depth,
         registered,
+        wall,
     })
 }
 
@@ -1559,7 +1567,7 @@ impl<const N: usize> Controller<N> {
                     })
                 }
                 2 => {
-                    let reference = read_reference(&mut r)?;
+                    let reference = read_reference(&mut r, version)?;
                     let q_cmd = r.vec::<N>()?;
                     let (alpha, depth_accel) = if version >= 3 {
                         (Vector3::from(r.fs::<3>()?), r.f()?)
@@ -1575,7 +1583,7 @@ impl<const N: usize> Controller<N> {
                     })
                 }
                 3 => {
-                    let reference = read_reference(&mut r)?;
+                    let reference = read_reference(&mut r, version)?;
                     // Before version 3 the feed-forward had no ramp (it was in full) and there
                     // was no observer.
                     let mut s = ServoState::<N> {

@@ -221,6 +221,18 @@ pub struct Relief {
     pub max_offset: f64,
     /// Estimated lateral stiffness of the body wall, N/m.
     pub wall_stiffness: f64,
+    /// Time constant of the low-pass filter on the wall force that relief acts on, s (> 0).
+    /// Relief moves the RCM, the moving RCM accelerates the tool, and the tool's inertia reads
+    /// as force at the sensor: unfiltered, that loop's gain per cycle is
+    /// `rate / wall_stiffness * m_tool / dt`, about 10 at 8/s with a 0.6 kg tool, and it
+    /// oscillates. 0.05 s takes it under 0.2 while the relief itself (0.125 s at 8/s) is
+    /// slower still.
+    pub filter: f64,
+    /// Filtered wall force (the least consistent with the reading) below which relief does
+    /// not act, N (>= 0); above it relief yields by the excess only. Above the estimate's own
+    /// error in ordinary use (pushes, bumps and inertia: up to 0.9 N while the true wall force
+    /// stays under 0.5 N, measured in `holder compare`), so relief never follows an error.
+    pub deadband: f64,
 }
 
 impl Default for Relief {
@@ -237,6 +249,8 @@ impl Default for Relief {
             speed: 0.06,
             max_offset: 0.02,
             wall_stiffness: 500.0,
+            filter: 0.05,
+            deadband: 1.0,
         }
     }
 }
@@ -447,7 +461,10 @@ impl<const N: usize> Params<N> {
             && r.rate >= 0.0
             && positive(r.speed)
             && positive(r.max_offset)
-            && positive(r.wall_stiffness))
+            && positive(r.wall_stiffness)
+            && positive(r.filter)
+            && r.deadband.is_finite()
+            && r.deadband >= 0.0)
         {
             return Err(CoreError::InvalidParameter("relief"));
         }
@@ -976,6 +993,9 @@ pub struct RcmReference {
     pub hold_depth: f64,
     /// The trocar point as registered, world, m (relief stays within its bound of it).
     pub registered: Vector3<f64>,
+    /// The least wall force consistent with the readings, low-passed for relief
+    /// ([`Relief::filter`]), world, N (zero at start and while relief is off).
+    pub wall: Vector3<f64>,
 }
 
 impl RcmReference {
@@ -991,6 +1011,7 @@ impl RcmReference {
             hold_rotation: shaft.rotation,
             hold_depth: depth,
             registered: trocar.point,
+            wall: Vector3::zeros(),
         }
     }
 
@@ -1295,7 +1316,13 @@ fn relieve(relief: &Relief, r: &mut RcmReference, wall: &Vector3<f64>, dt: f64) 
     if relief.rate <= 0.0 {
         return false;
     }
-    let mut step = wall * (relief.rate * dt / relief.wall_stiffness);
+    r.wall += (wall - r.wall) * (dt / (relief.filter + dt));
+    let force = r.wall.norm();
+    let excess = force - relief.deadband;
+    if !(excess > 0.0) {
+        return false;
+    }
+    let mut step = r.wall * (excess / force * relief.rate * dt / relief.wall_stiffness);
     let len = step.norm();
     if len > relief.speed * dt {
         step *= relief.speed * dt / len;
