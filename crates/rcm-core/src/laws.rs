@@ -240,7 +240,8 @@ impl Default for Relief {
     /// on the least wall force consistent with the reading, so a hand alone never moves the RCM;
     /// a hand pushing while the wall pushes can make it yield to less than the wall's whole
     /// force, never more. Switched on with
-    /// `rate` = 8/s, a 9 N port force (18 mm at 0.5 N/mm) falls below 0.2 N in 0.7 s; 60 mm/s
+    /// `rate` = 8/s, a 9 N port force (18 mm at 0.5 N/mm) falls below 0.2 N in 0.7 s without a
+    /// deadband, and to just under the default 1 N deadband with it; 60 mm/s
     /// keeps the RCM slower than a surgeon's hand; 20 mm bounds it (the misalignment above which
     /// port forces become damaging).
     fn default() -> Self {

@@ -621,10 +621,11 @@ fn wall_force(shaft: &Shaft, port: &Vector3<f64>, k: f64) -> (Vector3<f64>, Vect
     (off * k, at)
 }
 
-fn relief_run(rate: f64) -> (f64, f64, f64) {
+fn relief_run(rate: f64, deadband: f64) -> (f64, f64, f64) {
     let q0 = common::ra605_pose();
     let (mut params, trocar) = setup(common::ra605(), q0);
     params.relief.rate = rate;
+    params.relief.deadband = deadband;
     // The port really is 18 mm to the side of where the RCM was registered: 9 N at 0.5 N/mm.
     let shaft0 = Shaft::new(&forward(&params.chain, &q0), &params.tool);
     let port = trocar.point + shaft0.x * 0.018;
@@ -655,7 +656,8 @@ fn relief_run(rate: f64) -> (f64, f64, f64) {
 
 #[test]
 fn trocar_force_relief_lets_the_rcm_yield_to_the_body_wall() {
-    let (f0, with, moved) = relief_run(8.0);
+    // Without a deadband, as the literature's: 9 N to 0.2 N in 0.7 s, the filter included.
+    let (f0, with, moved) = relief_run(8.0, 0.0);
     assert!((f0 - 9.0).abs() < 0.01, "start {f0} N");
     assert!(
         with < 0.2,
@@ -665,7 +667,14 @@ fn trocar_force_relief_lets_the_rcm_yield_to_the_body_wall() {
         moved <= Relief::default().max_offset + 1e-12,
         "bounded: {moved} m"
     );
-    let (_, without, _) = relief_run(0.0);
+    // With the default deadband it yields down to the deadband, not further.
+    let deadband = Relief::default().deadband;
+    let (_, with, _) = relief_run(8.0, deadband);
+    assert!(
+        with < deadband && with > 0.5 * deadband,
+        "relieved to {with} N with a {deadband} N deadband"
+    );
+    let (_, without, _) = relief_run(0.0, deadband);
     assert!(
         without > 8.0,
         "without relief the wall keeps pushing: {without} N"
