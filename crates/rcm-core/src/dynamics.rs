@@ -35,6 +35,7 @@ use nalgebra::{ComplexField, Matrix3, SMatrix, SVector, Vector3};
 
 use crate::chain::{Chain, Joint, JointKind};
 use crate::kinematics::{Fk, quaternion_matrix};
+use crate::linalg;
 
 /// Pose of one link and the line of the joint that moves it, in the base link's frame.
 #[derive(Clone, Copy)]
@@ -564,23 +565,77 @@ impl<const N: usize> FkDynamics<N> {
 
     /// [`mass_matrix_fk`]: the CRBA on the shared links.
     pub fn mass_matrix(&self, chain: &Chain<N>) -> SMatrix<f64, N, N> {
-        let mut about_origin = [Symmetric3::default(); N];
-        for i in 0..N {
-            let body = &chain.joints[i].inertia;
-            let c = self.frames[i].origin + self.com_offsets[i];
-            about_origin[i] = self.inertias[i].shifted(body.mass, &c);
-        }
-        crba_composite(chain, &self.frames, &self.com_offsets, &about_origin)
+        symmetric_from_lower(&self.mass_matrix_lower(chain, false))
     }
 
     /// [`mass_matrix_with_armature_fk`]: the CRBA on the shared links, plus the armature.
     pub fn mass_matrix_with_armature(&self, chain: &Chain<N>) -> SMatrix<f64, N, N> {
-        let mut m = self.mass_matrix(chain);
+        symmetric_from_lower(&self.mass_matrix_lower(chain, true))
+    }
+
+    /// The mobility `B M^-1 B^T` (K x K) of the K x N matrix `b` (the rows of a Jacobian, say),
+    /// with `M` the mass matrix with the armature, without forming the symmetric `M`: the
+    /// CRBA's lower triangle goes straight into [`linalg::spd_congruence_inverse_lower`]. The
+    /// same bits as `spd_congruence_inverse(&self.mass_matrix_with_armature(chain),
+    /// &b.transpose())`. `None` when `M` is not positive definite.
+    pub fn mobility<const K: usize>(
+        &self,
+        chain: &Chain<N>,
+        b: &SMatrix<f64, K, N>,
+    ) -> Option<SMatrix<f64, K, K>> {
+        linalg::spd_congruence_inverse_lower(&self.mass_matrix_lower(chain, true), b)
+    }
+
+    /// The CRBA on the shared links: the mass matrix's lower triangle, row by row (entries
+    /// above the diagonal are zero), with the armature on the diagonal when `armature` is set.
+    #[inline(always)]
+    fn mass_matrix_lower(&self, chain: &Chain<N>, armature: bool) -> [[f64; N]; N] {
+        let mut s_ang = [Vector3::zeros(); N];
+        let mut s_lin = [Vector3::zeros(); N];
         for i in 0..N {
-            m[(i, i)] += chain.joints[i].armature;
+            let child = &self.frames[i];
+            match chain.joints[i].kind {
+                JointKind::Revolute => {
+                    s_ang[i] = child.axis;
+                    s_lin[i] = child.origin.cross(&child.axis);
+                }
+                JointKind::Prismatic => {
+                    s_lin[i] = child.axis;
+                }
+            }
+        }
+        let mut m = [[0.0f64; N]; N];
+        let mut mass = 0.0;
+        let mut first_moment = Vector3::zeros();
+        let mut rot_inertia = Symmetric3::default();
+        for i in (0..N).rev() {
+            // Composite inertia of links i+1..N, all about the frames' origin: a plain sum.
+            let body_mass = chain.joints[i].inertia.mass;
+            let c = self.frames[i].origin + self.com_offsets[i];
+            mass += body_mass;
+            first_moment += c * body_mass;
+            rot_inertia.add(&self.inertias[i].shifted(body_mass, &c));
+            // Its momentum (moment about the origin, linear) when only joint i moves at unit
+            // speed.
+            let moment = rot_inertia.mul(&s_ang[i]) + first_moment.cross(&s_lin[i]);
+            let linear = s_lin[i] * mass + s_ang[i].cross(&first_moment);
+            let row = &mut m[i];
+            row[i] = s_ang[i].dot(&moment) + s_lin[i].dot(&linear);
+            if armature {
+                row[i] += chain.joints[i].armature;
+            }
+            for j in 0..i {
+                row[j] = s_ang[j].dot(&moment) + s_lin[j].dot(&linear);
+            }
         }
         m
     }
+}
+
+/// The symmetric matrix whose lower triangle `lower` holds, row by row.
+#[inline(always)]
+fn symmetric_from_lower<const N: usize>(lower: &[[f64; N]; N]) -> SMatrix<f64, N, N> {
+    SMatrix::<f64, N, N>::from_fn(|i, j| lower[i.max(j)][i.min(j)])
 }
 
 /// Gravity torques `G(q)` (N m or N): the torques that hold the chain still at `q` (rad or m),
@@ -700,54 +755,6 @@ pub fn mass_matrix_with_armature_fk<const N: usize>(
     fk: &Fk<N>,
 ) -> SMatrix<f64, N, N> {
     FkDynamics::new(chain, fk).mass_matrix_with_armature(chain)
-}
-
-/// The CRBA's composite pass: each joint's motion subspace as a spatial velocity about the
-/// frames' origin (angular part, linear part) and each link's spatial inertia about that origin
-/// (mass kg, first moment `m c` kg m, rotational inertia `about_origin` kg m^2; `c` the frame
-/// origin plus `com_offsets`), summed outwards-in and projected on the joints.
-#[inline(always)]
-fn crba_composite<const N: usize>(
-    chain: &Chain<N>,
-    frames: &[LinkFrame; N],
-    com_offsets: &[Vector3<f64>; N],
-    about_origin: &[Symmetric3; N],
-) -> SMatrix<f64, N, N> {
-    let mut s_ang = [Vector3::zeros(); N];
-    let mut s_lin = [Vector3::zeros(); N];
-    for i in 0..N {
-        let child = &frames[i];
-        match chain.joints[i].kind {
-            JointKind::Revolute => {
-                s_ang[i] = child.axis;
-                s_lin[i] = child.origin.cross(&child.axis);
-            }
-            JointKind::Prismatic => {
-                s_lin[i] = child.axis;
-            }
-        }
-    }
-    let mut m = SMatrix::<f64, N, N>::zeros();
-    let mut mass = 0.0;
-    let mut first_moment = Vector3::zeros();
-    let mut rot_inertia = Symmetric3::default();
-    for i in (0..N).rev() {
-        // Composite inertia of links i+1..N, all about the frames' origin: a plain sum.
-        let body_mass = chain.joints[i].inertia.mass;
-        mass += body_mass;
-        first_moment += (frames[i].origin + com_offsets[i]) * body_mass;
-        rot_inertia.add(&about_origin[i]);
-        // Its momentum (moment about the origin, linear) when only joint i moves at unit speed.
-        let moment = rot_inertia.mul(&s_ang[i]) + first_moment.cross(&s_lin[i]);
-        let linear = s_lin[i] * mass + s_ang[i].cross(&first_moment);
-        m[(i, i)] = s_ang[i].dot(&moment) + s_lin[i].dot(&linear);
-        for j in 0..i {
-            let mij = s_ang[j].dot(&moment) + s_lin[j].dot(&linear);
-            m[(i, j)] = mij;
-            m[(j, i)] = mij;
-        }
-    }
-    m
 }
 
 /// [`mass_matrix`] plus `diag(armature)`: the mass matrix the drives see (kg m^2 or kg on the

@@ -1553,8 +1553,7 @@ fn port_mobility<const N: usize>(
     links: &dynamics::FkDynamics<N>,
     jc: &SMatrix<f64, 2, N>,
 ) -> Option<nalgebra::Matrix2<f64>> {
-    let m = links.mass_matrix_with_armature(chain);
-    linalg::spd_congruence_inverse(&m, &jc.transpose())
+    links.mobility(chain, jc)
 }
 
 /// The inertia at the port `Lambda_c = (J_c M^-1 J_c^T)^-1` (2 x 2, kg, in the tool's x and y

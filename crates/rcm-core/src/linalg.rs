@@ -424,38 +424,39 @@ fn eigen_turn(app: f64, aqq: f64, apq: f64, rotate: bool) -> (f64, f64, f64) {
     }
 }
 
-/// Rotates the index pairs `(P, Q)` and `(R, S)` (all four distinct) of the symmetric 4 x 4
-/// matrix `g` at once, each unless [`needs_turn`] says it can be left.
+/// The entry `(I, J)` of a symmetric 4 x 4 matrix kept in its upper triangle.
+#[inline(always)]
+fn upper<const I: usize, const J: usize>(g: &mut [[f64; 4]; 4]) -> &mut f64 {
+    if I < J { &mut g[I][J] } else { &mut g[J][I] }
+}
+
+/// Rotates the index pairs `(P, Q)` and `(R, S)` (`P < Q`, `R < S`, all four distinct) of the
+/// symmetric 4 x 4 matrix `g`, kept in its upper triangle, at once: each pair if its flag
+/// (`turn_pq`, `turn_rs`, from [`needs_turn`]) says it cannot be left.
 #[inline(always)]
 fn turn_pairs_4<const P: usize, const Q: usize, const R: usize, const S: usize>(
     g: &mut [[f64; 4]; 4],
-    tol: f64,
+    turn_pq: bool,
+    turn_rs: bool,
 ) {
-    let (c1, s1, t1) = eigen_turn(
-        g[P][P],
-        g[Q][Q],
-        g[P][Q],
-        needs_turn(g[P][P], g[Q][Q], g[P][Q], tol),
-    );
-    let (c2, s2, t2) = eigen_turn(
-        g[R][R],
-        g[S][S],
-        g[R][S],
-        needs_turn(g[R][R], g[S][S], g[R][S], tol),
-    );
+    let (c1, s1, t1) = eigen_turn(g[P][P], g[Q][Q], g[P][Q], turn_pq);
+    let (c2, s2, t2) = eigen_turn(g[R][R], g[S][S], g[R][S], turn_rs);
     g[P][P] -= t1;
     g[Q][Q] += t1;
     g[R][R] -= t2;
     g[S][S] += t2;
-    let pq = if s1 == 0.0 { g[P][Q] } else { 0.0 };
-    let rs = if s2 == 0.0 { g[R][S] } else { 0.0 };
-    g[P][Q] = pq;
-    g[Q][P] = pq;
-    g[R][S] = rs;
-    g[S][R] = rs;
+    if s1 != 0.0 {
+        g[P][Q] = 0.0;
+    }
+    if s2 != 0.0 {
+        g[R][S] = 0.0;
+    }
     // The cross block, rows P, Q and columns R, S: the first rotation mixes its rows, the
     // second its columns.
-    let mut x = [[g[P][R], g[P][S]], [g[Q][R], g[Q][S]]];
+    let mut x = [
+        [*upper::<P, R>(g), *upper::<P, S>(g)],
+        [*upper::<Q, R>(g), *upper::<Q, S>(g)],
+    ];
     for j in 0..2 {
         let (a, b) = (x[0][j], x[1][j]);
         x[0][j] = c1 * a - s1 * b;
@@ -466,19 +467,15 @@ fn turn_pairs_4<const P: usize, const Q: usize, const R: usize, const S: usize>(
         row[0] = c2 * a - s2 * b;
         row[1] = s2 * a + c2 * b;
     }
-    for (i, j, v) in [
-        (P, R, x[0][0]),
-        (P, S, x[0][1]),
-        (Q, R, x[1][0]),
-        (Q, S, x[1][1]),
-    ] {
-        g[i][j] = v;
-        g[j][i] = v;
-    }
+    *upper::<P, R>(g) = x[0][0];
+    *upper::<P, S>(g) = x[0][1];
+    *upper::<Q, R>(g) = x[1][0];
+    *upper::<Q, S>(g) = x[1][1];
 }
 
-/// Jacobi iteration on a symmetric 4 x 4 matrix, in place, until no off-diagonal entry needs a
-/// rotation for `tol` (at most 36 rounds).
+/// Jacobi iteration on a symmetric 4 x 4 matrix, in place and in its upper triangle (the lower
+/// one is left as it was), until no off-diagonal entry needs a rotation for `tol` (at most 36
+/// rounds).
 ///
 /// The six index pairs fall into three pairings of two disjoint pairs each; every round rotates
 /// both pairs of one pairing at once (independent of each other, so their square roots and
@@ -489,25 +486,29 @@ fn turn_pairs_4<const P: usize, const Q: usize, const R: usize, const S: usize>(
 /// cyclic Jacobi does.
 fn jacobi_4(g: &mut [[f64; 4]; 4], tol: f64) {
     for _ in 0..3 * MAX_SWEEPS {
-        let weight = |p: usize, q: usize| {
-            if needs_turn(g[p][p], g[q][q], g[p][q], tol) {
-                g[p][q] * g[p][q]
-            } else {
-                0.0
-            }
+        // Whether each pair needs a rotation, and its weight (zero when it does not).
+        let pair = |p: usize, q: usize| {
+            let turn = needs_turn(g[p][p], g[q][q], g[p][q], tol);
+            (turn, if turn { g[p][q] * g[p][q] } else { 0.0 })
         };
-        let w01 = weight(0, 1) + weight(2, 3);
-        let w02 = weight(0, 2) + weight(1, 3);
-        let w03 = weight(0, 3) + weight(1, 2);
+        let (t01, w01) = pair(0, 1);
+        let (t23, w23) = pair(2, 3);
+        let (t02, w02) = pair(0, 2);
+        let (t13, w13) = pair(1, 3);
+        let (t03, w03) = pair(0, 3);
+        let (t12, w12) = pair(1, 2);
+        let w01 = w01 + w23;
+        let w02 = w02 + w13;
+        let w03 = w03 + w12;
         if !(w01 > 0.0 || w02 > 0.0 || w03 > 0.0) {
             break;
         }
         if w01 >= w02 && w01 >= w03 {
-            turn_pairs_4::<0, 1, 2, 3>(g, tol);
+            turn_pairs_4::<0, 1, 2, 3>(g, t01, t23);
         } else if w02 >= w03 {
-            turn_pairs_4::<0, 2, 1, 3>(g, tol);
+            turn_pairs_4::<0, 2, 1, 3>(g, t02, t13);
         } else {
-            turn_pairs_4::<0, 3, 1, 2>(g, tol);
+            turn_pairs_4::<0, 3, 1, 2>(g, t03, t12);
         }
     }
 }
@@ -797,6 +798,17 @@ pub fn spd_congruence_inverse<const N: usize, const K: usize>(
     a: &SMatrix<f64, N, N>,
     b: &SMatrix<f64, N, K>,
 ) -> Option<SMatrix<f64, K, K>> {
+    let lower = core::array::from_fn(|i| core::array::from_fn(|j| a[(i, j)]));
+    spd_congruence_inverse_lower(&lower, &b.transpose())
+}
+
+/// [`spd_congruence_inverse`] for `a` given as its lower triangle row by row (`a[i][j]`,
+/// `j <= i`; the entries above the diagonal are not read) and `B` given transposed (`bt`,
+/// K x N, one row per column of `B`): `bt A^-1 bt^T`, the same bits.
+pub fn spd_congruence_inverse_lower<const N: usize, const K: usize>(
+    a: &[[f64; N]; N],
+    bt: &SMatrix<f64, K, N>,
+) -> Option<SMatrix<f64, K, K>> {
     // Row by row: row i of L needs only rows 0..i, and so does row i of Y = L^-1 B, so both are
     // formed in one pass.
     let mut l = [[0.0f64; N]; N];
@@ -807,13 +819,13 @@ pub fn spd_congruence_inverse<const N: usize, const K: usize>(
         let row = &mut rest[0];
         for j in 0..i {
             let lj = &done[j];
-            let mut sum = a[(i, j)];
+            let mut sum = a[i][j];
             for k in 0..j {
                 sum -= row[k] * lj[k];
             }
             row[j] = sum / lj[j];
         }
-        let mut d2 = a[(i, i)];
+        let mut d2 = a[i][i];
         for x in row.iter().take(i) {
             d2 -= x * x;
         }
@@ -826,7 +838,7 @@ pub fn spd_congruence_inverse<const N: usize, const K: usize>(
         let inv = 1.0 / d;
         let mut yi = [0.0f64; K];
         for (c, v) in yi.iter_mut().enumerate() {
-            let mut sum = b[(i, c)];
+            let mut sum = bt[(c, i)];
             for k in 0..i {
                 sum -= row[k] * y[k][c];
             }
