@@ -770,6 +770,26 @@ fn bound_command<const N: usize>(
     (q, flags)
 }
 
+/// The bounds on a position command's step from `q_prev` that [`bound_command`] enforces: the
+/// joint speed limit over one step and the largest distance from the measured `q_meas`.
+fn step_bounds<const N: usize>(
+    params: &Params<N>,
+    q_prev: &SVector<f64, N>,
+    q_meas: &SVector<f64, N>,
+    dt: f64,
+) -> (SVector<f64, N>, SVector<f64, N>) {
+    let l = &params.limits;
+    let (mut lo, mut hi) = (SVector::zeros(), SVector::zeros());
+    for i in 0..N {
+        let max_step = params.chain.joints[i].velocity * l.joint_speed_scale * dt;
+        let below = q_meas[i] - l.max_deviation - q_prev[i];
+        let above = q_meas[i] + l.max_deviation - q_prev[i];
+        lo[i] = (-max_step).max(below).min(max_step);
+        hi[i] = max_step.min(above).max(-max_step);
+    }
+    (lo, hi)
+}
+
 /// The factor (0 to 1) by which joint velocities `v` (rad/s or m/s) at positions `q` must be
 /// scaled so that no joint approaches its stop line (its position limit less the margin and
 /// `clearance`) faster than `LIMIT_APPROACH_RATE` times the room it has left. Scaling every
@@ -1454,6 +1474,18 @@ pub fn command_step<const N: usize>(
         (q_ik, cond) = ik_step(params, &state.q_cmd, &previous, &target)?;
         q_ik = approach_bound(params, &state.q_cmd, &q_ik, dt);
         flags |= FLAG_JOINT_APPROACH;
+    }
+    // The step and deviation bounds slow the reference, not the IK's correction of the RCM.
+    let (lo, hi) = step_bounds(params, &state.q_cmd, &input.q, dt);
+    let step = q_ik - state.q_cmd;
+    if (0..N).any(|i| step[i] < lo[i] || step[i] > hi[i]) {
+        let (q_hold, _) = ik_step(params, &state.q_cmd, &previous, &previous)?;
+        let base = q_hold - state.q_cmd;
+        let s = task_scale(&base, &(q_ik - q_hold), &lo, &hi);
+        reference = state.reference.part_way(&reference, s);
+        let target = reference.tool_pose(params.tool.tip_offset);
+        (q_ik, cond) = ik_step(params, &state.q_cmd, &previous, &target)?;
+        flags |= FLAG_TASK_SCALED;
     }
     let (q_cmd, f) = bound_command(params, &state.q_cmd, &q_ik, &input.q, dt);
     flags |= f;

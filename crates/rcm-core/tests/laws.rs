@@ -818,3 +818,84 @@ fn both_rcm_laws_stop_at_the_edge_of_a_joints_reach_without_a_fault() {
     );
     assert!(max_e < 1e-4, "the RCM held: {max_e} m");
 }
+
+/// A lateral push of `force` N on the shaft for `seconds` with the servo level's joint
+/// acceleration bound at `max_accel` rad/s^2 on the rigid-body plant: the largest true RCM
+/// error, the pivot angle reached and whether the bound scaled the task down.
+fn servo_push_bounded(force: f64, max_accel: f64, seconds: f64) -> (f64, f64, bool) {
+    let q0 = common::ra605_pose();
+    let (mut params, trocar) = setup(common::ra605(), q0);
+    exact_feedforward(&mut params);
+    params.servo.max_joint_accel = max_accel;
+    let mut state = ServoState::start(&params, &q0, trocar, Wrench::zero());
+    let mut plant = servo_plant(&params, q0);
+    let push = Shaft::new(&forward(&params.chain, &q0), &params.tool).x * force;
+    let (mut max_e, mut scaled) = (0.0f64, false);
+    for _ in 0..(seconds / DT) as usize {
+        let shaft = Shaft::new(&forward(&params.chain, &plant.q), &params.tool);
+        let at = trocar.point - shaft.z * 0.24;
+        let input = Input {
+            q: plant.q,
+            qd: plant.qd,
+            wrench: plant.reading(push, at, Wrench::zero()),
+            dt: DT,
+        };
+        let out = servo_step(&params, &mut state, &input).unwrap();
+        assert_eq!(out.status.flags & laws::FLAG_JOINT_STEP_LIMITED, 0);
+        scaled |= out.status.flags & laws::FLAG_TASK_SCALED != 0;
+        plant.step_torque(&out.tau, push, at);
+        let shaft = Shaft::new(&forward(&params.chain, &plant.q), &params.tool);
+        max_e = max_e.max(shaft.rcm_error(&trocar.point).norm());
+    }
+    let shaft = Shaft::new(&forward(&params.chain, &plant.q), &params.tool);
+    (max_e, shaft.pivot_angle(&trocar.axis), scaled)
+}
+
+#[test]
+fn a_push_that_saturates_the_joint_accelerations_keeps_the_rcm() {
+    // 5 N with the joints' acceleration bound at 1 rad/s^2: the admittance asks for more than
+    // the joints may give, so the task term is scaled down, the RCM hold never.
+    let (free_e, free_angle, _) = servo_push_bounded(5.0, 50.0, 0.6);
+    let (e, angle, scaled) = servo_push_bounded(5.0, 1.0, 0.6);
+    println!(
+        "bounded: RCM error {:.4} mm, pivot {angle:.4} rad; free: {:.4} mm, {free_angle:.4} rad",
+        e * 1e3,
+        free_e * 1e3
+    );
+    assert!(scaled, "the bound scaled the task");
+    assert!(angle < 0.8 * free_angle, "the bound slowed the pivot");
+    assert!(angle > 0.01, "and it still pivots: {angle} rad");
+    assert!(e < 0.5e-3, "the RCM held: {e} m");
+}
+
+#[test]
+fn a_command_step_bound_slows_the_reference_and_keeps_the_rcm() {
+    // The command level with a joint speed scale so low that a hard push's IK step exceeds it:
+    // the reference is slowed (part of its motion this step) instead of the joints clamped.
+    let q0 = common::ra605_pose();
+    let (mut params, trocar) = setup(common::ra605(), q0);
+    params.limits.joint_speed_scale = 0.01;
+    let push = Shaft::new(&forward(&params.chain, &q0), &params.tool).x * 20.0;
+    let mut state = CommandState::start(&params, &q0, trocar, Wrench::zero());
+    let (mut q, mut max_e, mut scaled) = (q0, 0.0f64, false);
+    for _ in 0..1000 {
+        let shaft = Shaft::new(&forward(&params.chain, &q), &params.tool);
+        let at = trocar.point - shaft.z * 0.24;
+        let input = Input {
+            q,
+            qd: SVector::zeros(),
+            wrench: reading(&params, &q, push, at, Wrench::zero()),
+            dt: DT,
+        };
+        let out = command_step(&params, &mut state, &input).unwrap();
+        scaled |= out.status.flags & laws::FLAG_TASK_SCALED != 0;
+        q = out.q;
+        let shaft = Shaft::new(&forward(&params.chain, &q), &params.tool);
+        max_e = max_e.max(shaft.rcm_error(&trocar.point).norm());
+    }
+    let angle = Shaft::new(&forward(&params.chain, &q), &params.tool).pivot_angle(&trocar.axis);
+    println!("RCM error {:.4} mm, pivot {angle:.4} rad", max_e * 1e3);
+    assert!(scaled, "the step bound bound");
+    assert!(angle > 0.01, "it pivots: {angle} rad");
+    assert!(max_e < 0.5e-3, "the RCM held: {max_e} m");
+}
