@@ -10,6 +10,9 @@
 //! ```
 //!
 //! The first argument names the law (translate, command, servo), the second the number of steps.
+//! A third argument `primed` takes one step before the loop, so that every counted step starts
+//! from a running state (the disturbance observer primed, the feed-forward ramp under way) rather
+//! than from a fresh start; it applies to the servo and command laws.
 
 use std::hint::black_box;
 
@@ -30,6 +33,14 @@ fn main() {
         Some(Ok(n)) => n,
         Some(Err(e)) => {
             eprintln!("step_count: the number of steps: {e}");
+            std::process::exit(2);
+        }
+    };
+    let primed = match args.next().as_deref() {
+        None => false,
+        Some("primed") => true,
+        Some(other) => {
+            eprintln!("step_count: unknown option {other} (primed)");
             std::process::exit(2);
         }
     };
@@ -72,7 +83,10 @@ fn main() {
             }
         }
         "command" => {
-            let start = CommandState::start(&params, &q, trocar, bias);
+            let mut start = CommandState::start(&params, &q, trocar, bias);
+            if primed {
+                let _ = laws::command_step(&params, &mut start, &input);
+            }
             for _ in 0..steps {
                 let mut s = start;
                 let out = laws::command_step(black_box(&params), &mut s, black_box(&input));
@@ -80,7 +94,10 @@ fn main() {
             }
         }
         "servo" => {
-            let start = ServoState::start(&params, &q, trocar, bias);
+            let mut start = ServoState::start(&params, &q, trocar, bias);
+            if primed {
+                let _ = laws::servo_step(&params, &mut start, &input);
+            }
             for _ in 0..steps {
                 let mut s = start;
                 let out = laws::servo_step(black_box(&params), &mut s, black_box(&input));
