@@ -22,6 +22,24 @@
 
 use nalgebra::{ComplexField, SMatrix, SVector};
 
+/// `unroll!(N, i => { ... })` runs the block for `i` = 0, 1, ..., N - 1 in order, as a plain
+/// `for` loop would, but as up to eight copies with a literal `i` each (a loop beyond eight):
+/// for a small N the copies the compiler keeps are straight-line code, and tests on `i` inside
+/// them fold away, which a loop over a triangle (`for k in 0..j`) does not get unrolled to.
+/// `return` inside the block returns from the enclosing function.
+macro_rules! unroll {
+    ($n:expr, $i:ident => $body:block) => {{
+        unroll!(@copies $n, $i, $body, 0 1 2 3 4 5 6 7);
+        for $i in 8..$n $body
+    }};
+    (@copies $n:expr, $i:ident, $body:block, $($k:literal)*) => {
+        $(if $k < $n {
+            let $i: usize = $k;
+            $body
+        })*
+    };
+}
+
 /// Sweeps after which the Jacobi iteration stops even if not converged (it converges in far
 /// fewer for the sizes used here; the bound keeps the step time fixed).
 const MAX_SWEEPS: usize = 12;
@@ -810,38 +828,45 @@ pub fn spd_congruence_inverse_lower<const N: usize, const K: usize>(
     bt: &SMatrix<f64, K, N>,
 ) -> Option<SMatrix<f64, K, K>> {
     // Row by row: row i of L needs only rows 0..i, and so does row i of Y = L^-1 B, so both are
-    // formed in one pass.
+    // formed in one pass. The loops are unrolled (`unroll!`) with the triangles as tests on the
+    // literal indices, which fold away; the operations and their order are those of the plain
+    // triangular loops.
     let mut l = [[0.0f64; N]; N];
     let mut y = [[0.0f64; K]; N];
     let mut out = [[0.0f64; K]; K];
-    for i in 0..N {
-        let (done, rest) = l.split_at_mut(i);
-        let row = &mut rest[0];
-        for j in 0..i {
-            let lj = &done[j];
-            let mut sum = a[i][j];
-            for k in 0..j {
-                sum -= row[k] * lj[k];
+    unroll!(N, i => {
+        unroll!(N, j => {
+            if j < i {
+                let mut sum = a[i][j];
+                unroll!(N, k => {
+                    if k < j {
+                        sum -= l[i][k] * l[j][k];
+                    }
+                });
+                l[i][j] = sum / l[j][j];
             }
-            row[j] = sum / lj[j];
-        }
+        });
         let mut d2 = a[i][i];
-        for x in row.iter().take(i) {
-            d2 -= x * x;
-        }
+        unroll!(N, k => {
+            if k < i {
+                d2 -= l[i][k] * l[i][k];
+            }
+        });
         // Also refuses NaN and infinity.
         if !(d2 > 0.0 && d2 <= f64::MAX) {
             return None;
         }
         let d = ComplexField::sqrt(d2);
-        row[i] = d;
+        l[i][i] = d;
         let inv = 1.0 / d;
         let mut yi = [0.0f64; K];
         for (c, v) in yi.iter_mut().enumerate() {
             let mut sum = bt[(c, i)];
-            for k in 0..i {
-                sum -= row[k] * y[k][c];
-            }
+            unroll!(N, k => {
+                if k < i {
+                    sum -= l[i][k] * y[k][c];
+                }
+            });
             *v = sum * inv;
         }
         y[i] = yi;
@@ -850,7 +875,7 @@ pub fn spd_congruence_inverse_lower<const N: usize, const K: usize>(
                 out[r][c] += yi[r] * yi[c];
             }
         }
-    }
+    });
     Some(SMatrix::<f64, K, K>::from_fn(|r, c| {
         out[r.min(c)][r.max(c)]
     }))
