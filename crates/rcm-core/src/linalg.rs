@@ -20,6 +20,8 @@
 //! - The condition number `s_max / s_min` (over all M singular values, infinite when rank is
 //!   lost) is reported so callers can guard it.
 
+use core::any::Any;
+
 use nalgebra::{ComplexField, SMatrix, SVector};
 
 /// `unroll!(N, i => { ... })` runs the block for `i` = 0, 1, ..., N - 1 in order, as a plain
@@ -602,13 +604,14 @@ pub fn sym_eigenvalues<const M: usize>(a: &SMatrix<f64, M, M>) -> SVector<f64, M
     let mut finite = true;
     // Four partial maxima and sums: short dependency chains ahead of the first rotation.
     let mut big = [0.0f64; 4];
-    for (i, row) in g.iter_mut().enumerate() {
-        for (k, x) in row.iter_mut().enumerate() {
-            *x = a[(i.min(k), i.max(k))];
+    unroll!(M, i => {
+        unroll!(M, k => {
+            let x = a[(i.min(k), i.max(k))];
+            g[i][k] = x;
             finite &= x.is_finite();
             big[k % 4] = big[k % 4].max(x.abs());
-        }
-    }
+        });
+    });
     if !finite {
         return SVector::<f64, M>::from_fn(|k, _| {
             if k == 0 {
@@ -632,25 +635,20 @@ pub fn sym_eigenvalues<const M: usize>(a: &SMatrix<f64, M, M>) -> SVector<f64, M
         None
     };
     let mut fro2 = [0.0f64; 4];
-    for row in g.iter() {
-        for (k, x) in row.iter().enumerate() {
-            fro2[k % 4] += x * x;
-        }
-    }
+    unroll!(M, i => {
+        unroll!(M, k => {
+            fro2[k % 4] += g[i][k] * g[i][k];
+        });
+    });
     let tol = f64::EPSILON * ComplexField::sqrt((fro2[0] + fro2[1]) + (fro2[2] + fro2[3]));
-    let mut values = if M == 4 {
-        let mut g4 = [[0.0f64; 4]; 4];
-        for (i, row) in g4.iter_mut().enumerate() {
-            for (k, x) in row.iter_mut().enumerate() {
-                *x = g[i][k];
-            }
-        }
-        jacobi_4(&mut g4, tol);
-        SVector::<f64, M>::from_fn(|k, _| g4[k][k])
+    // For M = 4 the same array, as the type `jacobi_4` takes (the test is on types, resolved
+    // at compile time).
+    if let Some(g4) = (&mut g as &mut dyn Any).downcast_mut::<[[f64; 4]; 4]>() {
+        jacobi_4(g4, tol);
     } else {
         jacobi_cyclic(&mut g, tol);
-        SVector::<f64, M>::from_fn(|k, _| g[k][k])
-    };
+    }
+    let mut values = SVector::<f64, M>::from_fn(|k, _| g[k][k]);
     if let Some(k) = scale {
         // 2^-k in two exact factors (2^-1023 is not a normal number).
         let (k1, k2) = (k / 2, k - k / 2);
@@ -701,30 +699,32 @@ impl<const M: usize> GramSolver<M> {
         let mut l = [[0.0f64; M]; M];
         let mut inv_diag = [0.0f64; M];
         // A non-finite largest value (non-finite input, or beyond the range of f64) leaves no
-        // finite condition either.
+        // finite condition either. The factorisation stops at the first pivot not above zero
+        // (what it left is discarded below); unrolled, the triangles as tests on the indices.
         let mut positive = l_min > 0.0 && l_max <= f64::MAX;
-        for i in 0..M {
-            for j in 0..=i {
-                let mut sum = g[(i, j)];
-                for k in 0..j {
-                    sum -= l[i][k] * l[j][k];
-                }
-                if i == j {
-                    if !(sum > 0.0) {
-                        positive = false;
-                        break;
+        unroll!(M, i => {
+            unroll!(M, j => {
+                if j <= i && positive {
+                    let mut sum = g[(i, j)];
+                    unroll!(M, k => {
+                        if k < j {
+                            sum -= l[i][k] * l[j][k];
+                        }
+                    });
+                    if i == j {
+                        if sum > 0.0 {
+                            let d = ComplexField::sqrt(sum);
+                            l[i][i] = d;
+                            inv_diag[i] = 1.0 / d;
+                        } else {
+                            positive = false;
+                        }
+                    } else {
+                        l[i][j] = sum * inv_diag[j];
                     }
-                    let d = ComplexField::sqrt(sum);
-                    l[i][i] = d;
-                    inv_diag[i] = 1.0 / d;
-                } else {
-                    l[i][j] = sum * inv_diag[j];
                 }
-            }
-            if !positive {
-                break;
-            }
-        }
+            });
+        });
         let condition = if positive {
             ComplexField::sqrt(l_max / l_min)
         } else {
@@ -746,21 +746,27 @@ impl<const M: usize> GramSolver<M> {
     /// `G^-1 b` (zero when `G` is not positive definite, or the solution overflows).
     pub fn solve(&self, b: &SVector<f64, M>) -> SVector<f64, M> {
         let mut y = [0.0f64; M];
-        for i in 0..M {
+        unroll!(M, i => {
             let mut sum = b[i];
-            for k in 0..i {
-                sum -= self.l[i][k] * y[k];
-            }
+            unroll!(M, k => {
+                if k < i {
+                    sum -= self.l[i][k] * y[k];
+                }
+            });
             y[i] = sum * self.inv_diag[i];
-        }
+        });
         let mut x = SVector::<f64, M>::zeros();
-        for i in (0..M).rev() {
+        // Back substitution, i from M - 1 down to 0.
+        unroll!(M, up => {
+            let i = M - 1 - up;
             let mut sum = y[i];
-            for k in i + 1..M {
-                sum -= self.l[k][i] * x[k];
-            }
+            unroll!(M, k => {
+                if k > i {
+                    sum -= self.l[k][i] * x[k];
+                }
+            });
             x[i] = sum * self.inv_diag[i];
-        }
+        });
         // A nearly singular `G` with a tiny smallest eigenvalue can overflow the solution (and
         // `0 * inf` then gives NaN): that is no solution either.
         if x.iter().all(|v| v.is_finite()) {
