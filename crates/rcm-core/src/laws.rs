@@ -1756,6 +1756,7 @@ pub const FLAG_TASK_SCALED: u32 = 1 << 11;
 /// The largest `s` in [0, 1] for which `base + s task` stays within `[lo, hi]` in every joint:
 /// how much of a task term fits when the constraint's own term `base` must stay whole. Zero when
 /// `base` alone is outside in some joint (then the caller clamps, as a last resort).
+#[inline(always)]
 fn task_scale<const N: usize>(
     base: &SVector<f64, N>,
     task: &SVector<f64, N>,
@@ -1858,11 +1859,11 @@ fn servo_torques<const N: usize>(
     });
     let qdd = base + task;
     let mut tau = links.inverse_dynamics(&params.chain, qd, &(qdd - disturbance), external);
-    let effort = SVector::<f64, N>::from_fn(|i, _| params.chain.joints[i].effort);
-    let fits = (0..N).all(|i| tau[i].abs() <= effort[i]);
+    let fits = (0..N).all(|i| tau[i].abs() <= params.chain.joints[i].effort);
     if fits {
         return (tau, qdd, 0);
     }
+    let effort = SVector::<f64, N>::from_fn(|i, _| params.chain.joints[i].effort);
     let tau_base = links.inverse_dynamics(&params.chain, qd, &(base - disturbance), external);
     let s = task_scale(&tau_base, &(tau - tau_base), &-effort, &effort);
     tau = tau_base + (tau - tau_base) * s;
