@@ -435,6 +435,20 @@ impl<const N: usize> Params<N> {
         }
     }
 
+    /// The largest bound on the payload's inertia about the trocar over the insertion depth
+    /// range (the bound the laws compare the rotational virtual mass with, see
+    /// [`payload_inertia_about_trocar`]), kg m^2: the trocar on the tool's axis `depth` short of
+    /// the tip, at either end of the range (the bound is convex in the depth).
+    pub fn payload_inertia_floor(&self) -> f64 {
+        let t = &self.tool;
+        let com = t.sensor * nalgebra::Point3::from(t.payload.com);
+        let about = |depth: f64| {
+            let trocar = t.tool * nalgebra::Point3::new(0.0, 0.0, t.tip_offset - depth);
+            inertia_about(&t.payload, &(com - trocar))
+        };
+        about(self.limits.depth_min).max(about(self.limits.depth_max))
+    }
+
     /// Check the parameters once, at construction, so that no step has to.
     pub fn validate(&self) -> Result<(), CoreError> {
         let l = &self.limits;
@@ -471,6 +485,14 @@ impl<const N: usize> Params<N> {
         }
         if !(positive(self.ik.gain) && self.ik.gain <= 1.0 && self.ik.damping >= 0.0) {
             return Err(CoreError::InvalidParameter("ik"));
+        }
+        // Below the tool's own inertia about the trocar no share of it is compensated and the
+        // hand no longer feels a mass-damper (measured on holder-sim with a 1 kg tool):
+        // refused.
+        if !(self.admittance.rotation.mass() >= self.payload_inertia_floor()) {
+            return Err(CoreError::InvalidParameter(
+                "admittance rotational mass below the tool's inertia about the trocar",
+            ));
         }
         let g = &self.servo;
         let gains = [
@@ -1261,13 +1283,19 @@ fn payload_inertia_bound<const N: usize>(
     trocar: &Vector3<f64>,
 ) -> f64 {
     let payload = &params.tool.payload;
+    let c = fk.frame(&params.tool.sensor) * nalgebra::Point3::from(payload.com)
+        - nalgebra::Point3::from(*trocar);
+    inertia_about(payload, &c)
+}
+
+/// A bound on the largest principal inertia of `payload` about a point `c` from its centre of
+/// mass (any axes): the largest absolute row sum of its inertia plus `m |c|^2`.
+fn inertia_about(payload: &crate::chain::Inertia, c: &Vector3<f64>) -> f64 {
     let i = &payload.inertia;
     let mut largest: f64 = 0.0;
     for r in 0..3 {
         largest = largest.max(i[(r, 0)].abs() + i[(r, 1)].abs() + i[(r, 2)].abs());
     }
-    let c = fk.frame(&params.tool.sensor) * nalgebra::Point3::from(payload.com)
-        - nalgebra::Point3::from(*trocar);
     largest + payload.mass * c.norm_squared()
 }
 
