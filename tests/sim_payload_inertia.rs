@@ -31,8 +31,8 @@
 //! bound on the payload's inertia about the trocar): in full from `M >= 2.5 I` (0.086 kg m^2
 //! here, so 0.1 is compensated in full), none below `M = 1.25 I`, and the hand feels
 //! `M + (1 - s) I_t`. The last test measures that at M = 0.06 kg m^2 (s = 0.395: the hand
-//! feels 0.0808) and at M = 0.03 kg m^2, below the tool's own inertia (s = 0), which the
-//! controller refuses to start with.
+//! feels 0.0808) and at M = 0.03 kg m^2, below the tool's own inertia (s = 0), where holderd
+//! warns at start and the hand no longer feels a mass-damper.
 
 #[allow(dead_code, reason = "each test uses part of the rig")]
 mod lockstep;
@@ -308,10 +308,27 @@ fn below_two_and_a_half_times_the_tool_s_inertia_the_servo_level_hand_feels_the_
     assert!(m.rcm_error < 1e-3, "the RCM held: {} m", m.rcm_error);
 
     // Below the tool's own inertia (0.87 I_t, nothing compensated) the hand no longer feels a
-    // mass-damper (measured before the guard: the best fit left a third of the moment
-    // unexplained, residual 0.32, where the runs above leave under 0.05; at 500 N/m the servo
-    // level oscillated into the 5 mm RCM guard). The configuration is refused at start, naming
-    // why.
+    // mass-damper: the best fit leaves a third of the moment unexplained (residual 0.32, where
+    // the runs above leave under 0.05). With the RCM hold at 800 N/m the servo level stays
+    // stable and holds the RCM there (at 500 N/m it oscillated until the 5 mm RCM guard
+    // faulted it). holderd warns at start, naming the tool's inertia.
+    let m = run("servo", 0.03);
+    println!(
+        "servo level, M = 0.03: {:?} at the end, fit M = {:.5}, B = {:.4}, residual {:.2}, \
+         true RCM error up to {:.3} mm",
+        m.state,
+        m.mass,
+        m.damping,
+        m.residual,
+        m.rcm_error * 1e3
+    );
+    assert_eq!(m.state, State::CoWorking);
+    assert!(
+        m.residual > 0.1,
+        "not a mass-damper: residual {}",
+        m.residual
+    );
+    assert!(m.rcm_error < 1e-3, "the RCM held: {} m", m.rcm_error);
     let dir = tempfile::tempdir().unwrap();
     let urdf = heavy_tool_urdf(dir.path());
     let text = format!(
@@ -321,12 +338,22 @@ fn below_two_and_a_half_times_the_tool_s_inertia_the_servo_level_hand_feels_the_
     let loaded = holderd::config::Loaded::from_str(&text, &lockstep::root().join("test.toml"))
         .expect("the file parses");
     let urdf_text = std::fs::read_to_string(&urdf).unwrap();
-    let refused =
+    let (_, controller) =
         holderd::daemon::build::<6>(&loaded, &urdf_text, &holder_model::LoadOptions::default())
-            .err()
-            .expect("refused");
-    let text = refused.to_string();
-    println!("servo level, M = 0.03: refused: {text}");
-    assert!(text.contains("inertia about the trocar"), "{text}");
+            .expect("builds");
+    let warning = holderd::daemon::below_payload_inertia(controller.params()).expect("warned");
+    println!("servo level, M = 0.03: {warning}");
+    assert!(warning.contains("0.0524 kg m^2"), "{warning}");
+    let (_, controller) = holderd::daemon::build::<6>(
+        &holderd::config::Loaded::from_str(
+            &text.replace("0.03", "0.06"),
+            &lockstep::root().join("test.toml"),
+        )
+        .unwrap(),
+        &urdf_text,
+        &holder_model::LoadOptions::default(),
+    )
+    .expect("builds");
+    assert!(holderd::daemon::below_payload_inertia(controller.params()).is_none());
     assert!(m.rcm_error < 1e-3, "the RCM held: {} m", m.rcm_error);
 }

@@ -853,18 +853,6 @@ impl Loaded {
             filter: r.filter_s,
             deadband: r.deadband,
         };
-        let floor = params.payload_inertia_floor();
-        let rot_mass = params.admittance.rotation.mass();
-        if !(rot_mass >= floor) {
-            return Err(self.invalid(
-                "rot_mass",
-                format!(
-                    "{rot_mass} kg m^2 is below the tool's own inertia about the trocar, \
-                     {floor:.4} kg m^2 (over the insertion depth range): no share of it could be \
-                     compensated and the hand would not feel a mass-damper"
-                ),
-            ));
-        }
         params
             .validate()
             .map_err(|e| self.invalid("limits", e.to_string()))?;

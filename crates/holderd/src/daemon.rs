@@ -210,6 +210,24 @@ fn wrench_in(s: &WrenchSample) -> WrenchIn {
     }
 }
 
+/// The warning for a rotational virtual mass below the tool's own inertia about the trocar
+/// ([`rcm_core::laws::Params::payload_inertia_floor`]), or `None`. There no share of the tool's
+/// inertia is compensated: the hand feels the virtual mass plus the tool, and no longer a clean
+/// mass-damper (measured on holder-sim with a 1 kg tool: a third of the hand's moment left
+/// unexplained by the best fit). Not refused: the paper's own figure-2 masses go below it with
+/// the shipped tool near the shallowest insertion.
+pub fn below_payload_inertia<const N: usize>(params: &rcm_core::laws::Params<N>) -> Option<String> {
+    let floor = params.payload_inertia_floor();
+    let rot_mass = params.admittance.rotation.mass();
+    (rot_mass < floor).then(|| {
+        format!(
+            "admittance rot_mass {rot_mass} kg m^2 is below the tool's own inertia about the \
+             trocar ({floor:.4} kg m^2 over the insertion depth range): none of it is \
+             compensated there, and the hand feels the tool's inertia on top"
+        )
+    })
+}
+
 /// Keeps the largest body-wall force of the simulator's truth in the run's summary.
 fn note_truth(summary: &mut RunSummary, truth: Option<&SimTruth>) {
     if let Some(t) = truth {
@@ -423,6 +441,9 @@ fn run_n<const N: usize>(
         eprintln!(
             "holderd: warning: deadman_latched is on: co-working runs without an enabling signal (simulation only)"
         );
+    }
+    if let Some(text) = below_payload_inertia(controller.params()) {
+        eprintln!("holderd: warning: {text}");
     }
 
     loop {

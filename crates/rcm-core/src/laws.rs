@@ -486,14 +486,7 @@ impl<const N: usize> Params<N> {
         if !(positive(self.ik.gain) && self.ik.gain <= 1.0 && self.ik.damping >= 0.0) {
             return Err(CoreError::InvalidParameter("ik"));
         }
-        // Below the tool's own inertia about the trocar no share of it is compensated and the
-        // hand no longer feels a mass-damper (measured on holder-sim with a 1 kg tool):
-        // refused.
-        if !(self.admittance.rotation.mass() >= self.payload_inertia_floor()) {
-            return Err(CoreError::InvalidParameter(
-                "admittance rotational mass below the tool's inertia about the trocar",
-            ));
-        }
+
         let g = &self.servo;
         let gains = [
             g.rcm_damping_ratio,
