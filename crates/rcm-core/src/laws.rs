@@ -136,6 +136,12 @@ pub const FLAG_RELIEVING: u32 = 1 << 9;
 pub const FLAG_NEAR_SINGULAR: u32 = 1 << 8;
 /// Status flag: a joint approaching its position limit (minus margin) slowed the whole motion.
 pub const FLAG_JOINT_APPROACH: u32 = 1 << 10;
+/// Status flag: a joint bound slowed the task instead of clamping a joint: at the servo level
+/// its acceleration or torque bound scaled the task term down, at the command level the step
+/// or deviation bound slowed the reference. The RCM hold stays whole unless
+/// [`FLAG_JOINT_STEP_LIMITED`] or [`FLAG_TORQUE_SATURATED`] is raised with it (the hold alone
+/// did not fit and was clamped).
+pub const FLAG_TASK_SCALED: u32 = 1 << 11;
 
 /// The largest loop gain `(1 + s) I / M` that the payload's inertia compensation may leave the
 /// admittance (both RCM laws), `I` the payload's inertia along the admittance's coordinate (a
@@ -799,8 +805,15 @@ fn step_bounds<const N: usize>(
         let max_step = params.chain.joints[i].velocity * l.joint_speed_scale * dt;
         let below = q_meas[i] - l.max_deviation - q_prev[i];
         let above = q_meas[i] + l.max_deviation - q_prev[i];
-        lo[i] = (-max_step).max(below).min(max_step);
-        hi[i] = max_step.min(above).max(-max_step);
+        // Where the two intervals do not meet, `bound_command` ends at the deviation bound
+        // (it clamps the deviation last): so does this.
+        (lo[i], hi[i]) = if below > max_step {
+            (below, below)
+        } else if above < -max_step {
+            (above, above)
+        } else {
+            ((-max_step).max(below), max_step.min(above))
+        };
     }
     (lo, hi)
 }
@@ -834,6 +847,24 @@ fn joint_approach_scale<const N: usize>(
         }
     }
     scale
+}
+
+/// Whether some joint is close enough to its stop line (as in [`joint_approach_scale`]) that
+/// the approach could bind at its speed limit: room below `q_dot_max / LIMIT_APPROACH_RATE`.
+/// The servo law then judges the approach on the reference's own joint speeds even while the
+/// arm, lagging behind the reference, is still slow.
+fn within_approach_reach<const N: usize>(
+    params: &Params<N>,
+    q: &SVector<f64, N>,
+    clearance: f64,
+) -> bool {
+    let l = &params.limits;
+    (0..N).any(|i| {
+        let j = &params.chain.joints[i];
+        let inset = l.joint_margin + clearance;
+        let room = (j.upper - inset - q[i]).min(q[i] - (j.lower + inset));
+        room * LIMIT_APPROACH_RATE < j.velocity * l.joint_speed_scale
+    })
 }
 
 /// The servo law's stop line lies this fraction of the joint margin inside the margin: the
@@ -1506,6 +1537,7 @@ pub fn command_step<const N: usize>(
         reference = state.reference.part_way(&reference, s);
         let target = reference.tool_pose(params.tool.tip_offset);
         (q_ik, cond) = ik_step(params, &state.q_cmd, &previous, &target)?;
+        q_ik = approach_bound(params, &state.q_cmd, &q_ik, dt);
         flags |= FLAG_TASK_SCALED;
     }
     let (q_cmd, f) = bound_command(params, &state.q_cmd, &q_ik, &input.q, dt);
@@ -1802,10 +1834,6 @@ fn self_motion<const N: usize>(
     }
 }
 
-/// Status flag: a joint's acceleration or torque bound scaled the task term down (the RCM hold
-/// kept whole).
-pub const FLAG_TASK_SCALED: u32 = 1 << 11;
-
 /// The largest `s` in [0, 1] for which `base + s task` stays within `[lo, hi]` in every joint:
 /// how much of a task term fits when the constraint's own term `base` must stay whole. Zero when
 /// `base` alone is outside in some joint (then the caller clamps, as a last resort).
@@ -1892,7 +1920,9 @@ struct Feedforward<'a> {
 /// without forming it. When a torque passes its drive's effort limit the task term is scaled down
 /// until all fit (the torques are affine in it, so a second pass for `base` alone gives them
 /// exactly), and only what `base` alone cannot fit is clamped. Returns the torques, the joint
-/// accelerations they realise (before the disturbance correction) and the flags raised.
+/// accelerations they were computed for (`base` plus the share of `task` kept, before the
+/// disturbance correction; where a torque was clamped the arm realises less) and the flags
+/// raised.
 fn servo_torques<const N: usize>(
     params: &Params<N>,
     links: &dynamics::FkDynamics<N>,
@@ -2114,7 +2144,9 @@ pub fn servo_step<const N: usize>(
     // step would leave.
     let qd_next = input.qd + (terms.qdd_c + xi) * dt;
     let clearance = SERVO_STOP_CLEARANCE * params.limits.joint_margin;
-    if joint_approach_scale(params, &input.q, &qd_next, clearance) < 1.0 {
+    if joint_approach_scale(params, &input.q, &qd_next, clearance) < 1.0
+        || within_approach_reach(params, &input.q, clearance)
+    {
         let v_ref = terms.reference_joint_speeds(&rk, &reference);
         let approach = joint_approach_scale(params, &input.q, &v_ref, clearance);
         if approach < 1.0 {

@@ -20,11 +20,12 @@ use sha2::{Digest, Sha256};
 /// saturate the joint accelerations from step 112), a joint near its position limit slows the
 /// reference instead of the arm, and the RCM stiffness is 800 N/m (was 500). The command level's
 /// joint step and deviation bounds slow the reference (part of its motion this step, solved
-/// again) before anything is clamped, as its joint approach already did. The translation law
+/// again, the joint approach applied to the new step) before anything is clamped, as its joint
+/// approach already did. The translation law
 /// did not change.
 pub const EXPECTED: [&str; 3] = [
     "558f87ce080ffd155a07c782073b9c1e79b7979977eb24a12630d7669fc83c01",
-    "6b5e0bf0e1b7282d87f921b9d149a1553c4e53a0220ff1963fdb2e7db7448c3b",
+    "5503333d02c141383d6c04cb9391c692ced3a15ff5d6248193c640e0ccc55a21",
     "c6bab28c1f1827e8012dd459586fb2570f9b907825eb7363fc0cd6c49e67235f",
 ];
 
