@@ -319,8 +319,6 @@ fn rnea_frames<const N: usize>(
     qdd: &SVector<f64, N>,
     external: Option<(Vector3<f64>, Vector3<f64>)>,
 ) -> SVector<f64, N> {
-    let mut axes = [Vector3::zeros(); N];
-    let mut points = [Vector3::zeros(); N];
     let mut forces = [Vector3::zeros(); N];
     let mut moments = [Vector3::zeros(); N];
 
@@ -363,25 +361,37 @@ fn rnea_frames<const N: usize>(
         };
         moments[i] = child.rot * euler + (child.origin + r).cross(&force);
         forces[i] = force;
-        axes[i] = child.axis;
-        points[i] = child.origin;
         parent_origin = child.origin;
     }
+    joint_torques(chain, frames, forces, moments, external)
+}
 
+/// The RNEA's backward pass, shared by both of its forms: the external wrench `(f, m)` (on the
+/// last link, moment about the world origin) taken off that link, then each joint's torque
+/// from the summed forces and moments (about the world origin) of the links outboard of it,
+/// along the joint's axis through its link origin (`frames`). The armature is not included.
+#[inline(always)]
+fn joint_torques<const N: usize>(
+    chain: &Chain<N>,
+    frames: &[LinkFrame; N],
+    mut forces: [Vector3<f64>; N],
+    mut moments: [Vector3<f64>; N],
+    external: Option<(Vector3<f64>, Vector3<f64>)>,
+) -> SVector<f64, N> {
     if let (Some((f_ext, m_ext)), Some(last)) = (external, N.checked_sub(1)) {
         forces[last] -= f_ext;
         moments[last] -= m_ext;
     }
-
     let mut tau = SVector::<f64, N>::zeros();
     let mut f_sum = Vector3::zeros();
     let mut m_sum = Vector3::zeros();
     for i in (0..N).rev() {
         f_sum += forces[i];
         m_sum += moments[i];
+        let frame = &frames[i];
         tau[i] = match chain.joints[i].kind {
-            JointKind::Revolute => axes[i].dot(&(m_sum - points[i].cross(&f_sum))),
-            JointKind::Prismatic => axes[i].dot(&f_sum),
+            JointKind::Revolute => frame.axis.dot(&(m_sum - frame.origin.cross(&f_sum))),
+            JointKind::Prismatic => frame.axis.dot(&f_sum),
         };
     }
     tau
@@ -543,22 +553,9 @@ impl<const N: usize> FkDynamics<N> {
             forces[i] = force;
             parent_origin = child.origin;
         }
-        if let (Some((f_ext, m_ext)), Some(last)) = (external, N.checked_sub(1)) {
-            forces[last] -= f_ext;
-            moments[last] -= m_ext;
-        }
-        let mut tau = SVector::<f64, N>::zeros();
-        let mut f_sum = Vector3::zeros();
-        let mut m_sum = Vector3::zeros();
-        for i in (0..N).rev() {
-            f_sum += forces[i];
-            m_sum += moments[i];
-            let joint = &chain.joints[i];
-            let axis = &self.frames[i].axis;
-            tau[i] = match joint.kind {
-                JointKind::Revolute => axis.dot(&(m_sum - self.frames[i].origin.cross(&f_sum))),
-                JointKind::Prismatic => axis.dot(&f_sum),
-            } + joint.armature * qdd[i];
+        let mut tau = joint_torques(chain, &self.frames, forces, moments, external);
+        for i in 0..N {
+            tau[i] += chain.joints[i].armature * qdd[i];
         }
         tau
     }
