@@ -1712,30 +1712,29 @@ fn next_feedforward_scale(previous: f64, dt: f64, ramp: f64) -> f64 {
     }
 }
 
-/// The servo law's task term: its joint accelerations in the null space of the RCM constraint,
-/// the condition of the inverted Jacobian, and the inverse that gave them (the Gram matrix's
-/// solver in the task-priority form, reused for a slowed reference and for the self-motion of a
-/// redundant arm; the task Jacobian's pseudoinverse in the plain form).
+/// The servo law's task term: the inverse of its Jacobian in the null space of the RCM
+/// constraint and that Jacobian's condition (the Gram matrix's solver in the task-priority form,
+/// reused for a slowed reference and for the self-motion of a redundant arm; the task
+/// Jacobian's pseudoinverse in the plain form).
 #[derive(Clone, Copy)]
 enum TaskSolution<const N: usize> {
     Priority {
-        xi: SVector<f64, N>,
         condition: f64,
         solver: linalg::GramSolver<4>,
     },
     Plain {
-        xi: SVector<f64, N>,
         condition: f64,
         pinv: SMatrix<f64, N, 4>,
     },
 }
 
 impl<const N: usize> TaskSolution<N> {
-    /// The task's joint accelerations and the condition of the Jacobian inverted for them.
-    fn xi_and_condition(&self) -> (SVector<f64, N>, f64) {
+    /// The condition of the Jacobian inverted.
+    fn condition(&self) -> f64 {
         match *self {
-            TaskSolution::Priority { xi, condition, .. }
-            | TaskSolution::Plain { xi, condition, .. } => (xi, condition),
+            TaskSolution::Priority { condition, .. } | TaskSolution::Plain { condition, .. } => {
+                condition
+            }
         }
     }
 
@@ -1766,8 +1765,8 @@ struct Constraint<'a, const N: usize> {
     rank: usize,
 }
 
-/// The task's joint accelerations `xi_2` for the task acceleration `a_t`, in the null space of
-/// the RCM constraint, given the constraint's own accelerations `qdd_c`.
+/// The inverse that gives the task's joint accelerations `xi_2` in the null space of the RCM
+/// constraint ([`TaskSolution::through`]).
 ///
 /// In the task-priority form `A = J_t N_c` is inverted through its Gram matrix
 /// `A A^T = J_t N_c J_t^T = J_t J_t^T - (J_t V_c^T)(J_t V_c^T)^T`, with `V_c` the retained right
@@ -1780,10 +1779,8 @@ fn task_term<const N: usize>(
     task_priority: bool,
     jt: &SMatrix<f64, 4, N>,
     c: &Constraint<'_, N>,
-    qdd_c: &SVector<f64, N>,
-    a_t: &nalgebra::Vector4<f64>,
 ) -> TaskSolution<N> {
-    let mut task = if task_priority {
+    if task_priority {
         let mut gram = jt * jt.transpose();
         for k in 0..c.rank {
             let w = jt * c.svd.vt.row(k).transpose();
@@ -1791,23 +1788,16 @@ fn task_term<const N: usize>(
         }
         let solver = linalg::GramSolver::new(&gram);
         TaskSolution::Priority {
-            xi: SVector::zeros(),
             condition: solver.condition,
             solver,
         }
     } else {
         let tc = linalg::svd(jt).range_inverse(&PinvConfig::default());
         TaskSolution::Plain {
-            xi: SVector::zeros(),
             condition: tc.condition,
             pinv: tc.pinv,
         }
-    };
-    let xi_new = task.through(jt, c, qdd_c, a_t);
-    match &mut task {
-        TaskSolution::Priority { xi, .. } | TaskSolution::Plain { xi, .. } => *xi = xi_new,
     }
-    task
 }
 
 /// A redundant arm's self-motion `q_dot` projected into the null space of both tasks. In the
@@ -2020,6 +2010,8 @@ struct ServoTerms<const N: usize> {
     rank_c: usize,
     qdd_c: SVector<f64, N>,
     task: TaskSolution<N>,
+    /// The task's joint accelerations for the step's task acceleration.
+    xi: SVector<f64, N>,
     condition: f64,
     self_damping: SVector<f64, N>,
 }
@@ -2038,8 +2030,9 @@ impl<const N: usize> ServoTerms<N> {
             svd: &svd_c,
             rank: pc.rank,
         };
-        let task = task_term(g.task_priority, &rk.jt, &constraint, &qdd_c, a_t);
-        let condition = pc.condition.max(task.xi_and_condition().1);
+        let task = task_term(g.task_priority, &rk.jt, &constraint);
+        let xi = task.through(&rk.jt, &constraint, &qdd_c, a_t);
+        let condition = pc.condition.max(task.condition());
         if !(condition <= params.limits.cond_max) {
             return Err(CoreError::Singular);
         }
@@ -2054,6 +2047,7 @@ impl<const N: usize> ServoTerms<N> {
             rank_c: pc.rank,
             qdd_c,
             task,
+            xi,
             condition,
             self_damping,
         })
@@ -2066,8 +2060,8 @@ impl<const N: usize> ServoTerms<N> {
         }
     }
 
-    /// The task's joint accelerations for the task acceleration `a_t`.
-    fn xi(&self, rk: &rcm::RcmKinematics<N>, a_t: &nalgebra::Vector4<f64>) -> SVector<f64, N> {
+    /// The task's joint accelerations for another task acceleration `a_t`.
+    fn xi_for(&self, rk: &rcm::RcmKinematics<N>, a_t: &nalgebra::Vector4<f64>) -> SVector<f64, N> {
         self.task
             .through(&rk.jt, &self.constraint(), &self.qdd_c, a_t)
     }
@@ -2135,7 +2129,7 @@ pub fn servo_step<const N: usize>(
     let links = dynamics::FkDynamics::new(&params.chain, &fk);
     let mut a_t = task_acceleration(g, &rk, &reference, &alpha_ref, depth_acc_ref);
     let terms = ServoTerms::new(params, input, &rk, &links, &a_t)?;
-    let mut xi = terms.task.xi_and_condition().0;
+    let mut xi = terms.xi;
     let mut condition = terms.condition;
 
     // Near a joint's position limit the reference slows (see `joint_approach_scale`, judged on
@@ -2154,7 +2148,7 @@ pub fn servo_step<const N: usize>(
             let alpha_ref = (reference.omega - omega_prev) / dt;
             let depth_acc_ref = (reference.depth_rate - rate_prev) / dt;
             a_t = task_acceleration(g, &rk, &reference, &alpha_ref, depth_acc_ref);
-            xi = terms.xi(&rk, &a_t);
+            xi = terms.xi_for(&rk, &a_t);
             flags |= FLAG_JOINT_APPROACH;
         }
     }
