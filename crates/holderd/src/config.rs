@@ -66,6 +66,9 @@ pub struct RobotConfig {
     pub view_angle_deg: Option<f64>,
     /// Nominal robot cycle rate, Hz.
     pub rate_hz: f64,
+    /// Link-side resolution of the robot's coarsest joint, rad (m) per encoder count: the
+    /// still test's unit (see `procedure.still_band_counts`).
+    pub encoder_resolution_rad: f64,
 }
 
 impl Default for RobotConfig {
@@ -76,6 +79,7 @@ impl Default for RobotConfig {
             tool_frame: "tool".into(),
             view_angle_deg: None,
             rate_hz: 1000.0,
+            encoder_resolution_rad: crate::still::RA605_ENCODER_RESOLUTION,
         }
     }
 }
@@ -328,8 +332,13 @@ pub struct ProcedureConfig {
     pub registration_depth: f64,
     /// Pivot calibration: smallest pivot spread accepted, degrees.
     pub pivot_min_spread_deg: f64,
-    /// Filtered joint speed below which the arm counts as still, rad/s (see `still_filter_s`).
-    pub still_speed: f64,
+    /// The band of encoder counts (of `robot.encoder_resolution_rad`) a still joint stays
+    /// within: the still threshold is `still_band_counts * encoder_resolution_rad /
+    /// max(still_filter_s, 1 / rate_hz)` (see holderd's `still` module).
+    pub still_band_counts: f64,
+    /// A still threshold given outright instead, rad/s (logs written before the threshold was
+    /// derived carry theirs, 0.01, and replay with it).
+    pub still_speed: Option<f64>,
     /// Time constant of the low-pass filter on the robot's joint speeds for the still test, s.
     pub still_filter_s: f64,
     /// Consecutive still cycles a tare averages (at least 100).
@@ -358,7 +367,8 @@ impl Default for ProcedureConfig {
             joint_state_timeout_ms: 50.0,
             registration_depth: s.registration_depth,
             pivot_min_spread_deg: 2.0,
-            still_speed: s.still.speed,
+            still_band_counts: crate::still::STILL_BAND_COUNTS,
+            still_speed: None,
             still_filter_s: s.still.filter,
             tare_samples: s.still.samples,
             tare_spread_force: s.still.spread_force,
@@ -595,6 +605,10 @@ impl Loaded {
             }
         };
         positive("robot.rate_hz", c.robot.rate_hz)?;
+        positive(
+            "robot.encoder_resolution_rad",
+            c.robot.encoder_resolution_rad,
+        )?;
         if let Some(a) = c.robot.view_angle_deg
             && !(a.is_finite() && a.abs() <= 90.0)
         {
@@ -709,7 +723,10 @@ impl Loaded {
         positive("procedure.joint_state_timeout_ms", p.joint_state_timeout_ms)?;
         positive("procedure.registration_depth", p.registration_depth)?;
         positive("procedure.pivot_min_spread_deg", p.pivot_min_spread_deg)?;
-        positive("procedure.still_speed", p.still_speed)?;
+        positive("procedure.still_band_counts", p.still_band_counts)?;
+        if let Some(v) = p.still_speed {
+            positive("procedure.still_speed", v)?;
+        }
         positive("procedure.still_filter_s", p.still_filter_s)?;
         if p.tare_samples < 100 {
             return Err(self.invalid("procedure.tare_samples", "must be at least 100"));
@@ -895,7 +912,12 @@ impl Loaded {
             registration_depth: p.registration_depth,
             pivot_min_spread: p.pivot_min_spread_deg.to_radians(),
             still: StillSettings {
-                speed: p.still_speed,
+                speed: p.still_speed.unwrap_or(crate::still::still_speed(
+                    p.still_band_counts,
+                    c.robot.encoder_resolution_rad,
+                    p.still_filter_s,
+                    period,
+                )),
                 filter: p.still_filter_s,
                 samples: p.tare_samples,
                 spread_force: p.tare_spread_force,

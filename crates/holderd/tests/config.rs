@@ -104,3 +104,51 @@ fn overrides_use_the_files_keys() {
             .is_err()
     );
 }
+
+#[test]
+fn the_still_threshold_follows_the_encoder_and_the_cycle_or_is_given() {
+    let model = |loaded: &Loaded| {
+        holder_model::load_file::<6>(&loaded.urdf_path(), &Default::default()).unwrap()
+    };
+    let threshold = |sets: &[&str]| {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        let loaded = Loaded::from_file(&root().join("config/holderd.toml"))
+            .unwrap()
+            .with_overrides(&sets)
+            .unwrap();
+        let m = model(&loaded);
+        let (_, settings) = loaded.params::<6>(m.chain, m.tool).unwrap();
+        settings.still.speed
+    };
+    // 50 counts of 2 pi / (131072 x 50) rad over the 50 ms filter.
+    let r = std::f64::consts::TAU / (131072.0 * 50.0);
+    assert_eq!(threshold(&[]), 50.0 * r / 0.05);
+    // A finer encoder, a narrower band, a longer filter: each scales it.
+    assert_eq!(
+        threshold(&["robot.encoder_resolution_rad=1e-7"]),
+        50.0 * 1e-7 / 0.05
+    );
+    assert_eq!(
+        threshold(&["procedure.still_band_counts=10"]),
+        10.0 * r / 0.05
+    );
+    assert_eq!(threshold(&["procedure.still_filter_s=0.1"]), 50.0 * r / 0.1);
+    // A filter shorter than the cycle is none: the band over one cycle.
+    assert_eq!(
+        threshold(&["procedure.still_filter_s=0.0005", "robot.rate_hz=500"]),
+        50.0 * r * 500.0
+    );
+    // Given outright (as logs written before carry it), it is taken as it is.
+    assert_eq!(threshold(&["procedure.still_speed=0.01"]), 0.01);
+    for bad in [
+        "procedure.still_band_counts=0",
+        "procedure.still_speed=-1",
+        "robot.encoder_resolution_rad=0",
+    ] {
+        let err = Loaded::defaults()
+            .with_overrides(&[bad.to_string()])
+            .unwrap_err();
+        let field = bad.split('=').next().unwrap();
+        assert!(err.to_string().contains(field), "{bad}: {err}");
+    }
+}
