@@ -14,12 +14,12 @@ pub const MAX_JOINTS: usize = 8;
 /// The capacity of a [`FixedText`] in bytes.
 pub const TEXT_BYTES: usize = 64;
 
-/// The capacity of a controller snapshot in bytes. holderd's largest snapshot is 1182 bytes, for
-/// [`MAX_JOINTS`] joints at the servo level with every optional part present (1126 for its 7-joint
-/// arm), and holderd does not build if its worst case does not fit. 1200 is about the most that
+/// The capacity of a controller snapshot in bytes. holderd's largest snapshot is 1206 bytes, for
+/// [`MAX_JOINTS`] joints at the servo level with every optional part present (1150 for its 7-joint
+/// arm), and holderd does not build if its worst case does not fit. 1208 is about the most that
 /// keeps a [`Record`] no larger than a [`CycleRecords`]: the logger's queue entries hold either,
 /// so they do not grow with it.
-pub const SNAPSHOT_BYTES: usize = 1200;
+pub const SNAPSHOT_BYTES: usize = 1208;
 
 /// A short UTF-8 text stored inline, truncated at a character boundary to [`TEXT_BYTES`].
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -517,12 +517,12 @@ mod tests {
     #[test]
     fn record_stays_small_enough_to_copy_cheaply() {
         // The snapshot is the largest variant: its buffer holds holderd's largest snapshot
-        // (1182 bytes, MAX_JOINTS joints at the servo level with every optional part), so a
+        // (1206 bytes, MAX_JOINTS joints at the servo level with every optional part), so a
         // record copy moves about 1.2 kB. A queue entry holds a record or a cycle's
         // records, so a record no larger than a cycle costs nothing more per entry.
         let record = core::mem::size_of::<Record>();
         let cycle = core::mem::size_of::<CycleRecords>();
-        assert!(record <= 1232, "{record}");
+        assert!(record <= 1240, "{record}");
         assert!(
             record <= cycle,
             "record {record} bytes, cycle {cycle} bytes"

@@ -1293,7 +1293,7 @@ fn empty_status() -> Status {
 }
 
 /// Version of the snapshot layout.
-pub const SNAPSHOT_VERSION: u8 = 4;
+pub const SNAPSHOT_VERSION: u8 = 5;
 
 /// Why a snapshot cannot be restored.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -1326,8 +1326,8 @@ pub enum NoSnapshot {
 /// The longest snapshot [`Controller::snapshot`] writes for a controller of `joints` joints,
 /// bytes: every optional part present (the trocar, the last joint state, the last position
 /// command, a pivot calibration, an accepted wrench sample) and the servo law, the largest law
-/// state (the RCM reference and three joint vectors, where the command law has one). 1070 + 56
-/// = 1126 bytes for 7 joints, 1182 for 8 (`holder_log::MAX_JOINTS`). The controller's tests
+/// state (the RCM reference and three joint vectors, where the command law has one). 1094 + 56
+/// = 1150 bytes for 7 joints, 1206 for 8 (`holder_log::MAX_JOINTS`). The controller's tests
 /// check it against what a snapshot of every part really writes.
 pub const fn snapshot_max_len(joints: usize) -> usize {
     // One f64 or u64; a joint vector.
@@ -1349,10 +1349,10 @@ pub const fn snapshot_max_len(joints: usize) -> usize {
     // Mass and centre of mass.
     let payload = 4 * F;
     let pivot = 1 + 16 * F;
-    // Code, the RCM reference (26 values), the feed-forward's ramp, the commanded
+    // Code, the RCM reference (29 values), the feed-forward's ramp, the commanded
     // accelerations, previous speeds and disturbance, whether primed, the reference's
     // angular and insertion accelerations.
-    let servo = 1 + 26 * F + F + 3 * q + 1 + 3 * F + F;
+    let servo = 1 + 29 * F + F + 3 * q + 1 + 3 * F + F;
     // The spike filter's accepted sample and run.
     let spike = 1 + 6 * F + F;
     // The still test's filtered speeds, statistics and run.
@@ -1451,8 +1451,9 @@ fn write_reference(w: &mut Writer<'_>, r: &laws::RcmReference) {
     w.fs(r.hold_rotation.coords.as_slice());
     w.f(r.hold_depth);
     w.fs(r.registered.as_slice());
-    // Version 4: relief's filtered wall force.
+    // Version 4: relief's filtered lateral force; version 5: its filtered pivot moment.
     w.fs(r.wall.as_slice());
+    w.fs(r.wall_moment.as_slice());
 }
 
 fn read_reference(r: &mut Reader<'_>, version: u8) -> Option<laws::RcmReference> {
@@ -1473,6 +1474,13 @@ fn read_reference(r: &mut Reader<'_>, version: u8) -> Option<laws::RcmReference>
     } else {
         Vector3::zeros()
     };
+    // Before version 5 relief filtered the least wall force itself: as a lateral force with no
+    // pivot moment it is its own least force.
+    let wall_moment = if version >= 5 {
+        Vector3::from(r.fs::<3>()?)
+    } else {
+        Vector3::zeros()
+    };
     Some(laws::RcmReference {
         trocar: Trocar { point, axis },
         rotation,
@@ -1483,12 +1491,13 @@ fn read_reference(r: &mut Reader<'_>, version: u8) -> Option<laws::RcmReference>
         hold_depth,
         registered,
         wall,
+        wall_moment,
     })
 }
 
 impl<const N: usize> Controller<N> {
     /// Write the controller's state into `out` so a replay can start at this cycle boundary;
-    /// returns its length, at most [`snapshot_max_len`]`(N)` bytes (1070 for a 7-joint
+    /// returns its length, at most [`snapshot_max_len`]`(N)` bytes (1094 for a 7-joint
     /// servo-level law in co-working with a pivot calibration started). No snapshot while a
     /// tool identification holds samples (they are not carried), or when `out` is too small.
     pub fn snapshot(&self, out: &mut [u8]) -> Result<usize, NoSnapshot> {
@@ -1890,9 +1899,9 @@ mod tests {
     #[test]
     fn the_longest_snapshot_has_every_part_and_the_servo_law_and_fits_a_log_record() {
         let (six, seven, eight) = arms();
-        assert_eq!(worst_case(six), 1070);
-        assert_eq!(worst_case(seven), 1126);
-        assert_eq!(worst_case(eight), 1182);
+        assert_eq!(worst_case(six), 1094);
+        assert_eq!(worst_case(seven), 1150);
+        assert_eq!(worst_case(eight), 1206);
         assert_eq!(holder_log::MAX_JOINTS, 8);
         assert!(snapshot_max_len(holder_log::MAX_JOINTS) <= holder_log::SNAPSHOT_BYTES);
     }

@@ -5,7 +5,7 @@
 //! carries the observer's three joint vectors) with every optional part present: a registered
 //! trocar, the last joint state, a pivot calibration in progress and an accepted wrench sample.
 //! At the servo level the command is a torque, so the last position command is absent: that
-//! snapshot is 1070 bytes, 56 under the layout's worst case of 1126 for 7 joints (checked in the
+//! snapshot is 1094 bytes, 56 under the layout's worst case of 1150 for 7 joints (checked in the
 //! controller's own tests).
 
 use std::path::{Path, PathBuf};
@@ -134,7 +134,7 @@ fn the_largest_servo_level_snapshot_fits_the_log_record_and_restores() {
     let n = c
         .snapshot(&mut buf)
         .expect("the snapshot fits the log's record");
-    assert_eq!(n, 1070, "snapshot of {n} bytes");
+    assert_eq!(n, 1094, "snapshot of {n} bytes");
     let record = SnapshotRecord::new(0, arm.tick, &buf[..n]).expect("fits the record");
 
     // Restored from the record, the copy continues bit for bit.
@@ -152,7 +152,7 @@ fn the_largest_servo_level_snapshot_fits_the_log_record_and_restores() {
     // there is none, and that is no failure; once the samples are cleared, one again.
     let now = |c: &Controller<N>, tick| snapshot_record(c, tick * 1_000_000, tick);
     let written = now(&c, arm.tick).expect("fits").expect("written");
-    assert_eq!(written.data().len(), 1070);
+    assert_eq!(written.data().len(), 1094);
     arm.hand = Vector3::zeros();
     arm.request(&mut c, Action::Disable, 0.0);
     // The still test's statistics forget the push over about 100 cycles.

@@ -97,7 +97,7 @@
 //! estimate that assumes the hand at [`Limits::grasp_point`] is reported beside it
 //! ([`Status::trocar_force_at_grasp`]), and so is the largest consistent force
 //! ([`Status::trocar_force_upper`]). Trocar force relief ([`Relief`]) moves the RCM only for the
-//! least consistent force vector, so a misread hand can never drive it.
+//! least wall force consistent with the low-passed reading, so a misread hand can never drive it.
 //!
 //! Every law enforces the Cartesian speed limit at each named point (tool origin, scope tip, grasp
 //! point), the joint limits and joint speed limits (no joint moves more than `q_dot_max dt` in one
@@ -256,7 +256,7 @@ impl Default for Limits {
 /// shaft, so a misregistered or shifting port does not keep loading the patient's tissue.
 ///
 /// The wall pushes the shaft toward its rest point with a force `F`; with a wall stiffness `k`,
-/// the rest point is `F / k` away. `F` is the least wall force consistent with the reading for
+/// the rest point is `F / k` away. `F` is the least wall force consistent with the low-passed reading for
 /// any hand height ([`trocar_force_bounds`]): relief moves the RCM only as far as the wall is
 /// sure to push, so a hand anywhere on the shaft, alone, moves it not at all. The
 /// RCM moves toward it at `rate` (1/s) times that offset, at most `speed` (m/s), and never more
@@ -271,7 +271,8 @@ pub struct Relief {
     pub max_offset: f64,
     /// Estimated lateral stiffness of the body wall, N/m.
     pub wall_stiffness: f64,
-    /// Time constant of the low-pass filter on the wall force that relief acts on, s (> 0).
+    /// Time constant of the low-pass filter on the reading relief acts on (the lateral force
+    /// and the pivot moment at the trocar, before the least wall force is taken), s (> 0).
     /// Relief moves the RCM, the moving RCM accelerates the tool, and the tool's inertia reads
     /// as force at the sensor: unfiltered, that loop's gain per cycle is
     /// `rate / wall_stiffness * m_tool / dt`, about 10 at 8/s with a 0.6 kg tool, and it
@@ -1174,9 +1175,11 @@ pub struct RcmReference {
     pub hold_depth: f64,
     /// The trocar point as registered, world, m (relief stays within its bound of it).
     pub registered: Vector3<f64>,
-    /// The least wall force consistent with the readings, low-passed for relief
-    /// ([`Relief::filter`]), world, N (zero at start and while relief is off).
+    /// Relief's low-passed reading at the trocar ([`Relief::filter`]): the lateral force, world,
+    /// N (zero at start and while relief is off) ...
     pub wall: Vector3<f64>,
+    /// ... and the pivot moment about the trocar, world, N m.
+    pub wall_moment: Vector3<f64>,
 }
 
 impl RcmReference {
@@ -1193,6 +1196,7 @@ impl RcmReference {
             hold_depth: depth,
             registered: trocar.point,
             wall: Vector3::zeros(),
+            wall_moment: Vector3::zeros(),
         }
     }
 
@@ -1463,7 +1467,7 @@ fn compensable_share(inertia: f64, virtual_mass: f64) -> f64 {
 
 /// Measurements at the trocar shared by both RCM laws: the status, the external wrench (world,
 /// about the trocar; the payload moving with `payload.0`, the share `payload.1` of its inertial
-/// wrench added back) and the least body-wall force consistent with it (the one relief acts on).
+/// wrench added back) and its parts along the shaft (what relief filters).
 fn rcm_status<const N: usize>(
     params: &Params<N>,
     fk: &Fk<N>,
@@ -1472,7 +1476,7 @@ fn rcm_status<const N: usize>(
     bias: &Wrench,
     trocar: &Trocar,
     payload: &(kinematics::Motion, f64),
-) -> (Status, Wrench, Vector3<f64>) {
+) -> (Status, Wrench, wrench::RcmWrench) {
     let (motion, share) = payload;
     let ext = external_wrench_world_moving(
         params,
@@ -1494,22 +1498,45 @@ fn rcm_status<const N: usize>(
     status.trocar_force = wall.lower;
     status.trocar_force_upper = wall.upper;
     status.trocar_force_at_grasp = trocar_force_estimate(params, shaft, trocar, &parts).norm();
-    (status, ext, wall.least)
+    (status, ext, parts)
 }
 
-/// Move the registered RCM toward the body wall's rest point (see [`Relief`]). Returns whether
-/// it moved.
-fn relieve(relief: &Relief, r: &mut RcmReference, wall: &Vector3<f64>, dt: f64) -> bool {
+/// Move the registered RCM toward the body wall's rest point (see [`Relief`]), for the reading
+/// `parts` at the reference's trocar. Returns whether it moved.
+///
+/// The reading is low-passed before the least wall force is taken from it, not after: the
+/// tool's vibration and the sensor's noise are zero-mean in the wrench and average out there,
+/// while the least force of each reading (the point of a segment nearest zero, not linear in
+/// the reading) does not average them out. On the simulated industrial arm at the servo level
+/// the payload's vibration behind elastic joints swings each reading's least wall force between
+/// 0 and 3.5 N while the wall feels under 0.9 N; filtered after, those swings drove relief and
+/// raised the true standing wall force in push-y from 0.05 to 0.34 N (`tests/sim_relief.rs`).
+fn relieve<const N: usize>(
+    params: &Params<N>,
+    (fk, shaft): (&Fk<N>, &Shaft),
+    r: &mut RcmReference,
+    parts: &wrench::RcmWrench,
+    dt: f64,
+) -> bool {
+    let relief = &params.relief;
     if relief.rate <= 0.0 {
         return false;
     }
-    r.wall += (wall - r.wall) * (dt / (relief.filter + dt));
-    let force = r.wall.norm();
+    let k = dt / (relief.filter + dt);
+    r.wall += (parts.lateral_force - r.wall) * k;
+    r.wall_moment += (parts.pivot_moment - r.wall_moment) * k;
+    let filtered = wrench::RcmWrench {
+        lateral_force: r.wall,
+        pivot_moment: r.wall_moment,
+        ..*parts
+    };
+    let wall = trocar_force_bounds(params, fk, shaft, &r.trocar, &filtered).least;
+    let force = wall.norm();
     let excess = force - relief.deadband;
     if !(excess > 0.0) {
         return false;
     }
-    let mut step = r.wall * (excess / force * relief.rate * dt / relief.wall_stiffness);
+    let mut step = wall * (excess / force * relief.rate * dt / relief.wall_stiffness);
     let len = step.norm();
     if len > relief.speed * dt {
         step *= relief.speed * dt / len;
@@ -1601,7 +1628,7 @@ pub fn command_step<const N: usize>(
         &state.alpha,
         state.depth_accel,
     );
-    let (mut status, ext, wall) = rcm_status(
+    let (mut status, ext, parts) = rcm_status(
         params,
         &fk,
         &shaft,
@@ -1611,7 +1638,7 @@ pub fn command_step<const N: usize>(
         &payload,
     );
     let mut reference = state.reference;
-    let relieved = relieve(&params.relief, &mut reference, &wall, dt);
+    let relieved = relieve(params, (&fk, &shaft), &mut reference, &parts, dt);
     let felt = felt_wrench(
         &params.admittance,
         &ext,
@@ -2457,12 +2484,12 @@ pub fn servo_step<const N: usize>(
         &state.alpha,
         state.depth_accel,
     );
-    let (mut status, ext, wall) =
+    let (mut status, ext, parts) =
         rcm_status(params, &fk, &shaft, input, &state.bias, &trocar, &payload);
 
     // The task reference from the same admittance as the command level.
     let mut reference = state.reference;
-    let relieved = relieve(&params.relief, &mut reference, &wall, dt);
+    let relieved = relieve(params, (&fk, &shaft), &mut reference, &parts, dt);
     let omega_prev = reference.omega;
     let rate_prev = reference.depth_rate;
     let z_ref = reference.rotation * Vector3::z();
