@@ -459,6 +459,12 @@ impl Ipc {
         Ok(crate::peers::peer_states_in(self.node.config(), &[node_name])?[0])
     }
 
+    /// The process ids of the live nodes named `node_name` in this instance other than this
+    /// process's own node (one listing; allocates).
+    pub fn other_live_nodes(&self, node_name: &str) -> Result<Vec<u32>, IpcError> {
+        crate::peers::other_live_pids_in(self.node.config(), node_name, self.node.id())
+    }
+
     /// Watches the processes with node names `names` from a thread of its own, which lists the
     /// nodes every `period` (see [`PeerWatch`]): a control loop reads the liveness of its peers
     /// without listing them itself.

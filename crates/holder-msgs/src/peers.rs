@@ -53,6 +53,33 @@ pub(crate) fn peer_states_in(
         .collect())
 }
 
+/// The process ids of the live nodes named `name` other than the node `own`, from one listing.
+pub(crate) fn other_live_pids_in(
+    config: &Config,
+    name: &str,
+    own: &iceoryx2::identifiers::UniqueNodeId,
+) -> Result<Vec<u32>, IpcError> {
+    let mut pids = Vec::new();
+    Node::<ipc::Service>::list(config, |state| {
+        if let NodeState::Alive(view) = &state
+            && view.name() == Some(name)
+            && view.id() != own
+        {
+            // A node whose creator cannot be read back still counts, as process 0.
+            let pid = view
+                .id()
+                .pid::<ipc::Service>()
+                .map_or(0, |p| p.value() as u32);
+            pids.push(pid);
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::NodeList {
+        reason: format!("{e:?}"),
+    })?;
+    Ok(pids)
+}
+
 /// A node view's name, whatever the view's kind (alive or dead).
 trait Named {
     fn name(&self) -> Option<&str>;

@@ -34,6 +34,7 @@ use crate::controller::{
     Action, BelowPayloadInertia, CommandMode, Controller, CycleInput, Fault, Level, NoSnapshot,
     State, WrenchIn, snapshot_max_len,
 };
+use crate::lock;
 use crate::records;
 use crate::rt;
 
@@ -271,6 +272,24 @@ fn truth_record(truth: &SimTruth) -> SimTruthRecord {
     }
 }
 
+/// holderd's iceoryx2 node name, which its peers watch.
+pub const NODE_NAME: &str = "holderd";
+
+/// Refuses to run beside another live holderd node in the instance: one that holds no lock
+/// this process can see (another user's temporary folder, an older build).
+fn refuse_other_controllers(ipc: &Ipc) -> Result<()> {
+    let others = ipc
+        .other_live_nodes(NODE_NAME)
+        .context("cannot list the instance's nodes")?;
+    if let Some(&pid) = others.first() {
+        bail!(
+            "another holderd node is alive in this iceoryx2 instance: {}; stop it first",
+            lock::holder_text(&pid.to_string())
+        );
+    }
+    Ok(())
+}
+
 fn run_n<const N: usize>(
     loaded: &Loaded,
     urdf: &str,
@@ -303,7 +322,7 @@ fn run_n<const N: usize>(
     holder_msgs::quiet_ipc_logging();
     let ipc_config = match &c.ipc.root {
         Some(root) => {
-            let config = IpcConfig::isolated(root.clone(), &c.ipc.prefix, "holderd");
+            let config = IpcConfig::isolated(root.clone(), &c.ipc.prefix, NODE_NAME);
             match crate::access::check_root(root, c.ipc.group.as_deref())? {
                 Some(gid) => config.with_group(gid),
                 None => config,
@@ -313,10 +332,17 @@ fn run_n<const N: usize>(
             eprintln!(
                 "holderd: warning: shared memory in the system-wide iceoryx2 instance; set [ipc] root for access control"
             );
-            IpcConfig::new(&c.ipc.prefix, "holderd")
+            IpcConfig::new(&c.ipc.prefix, NODE_NAME)
         }
     };
+    // One controller per instance (see `lock`), in the root checked above: held until the loop
+    // ends.
+    let _instance_lock = lock::take(
+        &lock::instance_lock_path(c.ipc.root.as_deref(), &c.ipc.prefix),
+        &format!("this iceoryx2 instance with prefix {:?}", c.ipc.prefix),
+    )?;
     let ipc = Ipc::open(ipc_config).context("cannot open shared memory")?;
+    refuse_other_controllers(&ipc)?;
     let cleaned = ipc.startup_cleanup();
     eprintln!(
         "holderd: shared memory under prefix \"{}\" ({cleaned:?})",
@@ -346,11 +372,19 @@ fn run_n<const N: usize>(
         );
     }
 
-    // The log: its header makes every file self-contained.
-    let (logger, log) = if c.log.enabled {
-        let dir = c.log.dir.clone();
+    // The log: its header makes every file self-contained. Its name is locked as the instance is.
+    let dir = c.log.dir.clone();
+    let _log_lock = if c.log.enabled {
         std::fs::create_dir_all(&dir)
             .with_context(|| format!("cannot create the log folder {}", dir.display()))?;
+        Some(lock::take(
+            &lock::log_lock_path(&dir, &c.log.name),
+            &format!("the log {:?} in {}", c.log.name, dir.display()),
+        )?)
+    } else {
+        None
+    };
+    let (logger, log) = if c.log.enabled {
         let mut lc = LoggerConfig::new(&dir, &c.log.name);
         lc.compression = match c.log.compression.as_str() {
             "lz4" => Compression::Lz4,

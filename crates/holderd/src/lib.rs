@@ -6,6 +6,7 @@
 //! - [`config`]: the TOML configuration, validated at start with errors that name the field and
 //!   line.
 //! - [`daemon`]: the loop: IPC, pairing, timing, logging, signals.
+//! - [`lock`]: one controller per iceoryx2 instance and per log, by exclusive file locks.
 //! - [`records`]: the controller's inputs and outputs as log records, both ways.
 //! - [`rt`]: real-time settings.
 //! - [`still`]: the still-arm test on filtered joint speeds and the tare's averaged bias.
@@ -20,6 +21,7 @@ pub mod cli;
 pub mod config;
 pub mod controller;
 pub mod daemon;
+pub mod lock;
 pub mod records;
 pub mod rt;
 pub mod still;

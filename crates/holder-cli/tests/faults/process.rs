@@ -286,3 +286,106 @@ fn a_killed_daemon_lets_the_robot_brake_and_its_log_recovers_to_the_last_chunk()
         rcm,
     );
 }
+
+/// A second `holder daemon` with `config`: its exit status and what it printed, or `None` when
+/// it still runs after `within` (it is then stopped).
+fn second_daemon(config: &std::path::Path, within: Duration) -> Option<(bool, String)> {
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_holder"))
+        .args(["daemon", "--config"])
+        .arg(config)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let until = Instant::now() + within;
+    while Instant::now() < until {
+        if let Some(status) = child.try_wait().unwrap() {
+            let mut text = String::new();
+            use std::io::Read;
+            child
+                .stderr
+                .take()
+                .unwrap()
+                .read_to_string(&mut text)
+                .unwrap();
+            return Some((status.success(), text));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    kill9(&mut child);
+    None
+}
+
+#[test]
+fn a_second_daemon_on_the_instance_or_the_log_is_refused_naming_the_first() {
+    let _one = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let mut sys = System::start(dir.path(), &[]);
+    let first = sys.daemon.id();
+    let effective = std::fs::read_to_string(dir.path().join("holderd.toml")).unwrap();
+    let base =
+        holderd::config::Loaded::from_str(&effective, &dir.path().join("holderd.toml")).unwrap();
+    let q = |p: &std::path::Path| format!("{:?}", p.display().to_string());
+    let write = |name: &str, sets: &[String]| {
+        let path = dir.path().join(name);
+        std::fs::write(&path, base.with_overrides(sets).unwrap().effective_toml()).unwrap();
+        path
+    };
+    let other_logs = private_dir(&dir.path().join("other-logs"));
+    let other_iox = private_dir(&dir.path().join("other-iox"));
+    // The same instance, another log folder: it would command the same robot.
+    let same_instance = write(
+        "same-instance.toml",
+        &[format!("log.dir={}", q(&other_logs))],
+    );
+    // Another instance, the same log: it would truncate the first one's file.
+    let same_log = write("same-log.toml", &[format!("ipc.root={}", q(&other_iox))]);
+    for (what, config) in [("instance", &same_instance), ("log", &same_log)] {
+        let (ok, text) = second_daemon(config, Duration::from_secs(20))
+            .unwrap_or_else(|| panic!("a second daemon on the same {what} kept running"));
+        assert!(!ok, "same {what}: exit status success");
+        assert!(
+            text.contains("another holderd") && text.contains(&format!("process {first}")),
+            "same {what}: the refusal names the first daemon (pid {first}): {text}"
+        );
+    }
+    // The first one is untouched.
+    assert!(
+        sys.daemon.try_wait().unwrap().is_none(),
+        "the first daemon still runs"
+    );
+    // Killed, it holds nothing: a new daemon on the same instance and log comes up (its node
+    // alive in the instance) and stays up.
+    kill9(&mut sys.daemon);
+    let mut third = std::process::Command::new(env!("CARGO_BIN_EXE_holder"))
+        .args(["daemon", "--config"])
+        .arg(dir.path().join("holderd.toml"))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let ipc = holder_msgs::Ipc::open(holder_msgs::IpcConfig::isolated(
+        &sys.iox,
+        "holder",
+        "lock-test-watch",
+    ))
+    .unwrap();
+    let until = Instant::now() + Duration::from_secs(20);
+    let alive = loop {
+        let pids = ipc.other_live_nodes("holderd").unwrap();
+        if pids.contains(&third.id()) {
+            break true;
+        }
+        if Instant::now() > until || third.try_wait().unwrap().is_some() {
+            break false;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    std::thread::sleep(Duration::from_millis(300));
+    let still = third.try_wait().unwrap().is_none();
+    kill9(&mut third);
+    assert!(
+        alive && still,
+        "after the first was killed a new daemon on its instance and log runs"
+    );
+}
