@@ -272,6 +272,32 @@ fn truth_record(truth: &SimTruth) -> SimTruthRecord {
     }
 }
 
+/// The shutdown's hold, answering the robot's next joint state after `last_tick` (a command for
+/// a tick already answered is ignored, and the robot would hold only when its own command
+/// timeout ran out), waited for up to `wait`; a robot silent that long gets it for the tick
+/// after the last. Returns the tick it answers.
+fn final_hold<const N: usize>(
+    joint_sub: &mut holder_msgs::Subscriber<JointState>,
+    command_pub: &mut holder_msgs::Publisher<JointCommand>,
+    last_tick: u64,
+    wait: Duration,
+) -> u64 {
+    let until = Instant::now() + wait;
+    let mut tick = last_tick + 1;
+    while let Some(left) = until.checked_duration_since(Instant::now()) {
+        match joint_sub.wait(left) {
+            Ok(Some(js)) if js.tick > last_tick => {
+                tick = js.tick;
+                break;
+            }
+            Ok(Some(_)) | Err(_) => continue,
+            Ok(None) => break,
+        }
+    }
+    let _ = command_pub.send(&JointCommand::hold(tick, N as u32));
+    tick
+}
+
 /// holderd's iceoryx2 node name, which its peers watch.
 pub const NODE_NAME: &str = "holderd";
 
@@ -877,8 +903,10 @@ fn run_n<const N: usize>(
     }
 
     // Shutdown: an explicit position hold, so a torque-mode arm is not left to sag.
-    let _ = command_pub.send(&JointCommand::hold(last_tick, N as u32));
-    eprintln!("holderd: shutting down: hold commanded");
+    if robot_seen {
+        let tick = final_hold::<N>(&mut joint_sub, &mut command_pub, last_tick, joint_deadline);
+        eprintln!("holderd: shutting down: hold commanded (answering tick {tick})");
+    }
     summary.duration_s = first_time.map_or(0.0, |f| last_time.saturating_sub(f) as f64 * 1e-9);
     summary.rms_rcm_error = if rcm_n > 0 {
         (rcm_sq / rcm_n as f64).sqrt()

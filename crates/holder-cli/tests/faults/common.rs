@@ -457,6 +457,8 @@ impl Drop for System {
 #[derive(Default)]
 pub struct Seen {
     pub states: Vec<(u64, u32)>,
+    /// The mode each joint state reports the robot executing: tick, mode code.
+    pub modes: Vec<(u64, u32)>,
     /// The daemon's status: tick, state code, fault code.
     pub status: Vec<(u64, u32, u32)>,
     pub truth: Vec<(u64, Truth, f64)>,
@@ -485,7 +487,9 @@ pub fn watch(iox: &Path, stop: Arc<AtomicBool>) -> (Arc<Mutex<Seen>>, std::threa
         while !stop.load(Ordering::Relaxed) {
             let mut any = false;
             while let Ok(Some(s)) = states.recv() {
-                out.lock().unwrap().states.push((s.tick, s.flags));
+                let mut seen = out.lock().unwrap();
+                seen.states.push((s.tick, s.flags));
+                seen.modes.push((s.tick, s.mode));
                 any = true;
             }
             while let Ok(Some(t)) = truths.recv() {

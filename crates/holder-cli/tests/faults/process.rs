@@ -389,3 +389,62 @@ fn a_second_daemon_on_the_instance_or_the_log_is_refused_naming_the_first() {
         "after the first was killed a new daemon on its instance and log runs"
     );
 }
+
+#[test]
+fn on_sigterm_the_daemons_hold_reaches_the_robot_before_its_command_timeout() {
+    let _one = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = push_scenario(dir.path(), 30.0);
+    let rate = 1000.0;
+    let mut sys = System::start(dir.path(), &[&format!("robot.rate_hz={rate}")]);
+    let stop = Arc::new(AtomicBool::new(false));
+    let (seen, watcher) = watch(&sys.iox, stop.clone());
+    sys.start_sim(&scenario, "realtime", rate, &[]);
+    // Co-working, the arm in position mode, then SIGTERM.
+    until_tick(&seen, (FAULT_AT * rate) as u64);
+    let position = holder_msgs::JointCommandMode::Position as u32;
+    assert_eq!(
+        seen.lock().unwrap().modes.last().map(|m| m.1),
+        Some(position),
+        "the robot runs in position mode before the shutdown"
+    );
+    let status = sys.stop_daemon();
+    assert!(status.success(), "holderd stopped cleanly: {status:?}");
+    let text = sys.daemon_text();
+    let answered: u64 = text
+        .split("hold commanded (answering tick ")
+        .nth(1)
+        .and_then(|t| t.split(')').next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("the daemon says which tick its hold answers: {text}"));
+    until_tick(&seen, answered + 50);
+    stop.store(true, Ordering::Relaxed);
+    watcher.join().unwrap();
+    let seen = seen.lock().unwrap();
+    let hold = holder_msgs::JointCommandMode::Hold as u32;
+    let first_hold = seen
+        .modes
+        .iter()
+        .position(|m| m.0 > answered && m.1 == hold)
+        .expect("the robot holds");
+    let (tick, _) = seen.modes[first_hold];
+    let flags = seen.states[first_hold].1;
+    // The hold answers a fresh tick, so the robot takes it at once: in Hold from the next
+    // cycle, not after its own 10-cycle command timeout (which the old hold, answering a tick
+    // already answered, waited for).
+    assert_eq!(
+        flags & jf::COMMAND_TIMEOUT,
+        0,
+        "in Hold at tick {tick} by the timeout, not by the daemon's hold of tick {answered}"
+    );
+    assert!(
+        tick <= answered + 2,
+        "in Hold at tick {tick}, the hold answered tick {answered}"
+    );
+    assert!(
+        seen.states
+            .iter()
+            .all(|s| s.0 <= answered || s.1 & jf::COMMAND_REFUSED == 0),
+        "the hold was not refused"
+    );
+}
