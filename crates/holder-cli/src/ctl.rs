@@ -41,6 +41,97 @@ fn open(target: &Target) -> Result<Ipc> {
     Ipc::open(cfg).context("cannot open shared memory")
 }
 
+/// A `holder ctl` command: one operator request, the status, or the enabling pedal.
+#[derive(Clone, Debug, PartialEq, clap::Subcommand)]
+pub enum Command {
+    /// Print the daemon's latest status.
+    Status,
+    /// Free motion of the tool (no RCM yet), for bringing the scope to the port.
+    Translate,
+    /// Register the RCM at the scope's current pose.
+    Register {
+        /// Depth of the scope's tip past the trocar, m (default: the daemon's
+        /// procedure.registration_depth).
+        #[arg(value_parser = crate::args::positive_number)]
+        depth_m: Option<f64>,
+    },
+    /// Register the RCM by pivot calibration: start, pivot the scope about the port, finish.
+    RegisterPivot {
+        /// The calibration's step.
+        #[arg(value_enum, default_value_t = PivotStep::Start)]
+        step: PivotStep,
+    },
+    /// Enter co-working (needs a tare and a registered RCM).
+    Enable,
+    /// Leave co-working: hold the RCM.
+    Disable,
+    /// Hold where the arm is.
+    Hold,
+    /// Take the sensor's bias from an average of still samples.
+    Tare,
+    /// Identify the tool's load from still samples at several orientations.
+    IdentifyTool {
+        /// Add a sample at this orientation, solve from the samples, or clear them.
+        #[arg(value_enum, default_value_t = IdentifyStep::Add)]
+        step: IdentifyStep,
+    },
+    /// Leave a fault for idle.
+    Reset,
+    /// Emergency stop: brake the arm.
+    Estop,
+    /// Hold the enabling pedal down for a while (heartbeats at 20 Hz).
+    Deadman {
+        /// How long, s.
+        #[arg(default_value_t = 10.0, value_parser = crate::args::positive_seconds)]
+        seconds: f64,
+    },
+    /// Stop the daemon (it holds the arm first).
+    Shutdown,
+}
+
+/// The steps of a pivot calibration.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PivotStep {
+    /// Start collecting poses.
+    Start,
+    /// Fit the pivot point and register it.
+    Finish,
+}
+
+/// The steps of a tool identification.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum IdentifyStep {
+    /// Add the current still reading and orientation.
+    Add,
+    /// Solve for the payload and bias.
+    Solve,
+    /// Forget the samples.
+    Clear,
+}
+
+impl Command {
+    /// The operator request this command sends, with its arguments (`None` for the status and
+    /// the pedal, which are not requests).
+    pub fn request(&self) -> Option<(OperatorAction, [f64; 4])> {
+        use OperatorAction as A;
+        let one = |x: f64| [x, 0.0, 0.0, 0.0];
+        Some(match self {
+            Command::Status | Command::Deadman { .. } => return None,
+            Command::Translate => (A::Translate, one(0.0)),
+            Command::Register { depth_m } => (A::Register, one(depth_m.unwrap_or(0.0))),
+            Command::RegisterPivot { step } => (A::RegisterPivot, one(*step as u8 as f64)),
+            Command::Enable => (A::Enable, one(0.0)),
+            Command::Disable => (A::Disable, one(0.0)),
+            Command::Hold => (A::Hold, one(0.0)),
+            Command::Tare => (A::Tare, one(0.0)),
+            Command::IdentifyTool { step } => (A::IdentifyTool, one(*step as u8 as f64)),
+            Command::Reset => (A::Reset, one(0.0)),
+            Command::Estop => (A::EStop, one(0.0)),
+            Command::Shutdown => (A::Shutdown, one(0.0)),
+        })
+    }
+}
+
 /// The action for a command-line word.
 pub fn action(word: &str) -> Result<OperatorAction> {
     use OperatorAction as A;
@@ -148,8 +239,8 @@ pub fn render_status(s: &ControllerStatus) -> String {
 
 /// Send enabling-signal heartbeats at `rate_hz` for `seconds` (the foot pedal).
 pub fn deadman(target: &Target, seconds: f64, rate_hz: f64) -> Result<u64> {
-    if !(seconds > 0.0 && rate_hz > 0.0) {
-        bail!("deadman needs a positive duration and rate");
+    if !(seconds > 0.0 && seconds <= 86_400.0 && rate_hz > 0.0 && rate_hz <= 1e4) {
+        bail!("deadman needs a positive duration of at most a day and a rate of at most 10 kHz");
     }
     let ipc = open(target)?;
     let mut pedal = ipc.publisher::<OperatorRequest>(&ipc.names().deadman())?;

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
+use holder_cli::args::{Level, Mode, Wake, positive_number, positive_seconds, word};
 use holder_cli::model::{ModelQuery, model_report, render_text};
 use holder_model::LoadOptions;
 
@@ -58,12 +59,12 @@ enum Command {
         /// Scenario name (config/scenarios) or TOML file.
         #[arg(long, default_value = "push-x")]
         scenario: String,
-        /// Which design holds the RCM: command (eq. 21) or servo (eq. 22).
-        #[arg(long, default_value = "command")]
-        level: String,
-        /// realtime (paced by the wall clock) or lockstep (as fast as the CPU allows, repeatable).
-        #[arg(long, default_value = "realtime")]
-        mode: String,
+        /// Which design holds the RCM.
+        #[arg(long, value_enum, default_value_t = Level::Command)]
+        level: Level,
+        /// How the system keeps time.
+        #[arg(long, value_enum, default_value_t = Mode::Realtime)]
+        mode: Mode,
         /// The MCAP log file.
         #[arg(long, default_value = "logs/holder.mcap")]
         log: PathBuf,
@@ -77,10 +78,10 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
         /// Simulated seconds (default: the scenario's duration).
-        #[arg(long)]
+        #[arg(long, value_parser = positive_seconds)]
         duration: Option<f64>,
         /// The robot's cycle rate, Hz.
-        #[arg(long, default_value_t = 1000.0)]
+        #[arg(long, default_value_t = 1000.0, value_parser = positive_number)]
         rate: f64,
         /// A daemon setting, table.key=value (repeatable).
         #[arg(long = "set")]
@@ -96,23 +97,20 @@ enum Command {
         #[arg(last = true)]
         sim_args: Vec<String>,
     },
-    /// Talk to a running holderd: status, translate, register [DEPTH_M], register-pivot
-    /// start|finish, enable, disable, hold, tare, identify-tool add|solve|clear, reset, estop,
-    /// deadman SECONDS (the enabling pedal), shutdown.
+    /// Talk to a running holderd: the status, an operator request, the enabling pedal. Exit
+    /// status 0 when done, 1 when the daemon refused or did not answer, 2 for bad arguments.
     Ctl {
-        /// The action.
-        action: String,
-        /// The action's argument (register: depth in m; register-pivot: start or finish;
-        /// identify-tool: add, solve or clear; deadman: seconds).
-        arg: Option<String>,
+        #[command(subcommand)]
+        command: holder_cli::ctl::Command,
         /// Service prefix of the daemon.
-        #[arg(long, default_value = "holder")]
+        #[arg(long, global = true, env = "HOLDER_PREFIX", default_value = "holder")]
         prefix: String,
-        /// iceoryx2 root of an isolated instance.
-        #[arg(long)]
+        /// iceoryx2 root of an isolated instance (the daemon's `[ipc] root`).
+        #[arg(long, global = true, env = "HOLDER_IPC_ROOT")]
         iceoryx_root: Option<PathBuf>,
         /// Seconds to wait for the daemon's answer.
-        #[arg(long, default_value_t = 2.0)]
+        #[arg(long, global = true, default_value_t = 2.0,
+              value_parser = holder_cli::args::positive_seconds)]
         timeout: f64,
     },
     /// Loop timing: `holder bench loop` runs the system in real time and reports the
@@ -157,21 +155,21 @@ enum BenchCommand {
     /// The running system's loop timing against a bare reference loop.
     Loop {
         /// The robot's cycle rate, Hz.
-        #[arg(long, default_value_t = 1000.0)]
+        #[arg(long, default_value_t = 1000.0, value_parser = positive_number)]
         rate: f64,
         /// Seconds of the system run.
-        #[arg(long, default_value_t = 30.0)]
+        #[arg(long, default_value_t = 30.0, value_parser = positive_seconds)]
         seconds: f64,
         /// Seconds of the reference loop (default: --seconds).
-        #[arg(long)]
+        #[arg(long, value_parser = positive_seconds)]
         reference_seconds: Option<f64>,
         /// Split both runs into this many parts, alternating system and reference, so that a
         /// machine whose load drifts weighs on both alike.
-        #[arg(long, default_value_t = 1)]
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
         rounds: u32,
-        /// holderd's wake-up: wait (iceoryx2 events) or spin (busy-poll).
-        #[arg(long, default_value = "wait")]
-        wake: String,
+        /// holderd's wake-up.
+        #[arg(long, value_enum, default_value_t = Wake::Wait)]
+        wake: Wake,
         /// Draw the histograms into this file (.png or .svg).
         #[arg(long)]
         plot: Option<PathBuf>,
@@ -226,8 +224,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
         } => {
             let opts = holder_cli::up::UpOptions {
                 scenario,
-                level,
-                mode,
+                level: word(level),
+                mode: word(mode),
                 log,
                 config,
                 plant,
@@ -243,8 +241,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             holder_cli::up::run_cli(&opts)
         }
         Command::Ctl {
-            action,
-            arg,
+            command,
             prefix,
             iceoryx_root,
             timeout,
@@ -255,43 +252,29 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 root: iceoryx_root,
             };
             let wait = std::time::Duration::from_secs_f64(timeout);
-            if action == "status" {
-                print!("{}", ctl::render_status(&ctl::status(&target, wait)?));
-                return Ok(ExitCode::SUCCESS);
-            }
-            if action == "deadman" {
-                let seconds: f64 = arg
-                    .as_deref()
-                    .unwrap_or("10")
-                    .parse()
-                    .map_err(|_| anyhow::anyhow!("deadman SECONDS must be a number"))?;
-                let sent = ctl::deadman(&target, seconds, 20.0)?;
-                println!("deadman released after {sent} heartbeats");
-                return Ok(ExitCode::SUCCESS);
-            }
-            let a = ctl::action(&action)?;
-            let mut args = [0.0; 4];
-            match (action.as_str(), arg.as_deref()) {
-                ("register", Some(d)) => {
-                    args[0] = d.parse().map_err(|_| {
-                        anyhow::anyhow!("register DEPTH_M must be a number of metres")
-                    })?
+            match command {
+                ctl::Command::Status => {
+                    print!("{}", ctl::render_status(&ctl::status(&target, wait)?));
+                    Ok(ExitCode::SUCCESS)
                 }
-                ("register-pivot", Some("start") | None) => args[0] = 0.0,
-                ("register-pivot", Some("finish")) => args[0] = 1.0,
-                ("identify-tool", Some("add") | None) => args[0] = 0.0,
-                ("identify-tool", Some("solve")) => args[0] = 1.0,
-                ("identify-tool", Some("clear")) => args[0] = 2.0,
-                (_, None) => {}
-                (a, Some(x)) => anyhow::bail!("{a} does not take {x:?}"),
+                ctl::Command::Deadman { seconds } => {
+                    let sent = ctl::deadman(&target, seconds, 20.0)?;
+                    println!("deadman released after {sent} heartbeats");
+                    Ok(ExitCode::SUCCESS)
+                }
+                other => {
+                    let Some((action, args)) = other.request() else {
+                        anyhow::bail!("{other:?} is not an operator request");
+                    };
+                    let (ok, text) = ctl::request(&target, action, args, wait)?;
+                    println!("{}: {text}", if ok { "done" } else { "refused" });
+                    Ok(if ok {
+                        ExitCode::SUCCESS
+                    } else {
+                        ExitCode::FAILURE
+                    })
+                }
             }
-            let (ok, text) = ctl::request(&target, a, args, wait)?;
-            println!("{}: {text}", if ok { "done" } else { "refused" });
-            Ok(if ok {
-                ExitCode::SUCCESS
-            } else {
-                ExitCode::FAILURE
-            })
         }
         Command::Replay(args) if args.resim => {
             let opts = holder_cli::resim::ResimOptions {
@@ -327,7 +310,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             seconds,
             reference_seconds,
             rounds,
-            wake,
+            wake: word(wake),
             config,
             set,
             plot,
