@@ -4,7 +4,7 @@
 //! other user reaches nothing (neither the status nor an emergency stop), and no iceoryx2
 //! resource of the instance, in /dev/shm or under the root, is open to other users. The
 //! processes run as unprivileged users created for the test (`useradd`), since root bypasses
-//! file permissions; without root the test says so and does nothing.
+//! file permissions; without root the test fails, unless `HOLDER_ACCESS_TEST=skip` skips it knowingly.
 
 use std::os::unix::fs::{DirBuilderExt, PermissionsExt};
 use std::path::{Path, PathBuf};
@@ -219,9 +219,14 @@ fn daemon_refuses(cfg: &Path, timeout: Duration) -> Option<String> {
 fn the_daemons_user_and_the_groups_members_reach_the_daemon_and_nobody_else() {
     // SAFETY: geteuid has no preconditions.
     if unsafe { libc::geteuid() } != 0 {
-        eprintln!(
-            "access test skipped: it creates unprivileged users and runs processes as them, which needs root"
+        // A test that cannot run its users fails, unless it is skipped knowingly.
+        assert_eq!(
+            std::env::var("HOLDER_ACCESS_TEST").as_deref(),
+            Ok("skip"),
+            "the access test creates unprivileged users and runs processes as them, which needs \
+             root: run the tests as root (CI does), or set HOLDER_ACCESS_TEST=skip to skip it"
         );
+        eprintln!("access test skipped (HOLDER_ACCESS_TEST=skip)");
         return;
     }
     let (uid, gid) = users();
