@@ -7,8 +7,9 @@
 //! the simulator. The scenario's operator script (tare, register, enable) and the surgeon's hand
 //! run inside the simulator, so a lockstep run repeats exactly. When the scenario ends the
 //! supervisor stops the daemon and the driver with SIGTERM (the daemon commands a hold and closes
-//! its log) and prints the daemon's summary. Ctrl-C stops all three cleanly; a child that dies
-//! is reported and the others are stopped.
+//! its log) and prints the daemon's summary. Ctrl-C stops all three cleanly. A peer's death is a
+//! fault, not a stop (see `supervise`): a dead sensor driver faults holderd, which holds, and is
+//! started again while the run goes on; the run ends early only when holderd itself dies.
 
 use std::ffi::OsString;
 use std::io::{BufRead, BufReader};
@@ -380,37 +381,28 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
     drop(reserved);
     let mut sim = spawn("holder-sim", sim_args, opts.verbose, None)?;
 
-    let mut clean = true;
-    let mut died: Option<String> = None;
-    loop {
-        if stop.load(Ordering::Relaxed) {
-            terminate(&mut sim.child);
-            break;
-        }
-        if let Ok(Some(s)) = sim.child.try_wait() {
-            if !s.success() {
-                died = Some(format!("holder-sim exited with {s}"));
-            }
-            break;
-        }
-        for p in [&mut daemon, &mut driver] {
-            if let Ok(Some(s)) = p.child.try_wait() {
-                // The daemon ends by itself at the scenario's end (the operator's shutdown).
-                if !(s.success() && p.name == "holderd") {
-                    died = Some(format!("{} exited with {s}", p.name));
-                }
-            }
-        }
-        if died.is_some() {
-            terminate(&mut sim.child);
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    if let Some(d) = &died {
+    let spawn_driver = || {
+        spawn(
+            "holder-ft",
+            os(&[
+                "ft",
+                "--sensor",
+                &format!("127.0.0.1:{port}"),
+                "--prefix",
+                prefix,
+                "--iceoryx-root",
+                &iox,
+            ]),
+            opts.verbose,
+            None,
+        )
+    };
+    let seen = supervise([&mut sim, &mut daemon, &mut driver], spawn_driver, &stop);
+    let mut clean = seen.died.is_none() && seen.driver_restarts == 0;
+    if let Some(d) = &seen.died {
         eprintln!("holder up: {d}; stopping the others");
-        clean = false;
     }
+    let died = seen.died;
     for p in [&mut sim, &mut driver, &mut daemon] {
         terminate(&mut p.child);
         match wait_for(p, Duration::from_secs(10)) {
@@ -433,12 +425,18 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
     // Let the output threads finish.
     std::thread::sleep(Duration::from_millis(100));
     let text = summary.lock().map(|s| s.clone()).unwrap_or_default();
-    let summary_lines: String = text
+    let mut summary_lines: String = text
         .lines()
         .skip_while(|l| !l.starts_with("summary:"))
         .filter(|l| !l.trim_start().starts_with("log:"))
         .map(|l| format!("{l}\n"))
         .collect();
+    if seen.driver_restarts > 0 {
+        summary_lines.push_str(&format!(
+            "  sensor driver: died and restarted {} time(s)\n",
+            seen.driver_restarts
+        ));
+    }
     let log = log_dir.join(format!("{log_name}.mcap"));
     let scenario_toml = config_text(&opts.root, &opts.scenario, "scenarios")?;
     let never_started = wants_coworking(&scenario_toml, &opts.sim_args)
@@ -449,6 +447,84 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
         clean,
         never_started,
     })
+}
+
+/// How many times `holder up` restarts a sensor driver that died before it ends the run.
+pub const DRIVER_RESTARTS: u32 = 3;
+
+/// How long the simulator's death is left to holderd before the run ends: its robot watchdog
+/// (50 ms) or its peer watch (a listing every 250 ms) faults it, and the log records it.
+const ROBOT_DEATH_GRACE: Duration = Duration::from_millis(600);
+
+/// What the supervision of a run saw.
+struct Supervised {
+    /// The child whose death ended the run, with its status.
+    died: Option<String>,
+    /// How many times the sensor driver died and was started again.
+    driver_restarts: u32,
+}
+
+/// Watches the simulator, the daemon and the sensor driver until the scenario ends, Ctrl-C, or
+/// a death that ends the run. As a real cell's supervisor would, it treats a peer's death as
+/// holderd does, as a fault rather than a stop: a dead sensor driver faults holderd (which
+/// holds) and is started again, up to [`DRIVER_RESTARTS`] times, while the run goes on to the
+/// scenario's end; a dead simulator (the robot) is left to holderd to fault on before the run
+/// ends; only holderd's own death, or one restart too many, ends it at once.
+fn supervise(
+    [sim, daemon, driver]: [&mut Proc; 3],
+    mut restart_driver: impl FnMut() -> Result<Proc>,
+    stop: &AtomicBool,
+) -> Supervised {
+    let mut seen = Supervised {
+        died: None,
+        driver_restarts: 0,
+    };
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            terminate(&mut sim.child);
+            break;
+        }
+        if let Ok(Some(s)) = sim.child.try_wait() {
+            if !s.success() {
+                eprintln!("holder up: holder-sim (the robot) exited with {s}");
+                std::thread::sleep(ROBOT_DEATH_GRACE);
+                seen.died = Some(format!("holder-sim exited with {s}"));
+            }
+            break;
+        }
+        if let Ok(Some(s)) = daemon.child.try_wait()
+            && !s.success()
+        {
+            // The daemon ends by itself at the scenario's end (the operator's shutdown).
+            seen.died = Some(format!("holderd exited with {s}"));
+            terminate(&mut sim.child);
+            break;
+        }
+        if let Ok(Some(s)) = driver.child.try_wait() {
+            if seen.driver_restarts == DRIVER_RESTARTS {
+                seen.died = Some(format!(
+                    "holder-ft exited with {s} after {DRIVER_RESTARTS} restarts"
+                ));
+                terminate(&mut sim.child);
+                break;
+            }
+            seen.driver_restarts += 1;
+            eprintln!(
+                "holder up: holder-ft exited with {s}; holderd faults and holds; starting it again ({} of {DRIVER_RESTARTS})",
+                seen.driver_restarts
+            );
+            match restart_driver() {
+                Ok(p) => *driver = p,
+                Err(e) => {
+                    seen.died = Some(format!("holder-ft exited with {s} and cannot start: {e:#}"));
+                    terminate(&mut sim.child);
+                    break;
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    seen
 }
 
 struct RemoveOnDrop(PathBuf);

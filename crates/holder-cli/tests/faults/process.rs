@@ -448,3 +448,108 @@ fn on_sigterm_the_daemons_hold_reaches_the_robot_before_its_command_timeout() {
         "the hold was not refused"
     );
 }
+
+/// The process id of the sensor driver `holder up` started on the instance `iox`.
+fn driver_of(iox: &std::path::Path) -> Option<i32> {
+    let iox = iox.display().to_string();
+    std::fs::read_dir("/proc").ok()?.find_map(|e| {
+        let pid: i32 = e.ok()?.file_name().to_str()?.parse().ok()?;
+        let raw = std::fs::read(format!("/proc/{pid}/cmdline")).ok()?;
+        let words: Vec<String> = raw
+            .split(|&b| b == 0)
+            .map(|w| String::from_utf8_lossy(w).into_owned())
+            .collect();
+        (words.get(1).is_some_and(|w| w == "ft") && words.contains(&iox)).then_some(pid)
+    })
+}
+
+#[test]
+fn under_holder_up_a_killed_sensor_driver_faults_the_daemon_which_holds_while_the_run_goes_on() {
+    let _one = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = push_scenario(dir.path(), 6.0);
+    let iox = private_dir(&dir.path().join("iox"));
+    let log_path = dir.path().join("up.mcap");
+    let up = std::process::Command::new(env!("CARGO_BIN_EXE_holder"))
+        .current_dir(root())
+        .args(["up", "--mode", "realtime", "--scenario"])
+        .arg(&scenario)
+        .arg("--log")
+        .arg(&log_path)
+        .arg("--iceoryx-root")
+        .arg(&iox)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Mid-push, in co-working: SIGKILL the driver.
+    let target = holder_cli::ctl::Target {
+        prefix: "holder".into(),
+        root: Some(iox.clone()),
+    };
+    let until = Instant::now() + Duration::from_secs(30);
+    let killed_at = loop {
+        assert!(Instant::now() < until, "the run never reached the push");
+        if let Ok(s) = holder_cli::ctl::status(&target, Duration::from_millis(200))
+            && s.state == 4
+            && s.tick >= tick_at(FAULT_AT)
+        {
+            let pid = driver_of(&iox).expect("the sensor driver runs");
+            // SAFETY: sends a signal to the driver process `holder up` started for this test.
+            unsafe { libc::kill(pid, libc::SIGKILL) };
+            break s.tick;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let out = up.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    // The run went on to the scenario's end, the driver started again, and says so.
+    assert!(
+        !out.status.success(),
+        "a process died: the run is not clean"
+    );
+    assert!(
+        stdout.contains("sensor driver: died and restarted 1 time(s)"),
+        "{stdout}\n{stderr}"
+    );
+    assert!(
+        !stderr.contains("stopping the others"),
+        "the driver's death did not stop the run: {stderr}"
+    );
+    let log = read(&log_path);
+    assert!(log.complete, "holderd closed its log");
+    assert!(
+        log.last_time >= 5.5,
+        "the log runs on to the scenario's end: {} s",
+        log.last_time
+    );
+    let at = log.fault().expect("holderd faulted");
+    assert!(
+        [Fault::SensorStale.code(), Fault::PeerDead.code()].contains(&at.fault),
+        "fault {}",
+        at.fault
+    );
+    // From the injection: the status read just before the kill is at most a cycle or two old.
+    let detection = at.tick.saturating_sub(killed_at);
+    assert!(detection <= 50, "faulted {detection} cycles after the kill");
+    // It holds to the end (no one resets it), the hand still pushing: the tool stays put.
+    assert!(
+        log.cycles
+            .iter()
+            .filter(|c| c.tick > at.tick)
+            .all(|c| c.mode == 5),
+        "in its fault to the end"
+    );
+    let moved = log.moved_after(at.time, tip_offset());
+    assert!(moved.0 < 5e-4 && moved.1 < 5e-4, "moved {moved:?} m");
+    report(
+        "sensor driver SIGKILL under `holder up`",
+        &format!(
+            "{} {detection} cycles after the kill; the driver started again; the run goes on to its end",
+            Fault::from_code(at.fault).unwrap().text()
+        ),
+        moved,
+        log.max_rcm_error(),
+    );
+}
