@@ -37,6 +37,7 @@ use crate::controller::{
 use crate::lock;
 use crate::records;
 use crate::rt;
+use crate::service;
 
 /// The name of the log's metadata record with the `[log.session]` notes.
 pub const SESSION_METADATA: &str = "holder.session";
@@ -519,7 +520,12 @@ fn run_n<const N: usize>(
         eprintln!("holderd: warning: {text}");
     }
 
+    // Ready: systemd (Type=notify) starts what waits on holderd now; its watchdog is fed while
+    // this loop goes round.
+    let progress = service::Progress::default();
+    let service = service::Service::ready(&progress);
     loop {
+        progress.beat();
         if shutdown.load(Ordering::Relaxed) {
             break;
         }
@@ -903,6 +909,7 @@ fn run_n<const N: usize>(
     }
 
     // Shutdown: an explicit position hold, so a torque-mode arm is not left to sag.
+    service.stopping();
     if robot_seen {
         let tick = final_hold::<N>(&mut joint_sub, &mut command_pub, last_tick, joint_deadline);
         eprintln!("holderd: shutting down: hold commanded (answering tick {tick})");

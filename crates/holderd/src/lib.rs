@@ -9,6 +9,7 @@
 //! - [`lock`]: one controller per iceoryx2 instance and per log, by exclusive file locks.
 //! - [`records`]: the controller's inputs and outputs as log records, both ways.
 //! - [`rt`]: real-time settings.
+//! - [`service`]: systemd's readiness notification and watchdog, fed while the loop runs.
 //! - [`still`]: the still-arm test on filtered joint speeds and the tare's averaged bias.
 //! - [`controller`]: the procedure's state machine around rcm-core's laws, with every guard: a
 //!   pure, deterministic step (replay feeds it the logged inputs).
@@ -24,4 +25,5 @@ pub mod daemon;
 pub mod lock;
 pub mod records;
 pub mod rt;
+pub mod service;
 pub mod still;
