@@ -266,6 +266,8 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
         format!("log.dir={}", quote(&std::path::absolute(&log_dir)?)),
         format!("log.name={log_name:?}"),
         format!("robot.rate_hz={}", opts.rate),
+        // The robot and the sensor are holder-sim's.
+        "procedure.simulation=true".into(),
     ];
     if opts.mode == "lockstep" {
         sets.push("procedure.pairing=\"lockstep\"".into());

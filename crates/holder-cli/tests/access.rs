@@ -110,7 +110,7 @@ fn config(dir: &Path, name: &str, iox: &Path, group: Option<&str>) -> PathBuf {
     let urdf = staged().join("models/ra605_710.urdf");
     let mut text = format!(
         // A lockstep robot and a long robot watchdog: a busy machine must not fault the arm.
-        "[robot]\nurdf = {:?}\n[log]\nenabled = false\n[procedure]\njoint_state_timeout_ms = 2000.0\n[ipc]\nprefix = \"acc\"\nroot = {:?}\n",
+        "[robot]\nurdf = {:?}\n[log]\nenabled = false\n[procedure]\njoint_state_timeout_ms = 2000.0\nsimulation = true\n[ipc]\nprefix = \"acc\"\nroot = {:?}\n",
         urdf.display().to_string(),
         iox.display().to_string()
     );

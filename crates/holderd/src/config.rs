@@ -52,6 +52,14 @@ pub enum ConfigError {
     },
 }
 
+/// The longest robot watchdog a deployment allows, ms (`procedure.joint_state_timeout_ms`;
+/// 50 by default).
+pub const MAX_JOINT_STATE_TIMEOUT_MS: f64 = 100.0;
+/// The longest enabling-signal watchdog a deployment allows, ms (200 by default).
+pub const MAX_DEADMAN_TIMEOUT_MS: f64 = 500.0;
+/// The longest sensor watchdog a deployment allows, s (10 cycles at 1 kHz by default).
+pub const MAX_WRENCH_TIMEOUT_S: f64 = 0.1;
+
 /// The robot model.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -352,6 +360,10 @@ pub struct ProcedureConfig {
     pub pairing: String,
     /// Bound on the lockstep wait, ms.
     pub pairing_wait_ms: f64,
+    /// The robot and the sensor are simulated (`holder up`, tests): lockstep pairing, a latched
+    /// deadman and watchdogs beyond the deployment bounds ([`Loaded::check_deployment`]) are
+    /// allowed only then.
+    pub simulation: bool,
 }
 
 impl Default for ProcedureConfig {
@@ -375,6 +387,7 @@ impl Default for ProcedureConfig {
             tare_spread_moment: s.still.spread_moment,
             pairing: "latest".into(),
             pairing_wait_ms: 200.0,
+            simulation: false,
         }
     }
 }
@@ -586,6 +599,62 @@ impl Loaded {
             field: field.into(),
             message: message.into(),
         }
+    }
+
+    /// What a deployment (not a simulation, `procedure.simulation`) must keep: pairing by the
+    /// latest sample, an enabling signal, and watchdogs within [`MAX_JOINT_STATE_TIMEOUT_MS`],
+    /// [`MAX_DEADMAN_TIMEOUT_MS`] and [`MAX_WRENCH_TIMEOUT_S`]. The daemon checks it at start;
+    /// replay does not (a simulated session's log replays as it ran).
+    pub fn check_deployment(&self) -> Result<(), ConfigError> {
+        let c = &self.config;
+        let p = &c.procedure;
+        if p.simulation {
+            return Ok(());
+        }
+        let only = "for simulation only (procedure.simulation = true)";
+        if p.pairing == "lockstep" {
+            return Err(self.invalid(
+                "procedure.pairing",
+                format!("lockstep waits for the sensor's sample of each tick: {only}"),
+            ));
+        }
+        if p.deadman_latched {
+            return Err(self.invalid(
+                "procedure.deadman_latched",
+                format!("co-working without an enabling signal: {only}"),
+            ));
+        }
+        let bound = |field: &str, value: f64, max: f64, unit: &str, what: &str| {
+            if value > max {
+                Err(self.invalid(
+                    field,
+                    format!("{value} {unit} is above the {max} {unit} a deployment allows: {what}"),
+                ))
+            } else {
+                Ok(())
+            }
+        };
+        bound(
+            "procedure.joint_state_timeout_ms",
+            p.joint_state_timeout_ms,
+            MAX_JOINT_STATE_TIMEOUT_MS,
+            "ms",
+            "a silent robot must fault the holder that soon",
+        )?;
+        bound(
+            "procedure.deadman_timeout_ms",
+            p.deadman_timeout_ms,
+            MAX_DEADMAN_TIMEOUT_MS,
+            "ms",
+            "a released pedal must stop co-working that soon",
+        )?;
+        bound(
+            "procedure.wrench_timeout_cycles",
+            f64::from(p.wrench_timeout_cycles) / c.robot.rate_hz,
+            MAX_WRENCH_TIMEOUT_S,
+            "s",
+            "a silent sensor must fault the holder that soon (cycles / robot.rate_hz)",
+        )
     }
 
     fn check(&self) -> Result<(), ConfigError> {

@@ -186,6 +186,7 @@ fn robot_model(loaded: &Loaded) -> Result<(String, LoadOptions, usize)> {
 
 /// Run the daemon until `shutdown` is set (or a Shutdown request arrives).
 pub fn run(loaded: &Loaded, shutdown: Arc<AtomicBool>) -> Result<RunSummary> {
+    loaded.check_deployment()?;
     let (urdf, opts, n) = robot_model(loaded)?;
     if n == 6 {
         run_n::<6>(loaded, &urdf, &opts, shutdown)
@@ -513,7 +514,7 @@ fn run_n<const N: usize>(
     );
     if c.procedure.deadman_latched {
         eprintln!(
-            "holderd: warning: deadman_latched is on: co-working runs without an enabling signal (simulation only)"
+            "holderd: warning: deadman_latched is on: co-working runs without an enabling signal (procedure.simulation)"
         );
     }
     if let Some(text) = below_payload_inertia(controller.params()) {
@@ -939,6 +940,7 @@ fn run_n<const N: usize>(
 
 /// Check a configuration and its robot model without touching any process.
 pub fn check(loaded: &Loaded) -> Result<()> {
+    loaded.check_deployment()?;
     let (urdf, opts, n) = robot_model(loaded)?;
     if n == 6 {
         build::<6>(loaded, &urdf, &opts).map(|_| ())

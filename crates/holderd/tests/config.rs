@@ -152,3 +152,51 @@ fn the_still_threshold_follows_the_encoder_and_the_cycle_or_is_given() {
         assert!(err.to_string().contains(field), "{bad}: {err}");
     }
 }
+
+#[test]
+fn a_deployment_refuses_what_only_a_simulation_may_do() {
+    let check = |sets: &[&str]| {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        Loaded::defaults()
+            .with_overrides(&sets)
+            .unwrap()
+            .check_deployment()
+    };
+    assert!(check(&[]).is_ok(), "the defaults deploy");
+    for (set, field) in [
+        ("procedure.pairing=\"lockstep\"", "procedure.pairing"),
+        (
+            "procedure.deadman_latched=true",
+            "procedure.deadman_latched",
+        ),
+        (
+            "procedure.joint_state_timeout_ms=1000",
+            "procedure.joint_state_timeout_ms",
+        ),
+        (
+            "procedure.deadman_timeout_ms=2000",
+            "procedure.deadman_timeout_ms",
+        ),
+        (
+            "procedure.wrench_timeout_cycles=200",
+            "procedure.wrench_timeout_cycles",
+        ),
+    ] {
+        let err = check(&[set]).expect_err(set).to_string();
+        assert!(err.contains(field), "{set}: {err}");
+        assert!(
+            check(&[set, "procedure.simulation=true"]).is_ok(),
+            "{set} in a simulation"
+        );
+    }
+    // The bounds themselves deploy; the sensor's is in time: 100 cycles at 1 kHz, 400 at 4 kHz.
+    assert!(check(&["procedure.joint_state_timeout_ms=100"]).is_ok());
+    assert!(check(&["procedure.wrench_timeout_cycles=400", "robot.rate_hz=4000"]).is_ok());
+    assert!(check(&["procedure.wrench_timeout_cycles=101"]).is_err());
+    // The daemon's own check refuses it too, before anything starts.
+    let lockstep = Loaded::defaults()
+        .with_overrides(&["procedure.pairing=\"lockstep\"".to_string()])
+        .unwrap();
+    let err = holderd::daemon::check(&lockstep).unwrap_err();
+    assert!(format!("{err:#}").contains("simulation"), "{err:#}");
+}

@@ -286,6 +286,7 @@ impl System {
             format!("ipc.root={}", q(&iox)),
             format!("log.dir={}", q(dir)),
             "log.name=\"run\"".to_string(),
+            "procedure.simulation=true".to_string(),
         ];
         all.extend(sets.iter().map(|s| s.to_string()));
         let loaded = base.with_overrides(&all).unwrap();
