@@ -8,7 +8,7 @@ use nalgebra::{Matrix4, SMatrix, SVector, Vector4};
 use proptest::prelude::*;
 use rcm_core::linalg::{
     GramSolver, PinvConfig, condition_damping, pinv, spd_congruence_inverse, spd_sqrt2, svd,
-    sym_eigenvalues,
+    sym_eigenvalues, sym_extreme_eigenvalues,
 };
 
 fn random<const M: usize, const N: usize>(rng: &mut Rng) -> SMatrix<f64, M, N> {
@@ -385,18 +385,21 @@ fn check_against_nalgebra(what: &str, g: &Matrix4<f64>) -> f64 {
             error / unit
         );
     }
+    let (l_max, l_min) = sym_extreme_eigenvalues(g);
     let mut worst = 0.0f64;
-    for k in [0, 3] {
+    for (k, extreme) in [(0, l_max), (3, l_min)] {
         let quotient = rayleigh(g, &eigen.eigenvectors.column(order[k]).into_owned());
-        let error = (got[k] - quotient).abs();
-        assert!(
-            error <= 6.0 * unit,
-            "{what}: value {k} {} against the Rayleigh quotient {quotient} ({} eps |G|)\n{g}",
-            got[k],
-            error / unit
-        );
-        if unit > 0.0 {
-            worst = worst.max(error / unit);
+        for (how, value) in [("Jacobi", got[k]), ("extreme", extreme)] {
+            let error = (value - quotient).abs();
+            assert!(
+                error <= 6.0 * unit,
+                "{what}: {how} value {k} {value} against the Rayleigh quotient {quotient} \
+                 ({} eps |G|)\n{g}",
+                error / unit
+            );
+            if unit > 0.0 {
+                worst = worst.max(error / unit);
+            }
         }
     }
     worst
@@ -485,6 +488,59 @@ fn eigenvalues_scale_exactly_with_powers_of_two_down_to_subnormal_and_up_to_huge
 }
 
 #[test]
+fn extreme_eigenvalues_scale_exactly_with_powers_of_two_and_match_jacobi_at_other_sizes() {
+    let mut rng = Rng(79);
+    for _ in 0..100 {
+        let b = random::<4, 6>(&mut rng);
+        let g = b * b.transpose();
+        let (hi, lo) = sym_extreme_eigenvalues(&g);
+        for k in [-1000, -600, -101, -100, 100, 101, 600, 1000] {
+            let f = 2f64.powi(k);
+            assert_eq!(
+                sym_extreme_eigenvalues(&(g * f)),
+                (hi * f, lo * f),
+                "scaled by 2^{k}"
+            );
+        }
+        let huge = sym_extreme_eigenvalues(&(g * (f64::MAX / 8.0)));
+        assert!(!huge.0.is_nan() && !huge.1.is_nan());
+        assert!((huge.0 / (hi * (f64::MAX / 8.0)) - 1.0).abs() < 1e-14);
+        let tiny = sym_extreme_eigenvalues(&(g * 2f64.powi(-1060)));
+        assert!(tiny.0.is_finite() && tiny.1.is_finite());
+        assert!((tiny.0 / (hi * 2f64.powi(-1060)) - 1.0).abs() < 1e-3);
+        // Other sizes, against the Jacobi values.
+        let b2 = random::<2, 3>(&mut rng);
+        let b3 = random::<3, 5>(&mut rng);
+        let a6 = random::<6, 6>(&mut rng);
+        let b9 = random::<9, 9>(&mut rng);
+        check_extremes(&(b2 * b2.transpose()));
+        check_extremes(&(b3 * b3.transpose()));
+        check_extremes(&(a6 + a6.transpose()));
+        check_extremes(&(b9 * b9.transpose()));
+    }
+    assert_eq!(sym_extreme_eigenvalues(&Matrix4::zeros()), (0.0, 0.0));
+    assert_eq!(
+        sym_extreme_eigenvalues(&SMatrix::<f64, 1, 1>::new(-2.5)),
+        (-2.5, -2.5)
+    );
+    // Diagonal, with the extremes repeated: exact.
+    let d = Matrix4::from_diagonal(&Vector4::new(1.0, 3.0, 3.0, -2.0));
+    assert_eq!(sym_extreme_eigenvalues(&d), (3.0, -2.0));
+}
+
+/// The extreme eigenvalues of `g` against the first and last of [`sym_eigenvalues`], within
+/// 16 `eps |G|`.
+fn check_extremes<const M: usize>(g: &SMatrix<f64, M, M>) {
+    let all = sym_eigenvalues(g);
+    let (hi, lo) = sym_extreme_eigenvalues(g);
+    let unit = f64::EPSILON * all[0].abs().max(all[M - 1].abs());
+    assert!(
+        (hi - all[0]).abs() <= 16.0 * unit && (lo - all[M - 1]).abs() <= 16.0 * unit,
+        "({hi}, {lo}) against {all}"
+    );
+}
+
+#[test]
 fn non_finite_matrices_give_infinite_bounds_and_an_infinite_condition() {
     let mut rng = Rng(13);
     let b = random::<4, 6>(&mut rng);
@@ -503,6 +559,10 @@ fn non_finite_matrices_give_infinite_bounds_and_an_infinite_condition() {
                     f64::NEG_INFINITY,
                     f64::NEG_INFINITY
                 )
+            );
+            assert_eq!(
+                sym_extreme_eigenvalues(&m),
+                (f64::INFINITY, f64::NEG_INFINITY)
             );
             let solver = GramSolver::new(&m);
             assert_eq!(solver.condition, f64::INFINITY);
@@ -579,6 +639,8 @@ proptest! {
         let values = sym_eigenvalues(&g);
         prop_assert!(values.iter().all(|v| !v.is_nan()));
         prop_assert!((0..3).all(|k| values[k] >= values[k + 1]));
+        let (hi, lo) = sym_extreme_eigenvalues(&g);
+        prop_assert!(!hi.is_nan() && !lo.is_nan() && hi >= lo);
         let solver = GramSolver::new(&g);
         prop_assert!(!solver.condition.is_nan());
         prop_assert!(solver.condition >= 1.0 || solver.condition.is_infinite());

@@ -15,17 +15,21 @@ use sha2::{Digest, Sha256};
 
 /// Digests of the translate, command-level and servo-level runs.
 ///
-/// Last changed on purpose: condition numbers on unit-consistent Jacobians. The servo task's
-/// insertion row and the differential IK's translation rows are divided by the scope's length
-/// (the tool's tip offset), so the reported condition and the IK's fixed damping (`ik.damping`)
-/// are in those units and every law's bits change by rounding; near a singularity the RCM laws
-/// now damp their inverse and slow the reference instead of refusing (from `cond_slow`, 25),
-/// which the golden runs never reach (their largest conditions are 11.1 servo, 14.6 command).
-/// `FLAG_NEAR_SINGULAR` is raised from `cond_slow` (was half of `cond_max`).
+/// Last changed on purpose: the servo law's condition comes from the extreme eigenvalues of the
+/// task's Gram matrix by a tridiagonal reduction and Laguerre's iteration
+/// (`linalg::sym_extreme_eigenvalues`) instead of all four by Jacobi rotations: the reported
+/// condition (`status.condition`) differs in its last bits (9,791 of the 10,000 steps, by at most
+/// 2.4e-14 relative); every torque, position, velocity and flag keeps its bits, and the
+/// translate and command-level runs are untouched. Before that: condition numbers on
+/// unit-consistent Jacobians, the servo task's insertion row and the differential IK's
+/// translation rows divided by the scope's length (the tool's tip offset); near a singularity
+/// the RCM laws damp their inverse and slow the reference instead of refusing (from
+/// `cond_slow`, 25), which the golden runs never reach (their largest conditions are 11.1 servo,
+/// 14.6 command).
 pub const EXPECTED: [&str; 3] = [
     "f49eb82d7d8ec26b2999d42f8c714ad02c72dfcee899ccef39db8ef6e54a5b65",
     "4a81a8b045fe73d200cd7abad52e14e36cbb63dcdd7b7c7478f12007454c3ace",
-    "21a06b272f9ba7a1b2954836e7c39b1b7e30144b39556f5606c0575cbfcb7747",
+    "532fe2945b084630e1f788e7f8f3d911f46277870ee4f4d92e209247f3077a16",
 ];
 
 /// Steps per golden run.
