@@ -759,6 +759,145 @@ fn laguerre_step(n: f64, p: f64, dp: f64, ddp: f64) -> f64 {
     n * p / (dp + root.copysign(dp))
 }
 
+/// Householder reduction of the symmetric `g` (both triangles filled) to tridiagonal form, in
+/// place: the diagonal `d`, the squared off-diagonal `e2` and its magnitudes `off` (`[k]`
+/// between rows `k` and `k + 1`).
+#[inline(always)]
+fn tridiagonalize<const M: usize>(g: &mut [[f64; M]; M]) -> ([f64; M], [f64; M], [f64; M]) {
+    // Householder reduction: the reflection `I - beta v v^T` of column `k` below its
+    // subdiagonal entry onto that entry, applied to the trailing block from both sides as the
+    // rank-two update `B - v w^T - w v^T`, `w = p - (beta v^T p / 2) v`, `p = beta B v`. The
+    // subdiagonal becomes `-sign(x_0) |x|`; only its square and its size are kept.
+    let mut e2 = [0.0f64; M];
+    let mut off = [0.0f64; M];
+    unroll!(M, k => {
+        if k + 1 < M {
+            let x0 = g[k + 1][k];
+            let mut rest = 0.0;
+            unroll!(M, i => {
+                if i > k + 1 {
+                    rest += g[i][k] * g[i][k];
+                }
+            });
+            let norm2 = x0 * x0 + rest;
+            if rest > 0.0 {
+                let norm = ComplexField::sqrt(norm2);
+                let mut v = [0.0f64; M];
+                unroll!(M, i => {
+                    if i > k + 1 {
+                        v[i] = g[i][k];
+                    }
+                });
+                v[k + 1] = x0 + norm.copysign(x0);
+                let beta = 1.0 / (norm * (norm + x0.abs()));
+                let mut p = [0.0f64; M];
+                let mut vp = 0.0;
+                unroll!(M, i => {
+                    if i > k {
+                        let mut sum = 0.0;
+                        unroll!(M, j => {
+                            if j > k {
+                                sum += g[i][j] * v[j];
+                            }
+                        });
+                        p[i] = beta * sum;
+                        vp += v[i] * p[i];
+                    }
+                });
+                let half = 0.5 * beta * vp;
+                let mut w = [0.0f64; M];
+                unroll!(M, i => {
+                    if i > k {
+                        w[i] = p[i] - half * v[i];
+                    }
+                });
+                unroll!(M, i => {
+                    if i > k {
+                        unroll!(M, j => {
+                            if j > k && j <= i {
+                                g[i][j] -= v[i] * w[j] + w[i] * v[j];
+                                g[j][i] = g[i][j];
+                            }
+                        });
+                    }
+                });
+                off[k] = norm;
+            } else {
+                off[k] = x0.abs();
+            }
+            e2[k] = norm2;
+        }
+    });
+    (core::array::from_fn(|k| g[k][k]), e2, off)
+}
+
+/// The smallest and the largest eigenvalue of the tridiagonal `T` (diagonal `d`, squared
+/// off-diagonal `e2`, its magnitudes `off`) of `A - mu I`, by Laguerre's iteration from both
+/// ends of the spectrum (see [`sym_extreme_eigenvalues`]); `None` when either has not stopped
+/// after [`MAX_LAGUERRE`] steps.
+#[inline(always)]
+fn laguerre_extremes<const M: usize>(
+    d: &[f64; M],
+    e2: &[f64; M],
+    off: &[f64; M],
+    mu: f64,
+) -> Option<(f64, f64)> {
+    // Gershgorin's bounds on the spectrum of `T`.
+    let (mut floor, mut ceiling) = (f64::INFINITY, f64::NEG_INFINITY);
+    unroll!(M, k => {
+        let radius = off[k] + if k > 0 { off[k - 1] } else { 0.0 };
+        floor = floor.min(d[k] - radius);
+        ceiling = ceiling.max(d[k] + radius);
+    });
+    let tol = f64::EPSILON * floor.abs().max(ceiling.abs());
+    // A positive definite `A` (every leading minor of `T + mu I` positive) starts its
+    // smallest value at 0 (`-mu` for `T`), a bound much nearer than Gershgorin's.
+    let mut start = floor;
+    if floor < -mu && tridiagonal_definite(d, e2, [-mu, ceiling], [1.0, -1.0])[0] {
+        start = -mu;
+    }
+    // Converging cubically, an iterate whose step was shorter than `near` is within rounding
+    // of its eigenvalue: a cheaper test than another step certifies it (an eigenvalue within
+    // `tol` beyond it, where `T - x I` is no longer definite).
+    let near = 1e-4 * floor.abs().max(ceiling.abs());
+    let n = M as f64;
+    // Lane 0 moves up from below the spectrum to its smallest value, lane 1 down from above;
+    // each iterate stays within Gershgorin's bounds, so that a step that is not finite, or
+    // rounding where `p` and `p'` nearly vanish together, cannot take it out of the span.
+    let dir = [1.0, -1.0];
+    let mut x = [start, ceiling];
+    let mut done = [false; 2];
+    for _ in 0..MAX_LAGUERRE {
+        let [p, dp, ddp] = tridiagonal_poly(d, e2, x);
+        let mut step = [0.0; 2];
+        let mut certify = false;
+        for j in 0..2 {
+            let next = x[j] - laguerre_step(n, p[j], dp[j], ddp[j]);
+            step[j] = dir[j] * (next - x[j]);
+            if !done[j] {
+                done[j] = !(step[j] > tol);
+                if step[j] > 0.0 && next >= floor && next <= ceiling {
+                    x[j] = next;
+                }
+                certify |= !done[j] && step[j] < near;
+            }
+        }
+        if certify {
+            let probe = [x[0] + tol, x[1] - tol];
+            let definite = tridiagonal_definite(d, e2, probe, dir);
+            for j in 0..2 {
+                if !done[j] && step[j] < near {
+                    done[j] = !definite[j];
+                }
+            }
+        }
+        if done[0] && done[1] {
+            break;
+        }
+    }
+    (done[0] && done[1]).then_some((x[0], x[1]))
+}
+
 /// The largest and the smallest eigenvalue of a symmetric M x M matrix (only its upper triangle
 /// is read), `(l_max, l_min)`, without the others: Householder reduction of `A - mu I` (`mu` the
 /// mean of the diagonal) to a tridiagonal `T`, then Laguerre's iteration on `det(T - x I)` from a
@@ -824,131 +963,13 @@ pub fn sym_extreme_eigenvalues<const M: usize>(a: &SMatrix<f64, M, M>) -> (f64, 
     unroll!(M, k => {
         g[k][k] -= mu;
     });
-    // Householder reduction: the reflection `I - beta v v^T` of column `k` below its
-    // subdiagonal entry onto that entry, applied to the trailing block from both sides as the
-    // rank-two update `B - v w^T - w v^T`, `w = p - (beta v^T p / 2) v`, `p = beta B v`. The
-    // subdiagonal becomes `-sign(x_0) |x|`; only its square and its size are kept.
-    let mut e2 = [0.0f64; M];
-    let mut off = [0.0f64; M];
-    unroll!(M, k => {
-        if k + 1 < M {
-            let x0 = g[k + 1][k];
-            let mut rest = 0.0;
-            unroll!(M, i => {
-                if i > k + 1 {
-                    rest += g[i][k] * g[i][k];
-                }
-            });
-            let norm2 = x0 * x0 + rest;
-            if rest > 0.0 {
-                let norm = ComplexField::sqrt(norm2);
-                let mut v = [0.0f64; M];
-                unroll!(M, i => {
-                    if i > k + 1 {
-                        v[i] = g[i][k];
-                    }
-                });
-                v[k + 1] = x0 + norm.copysign(x0);
-                let beta = 1.0 / (norm * (norm + x0.abs()));
-                let mut p = [0.0f64; M];
-                let mut vp = 0.0;
-                unroll!(M, i => {
-                    if i > k {
-                        let mut sum = 0.0;
-                        unroll!(M, j => {
-                            if j > k {
-                                sum += g[i][j] * v[j];
-                            }
-                        });
-                        p[i] = beta * sum;
-                        vp += v[i] * p[i];
-                    }
-                });
-                let half = 0.5 * beta * vp;
-                let mut w = [0.0f64; M];
-                unroll!(M, i => {
-                    if i > k {
-                        w[i] = p[i] - half * v[i];
-                    }
-                });
-                unroll!(M, i => {
-                    if i > k {
-                        unroll!(M, j => {
-                            if j > k && j <= i {
-                                g[i][j] -= v[i] * w[j] + w[i] * v[j];
-                                g[j][i] = g[i][j];
-                            }
-                        });
-                    }
-                });
-                off[k] = norm;
-            } else {
-                off[k] = x0.abs();
-            }
-            e2[k] = norm2;
-        }
-    });
-    let d = core::array::from_fn::<f64, M, _>(|k| g[k][k]);
-    // Gershgorin's bounds on the spectrum of `T`.
-    let (mut floor, mut ceiling) = (f64::INFINITY, f64::NEG_INFINITY);
-    unroll!(M, k => {
-        let radius = off[k] + if k > 0 { off[k - 1] } else { 0.0 };
-        floor = floor.min(d[k] - radius);
-        ceiling = ceiling.max(d[k] + radius);
-    });
-    let tol = f64::EPSILON * floor.abs().max(ceiling.abs());
-    // A positive definite `A` (every leading minor of `T + mu I` positive) starts its
-    // smallest value at 0 (`-mu` for `T`), a bound much nearer than Gershgorin's.
-    let mut start = floor;
-    if floor < -mu && tridiagonal_definite(&d, &e2, [-mu, ceiling], [1.0, -1.0])[0] {
-        start = -mu;
-    }
-    // Converging cubically, an iterate whose step was shorter than `near` is within rounding
-    // of its eigenvalue: a cheaper test than another step certifies it (an eigenvalue within
-    // `tol` beyond it, where `T - x I` is no longer definite).
-    let near = 1e-4 * floor.abs().max(ceiling.abs());
-    let n = M as f64;
-    // Lane 0 moves up from below the spectrum to its smallest value, lane 1 down from above;
-    // each iterate stays within Gershgorin's bounds, so that a step that is not finite, or
-    // rounding where `p` and `p'` nearly vanish together, cannot take it out of the span.
-    let dir = [1.0, -1.0];
-    let mut x = [start, ceiling];
-    let mut done = [false; 2];
-    for _ in 0..MAX_LAGUERRE {
-        let [p, dp, ddp] = tridiagonal_poly(&d, &e2, x);
-        let mut step = [0.0; 2];
-        let mut certify = false;
-        for j in 0..2 {
-            let next = x[j] - laguerre_step(n, p[j], dp[j], ddp[j]);
-            step[j] = dir[j] * (next - x[j]);
-            if !done[j] {
-                done[j] = !(step[j] > tol);
-                if step[j] > 0.0 && next >= floor && next <= ceiling {
-                    x[j] = next;
-                }
-                certify |= !done[j] && step[j] < near;
-            }
-        }
-        if certify {
-            let probe = [x[0] + tol, x[1] - tol];
-            let definite = tridiagonal_definite(&d, &e2, probe, dir);
-            for j in 0..2 {
-                if !done[j] && step[j] < near {
-                    done[j] = !definite[j];
-                }
-            }
-        }
-        if done[0] && done[1] {
-            break;
-        }
-    }
-    let [mut lo, mut hi] = x;
-    if !(done[0] && done[1]) {
+    let (d, e2, off) = tridiagonalize(&mut g);
+    let Some((mut lo, mut hi)) = laguerre_extremes(&d, &e2, &off, mu) else {
         // Linear convergence at a multiple or tightly clustered extreme eigenvalue: all of them
         // by Jacobi instead.
         let values = sym_eigenvalues(a);
         return (values[0], values[M - 1]);
-    }
+    };
     lo += mu;
     hi += mu;
     if let Some(k) = scale {
