@@ -3,7 +3,7 @@
 //!
 //! - on the industrial plant (elastic joints, backlash, motor-side encoders, a turned sensor
 //!   mount) at the servo level, where the payload's vibration swings each reading's least wall
-//!   force between 0 and 3.5 N while the wall feels under 0.3 N, relief does not raise the true
+//!   force between 0 and 3.5 N while the wall feels under 1 N, relief does not raise the true
 //!   wall force in push-x or push-y (before relief filtered the reading ahead of the least wall
 //!   force it filtered the least force itself, and raised push-y's standing force from 0.05 to
 //!   0.34 N);

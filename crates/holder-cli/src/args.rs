@@ -1,27 +1,10 @@
 //! The command line's shared vocabulary: the closed sets of words the commands take (with their
-//! possible values in `--help`, and a usage error, exit status 2, for any other word) and the
-//! parsers of numbers that must be finite and positive, so that no argument reaches a command
-//! it could make panic.
+//! possible values in `--help`, and a usage error, exit status 2, for any other word: the level
+//! is holderd's `controller::Level`, the time mode holder-sim's `process::TimeMode`, the wake-up
+//! [`Wake`] here) and the parsers of numbers that must be finite and positive, so that no
+//! argument reaches a command it could make panic.
 
 use clap::ValueEnum;
-
-/// Which design holds the RCM (holderd's `controller.level`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Level {
-    /// Eq. 21: joint positions to the robot's own servo.
-    Command,
-    /// Eq. 22: joint torques.
-    Servo,
-}
-
-/// How the simulated system keeps time.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Mode {
-    /// Paced by the wall clock.
-    Realtime,
-    /// As fast as the CPU allows, repeatable.
-    Lockstep,
-}
 
 /// How holderd waits for the robot's joint state (its `[realtime] wake`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -80,8 +63,8 @@ mod tests {
 
     #[test]
     fn the_words_are_the_configurations() {
-        assert_eq!(word(Level::Servo), "servo");
-        assert_eq!(word(Mode::Lockstep), "lockstep");
+        assert_eq!(word(holderd::controller::Level::Servo), "servo");
+        assert_eq!(word(holder_sim::process::TimeMode::Lockstep), "lockstep");
         assert_eq!(word(Wake::Spin), "spin");
     }
 }

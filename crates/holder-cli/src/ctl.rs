@@ -132,26 +132,20 @@ impl Command {
     }
 }
 
-/// The action for a command-line word.
+/// The operator request a `holder ctl` command word sends (`"tare"`, `"register"`, ...), by the
+/// same words as the command line's subcommands.
 pub fn action(word: &str) -> Result<OperatorAction> {
-    use OperatorAction as A;
-    Ok(match word {
-        "status" => A::Status,
-        "translate" => A::Translate,
-        "register" => A::Register,
-        "register-pivot" => A::RegisterPivot,
-        "enable" => A::Enable,
-        "disable" => A::Disable,
-        "hold" => A::Hold,
-        "tare" => A::Tare,
-        "identify-tool" => A::IdentifyTool,
-        "reset" => A::Reset,
-        "estop" => A::EStop,
-        "shutdown" => A::Shutdown,
-        other => bail!(
-            "unknown action {other:?}: status, translate, register, register-pivot, enable, disable, hold, tare, identify-tool, reset, estop, deadman, shutdown"
-        ),
-    })
+    #[derive(clap::Parser)]
+    struct One {
+        #[command(subcommand)]
+        command: Command,
+    }
+    let one = <One as clap::Parser>::try_parse_from(["ctl", word])
+        .map_err(|e| anyhow::anyhow!("{word:?} is not a holder ctl command: {e}"))?;
+    match one.command.request() {
+        Some((action, _)) => Ok(action),
+        None => bail!("{word:?} is not an operator request"),
+    }
 }
 
 /// Send one request and wait for its reply. Returns (ok, message).
@@ -254,4 +248,21 @@ pub fn deadman(target: &Target, seconds: f64, rate_hz: f64) -> Result<u64> {
         std::thread::sleep(period);
     }
     Ok(sent)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_command_word_names_its_request() {
+        assert_eq!(action("tare").unwrap(), OperatorAction::Tare);
+        assert_eq!(
+            action("register-pivot").unwrap(),
+            OperatorAction::RegisterPivot
+        );
+        assert_eq!(action("estop").unwrap(), OperatorAction::EStop);
+        assert!(action("status").is_err(), "the status is not a request");
+        assert!(action("nonsense").is_err());
+    }
 }

@@ -6,9 +6,11 @@ use std::process::ExitCode;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use holder_cli::args::{Level, Mode, Wake, positive_number, positive_seconds, word};
+use holder_cli::args::{Wake, positive_number, positive_seconds, word};
 use holder_cli::model::{ModelQuery, model_report, render_text};
 use holder_model::LoadOptions;
+use holder_sim::process::TimeMode;
+use holderd::controller::Level;
 
 #[derive(Parser)]
 #[command(
@@ -63,8 +65,8 @@ enum Command {
         #[arg(long, value_enum, default_value_t = Level::Command)]
         level: Level,
         /// How the system keeps time.
-        #[arg(long, value_enum, default_value_t = Mode::Realtime)]
-        mode: Mode,
+        #[arg(long, value_enum, default_value_t = TimeMode::Realtime)]
+        mode: TimeMode,
         /// The MCAP log file.
         #[arg(long, default_value = "logs/holder.mcap")]
         log: PathBuf,

@@ -1,25 +1,64 @@
-//! No argument makes `holder` panic: hostile numbers (negative, zero, NaN, infinite, beyond
-//! `f64`, not numbers) and words outside the closed sets, in every option of `ctl`, `up` and
-//! `bench loop`, drawn at random (seeded) together with valid ones. Each invocation ends with a
-//! usage error (exit status 2) naming the argument, or, where every argument is valid, with
-//! `ctl`'s failure to reach a daemon that is not there (1); never a panic (101) or a signal.
+//! No argument makes `holder` panic, and a bad one is named: hostile numbers (negative, zero,
+//! NaN, infinite, beyond `f64`, not numbers) and words outside the closed sets, each in turn in
+//! one option of `ctl`, `up` or `bench loop` among valid ones, drawn at random (seeded). Each
+//! invocation with a hostile value ends with a usage error (exit status 2) that names that
+//! option; one with every value valid ends, for `ctl`, with its failure to reach a daemon that
+//! is not there (1). Never a panic (101) or a signal.
 
 use std::process::Command;
 
-const HOSTILE: [&str; 9] = ["-1", "0", "nan", "inf", "-inf", "1e400", "abc", "", "-0"];
-/// Valid numbers ("86401" is valid as a depth, and more than a day as a time: a usage error).
-const VALID: [&str; 4] = ["0.5", "2", "1e-3", "86401"];
+const HOSTILE_NUMBERS: [&str; 9] = ["-1", "0", "nan", "inf", "-inf", "1e400", "abc", "", "-0"];
+const VALID_NUMBERS: [&str; 3] = ["0.5", "2", "1e-3"];
 
 /// A small deterministic generator (xorshift).
 struct Draw(u64);
 
 impl Draw {
-    fn pick<'a>(&mut self, from: &[&'a str]) -> &'a str {
+    fn next(&mut self) -> u64 {
         self.0 ^= self.0 << 13;
         self.0 ^= self.0 >> 7;
         self.0 ^= self.0 << 17;
-        from[(self.0 % from.len() as u64) as usize]
+        self.0
     }
+
+    fn pick<'a>(&mut self, from: &[&'a str]) -> &'a str {
+        from[(self.next() % from.len() as u64) as usize]
+    }
+}
+
+/// An option of a command: its flag (or a positional's name as clap shows it), its valid values
+/// and its hostile ones.
+struct Opt {
+    flag: &'static str,
+    shown: &'static str,
+    valid: &'static [&'static str],
+    hostile: &'static [&'static str],
+}
+
+const fn number(flag: &'static str, shown: &'static str) -> Opt {
+    Opt {
+        flag,
+        shown,
+        valid: &VALID_NUMBERS,
+        hostile: &HOSTILE_NUMBERS,
+    }
+}
+
+/// Builds the arguments with option `bad` (if any) given a hostile value, the rest valid.
+fn build(draw: &mut Draw, head: &[&str], opts: &[Opt], bad: Option<usize>) -> Vec<String> {
+    let mut args: Vec<String> = head.iter().map(|s| s.to_string()).collect();
+    for (i, o) in opts.iter().enumerate() {
+        let value = if Some(i) == bad {
+            draw.pick(o.hostile)
+        } else {
+            draw.pick(o.valid)
+        };
+        if !o.flag.is_empty() {
+            args.push(o.flag.into());
+        }
+        args.push(value.into());
+    }
+    args
 }
 
 fn run(args: &[String], root: &std::path::Path) -> (i32, String) {
@@ -33,84 +72,118 @@ fn run(args: &[String], root: &std::path::Path) -> (i32, String) {
 }
 
 #[test]
-fn no_argument_makes_holder_panic() {
+fn no_argument_makes_holder_panic_and_a_bad_one_is_named() {
     let dir = tempfile::tempdir().unwrap();
     // No daemon there: a valid request fails at once, with exit status 1.
     let root = dir.path().join("no-instance");
+    let log = dir.path().join("x.mcap").display().to_string();
+    let log: &'static str = Box::leak(log.into_boxed_str());
+    let timeout = number("--timeout", "--timeout");
+    let commands: Vec<(Vec<&str>, Vec<Opt>, bool)> = vec![
+        (
+            vec!["ctl", "status"],
+            vec![number("--timeout", "--timeout")],
+            true,
+        ),
+        (
+            vec!["ctl", "register"],
+            vec![number("", "DEPTH_M"), timeout],
+            true,
+        ),
+        (
+            vec!["ctl", "deadman"],
+            vec![Opt {
+                valid: &["0.5", "1e-3"],
+                ..number("", "SECONDS")
+            }],
+            false,
+        ),
+        (
+            vec!["ctl", "register-pivot"],
+            vec![Opt {
+                flag: "",
+                shown: "STEP",
+                valid: &["start", "finish"],
+                hostile: &["middle", "", "START"],
+            }],
+            true,
+        ),
+        (
+            vec!["up", "--log", log],
+            vec![
+                number("--rate", "--rate"),
+                number("--duration", "--duration"),
+                Opt {
+                    flag: "--level",
+                    shown: "--level",
+                    valid: &["servo", "command"],
+                    hostile: &["fast", ""],
+                },
+                Opt {
+                    flag: "--mode",
+                    shown: "--mode",
+                    valid: &["lockstep"],
+                    hostile: &["sometimes", ""],
+                },
+            ],
+            false,
+        ),
+        (
+            vec!["bench", "loop"],
+            vec![
+                number("--rate", "--rate"),
+                number("--seconds", "--seconds"),
+                number("--reference-seconds", "--reference-seconds"),
+                Opt {
+                    flag: "--rounds",
+                    shown: "--rounds",
+                    valid: &["1", "3"],
+                    hostile: &["0", "-2", "x"],
+                },
+                Opt {
+                    flag: "--wake",
+                    shown: "--wake",
+                    valid: &["wait"],
+                    hostile: &["sometimes"],
+                },
+            ],
+            false,
+        ),
+    ];
     let mut draw = Draw(0x9e37_79b9_7f4a_7c15);
-    let numbers: Vec<&str> = HOSTILE.iter().chain(VALID.iter()).copied().collect();
-    let (mut usage, mut unreachable) = (0, 0);
-    for case in 0..120 {
-        let mut args: Vec<String> = Vec::new();
-        let mut any_hostile = false;
-        let mut number = |draw: &mut Draw, args: &mut Vec<String>| {
-            let x = draw.pick(&numbers);
-            any_hostile |= HOSTILE.contains(&x);
-            args.push(x.to_string());
+    let (mut named, mut unreachable) = (0, 0);
+    for case in 0..150 {
+        let (head, opts, may_run) = &commands[case % commands.len()];
+        // `up` and `bench loop` with every value valid would run the whole system, and
+        // `deadman` would wait: those always get one hostile value.
+        let bad = if *may_run && draw.next().is_multiple_of(4) {
+            None
+        } else {
+            Some((draw.next() % opts.len() as u64) as usize)
         };
-        match case % 4 {
-            0 | 1 => {
-                args.push("ctl".into());
-                match draw.pick(&["status", "register", "deadman", "register-pivot", "tare"]) {
-                    "register" => {
-                        args.push("register".into());
-                        number(&mut draw, &mut args);
-                    }
-                    "deadman" => {
-                        args.push("deadman".into());
-                        number(&mut draw, &mut args);
-                    }
-                    "register-pivot" => {
-                        args.push("register-pivot".into());
-                        args.push(draw.pick(&["start", "finish", "middle", ""]).into());
-                    }
-                    other => args.push(other.into()),
-                }
-                args.push("--timeout".into());
-                number(&mut draw, &mut args);
-            }
-            2 => {
-                args.extend(["up".into(), "--log".into()]);
-                args.push(dir.path().join("x.mcap").display().to_string());
-                for option in ["--rate", "--duration"] {
-                    args.push(option.into());
-                    number(&mut draw, &mut args);
-                }
-                args.extend(["--level".into(), draw.pick(&["servo", "fast", ""]).into()]);
-                // `up` with every argument valid would run the whole system: keep one hostile.
-                args.extend(["--mode".into(), "sometimes".into()]);
-                any_hostile = true;
-            }
-            _ => {
-                args.extend(["bench".into(), "loop".into()]);
-                for option in ["--rate", "--seconds", "--reference-seconds"] {
-                    args.push(option.into());
-                    number(&mut draw, &mut args);
-                }
-                args.extend(["--rounds".into(), draw.pick(&["0", "1", "-2", "x"]).into()]);
-                args.extend(["--wake".into(), "sometimes".into()]);
-                any_hostile = true;
-            }
-        }
+        let args = build(&mut draw, head, opts, bad);
         let (code, stderr) = run(&args, &root);
         assert!(!stderr.contains("panicked"), "{args:?} panicked: {stderr}");
-        match code {
-            2 => {
+        match bad {
+            Some(i) => {
+                let shown = opts[i].shown;
+                assert_eq!(code, 2, "{args:?}: exit status {code}: {stderr}");
+                // clap names the argument, or (for "-1" and the like, read as a flag) the value.
                 assert!(
-                    stderr.contains("invalid value") || stderr.contains("error"),
-                    "{args:?}: {stderr}"
+                    stderr.contains(shown) || stderr.contains("unexpected argument"),
+                    "{args:?}: the error names {shown}: {stderr}"
                 );
-                usage += 1;
+                named += 1;
             }
-            1 if !any_hostile => {
+            None => {
+                assert_eq!(code, 1, "{args:?}: {stderr}");
                 assert!(stderr.contains("no holder instance"), "{args:?}: {stderr}");
                 unreachable += 1;
             }
-            other => panic!("{args:?}: exit status {other}: {stderr}"),
         }
     }
     assert!(
-        usage > 60 && unreachable > 0,
-        "{usage} usage errors, {unreachable} unreachable"
+        named > 100 && unreachable > 5,
+        "{named} named, {unreachable} unreachable"
     );
 }

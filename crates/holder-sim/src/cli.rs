@@ -16,13 +16,7 @@ use crate::reference::{endoscope_tool, ra605_chain};
 use crate::scenario::Scenario;
 use crate::sim::{Sim, SimConfig};
 use anyhow::{Context, Result, bail};
-use clap::{Parser, ValueEnum};
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum ModeArg {
-    Realtime,
-    Lockstep,
-}
+use clap::Parser;
 
 /// The simulated HIWIN RA605 endoscope holder: arm, servo, patient, hand and load cell.
 #[derive(Debug, Parser)]
@@ -33,7 +27,7 @@ struct Cli {
     scenario: String,
     /// Time mode.
     #[arg(long, value_enum, default_value = "realtime")]
-    mode: ModeArg,
+    mode: TimeMode,
     /// Plant: nominal, realistic, industrial (config/plants) or a TOML file.
     #[arg(long, default_value = "nominal")]
     plant: String,
@@ -196,10 +190,7 @@ fn setup(cli: &Cli) -> Result<(Sim, ProcessConfig, String)> {
     );
     let sim = Sim::new(&chain, &tool, &config, scenario)?;
     let process = ProcessConfig {
-        mode: match cli.mode {
-            ModeArg::Realtime => TimeMode::Realtime,
-            ModeArg::Lockstep => TimeMode::Lockstep,
-        },
+        mode: cli.mode,
         prefix: cli.prefix.clone(),
         iceoryx_root: cli.iceoryx_root.clone(),
         rdt_bind: format!("127.0.0.1:{}", cli.rdt_port),

@@ -42,8 +42,8 @@ use rand_chacha::ChaCha8Rng;
 use crate::servo::{Command, Mode};
 use crate::sim::{DOF, Sim, StepOutput};
 
-/// How simulated time relates to the wall clock.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// How simulated time relates to the wall clock (`holder-sim --mode`, `holder up --mode`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum TimeMode {
     /// Paced by the wall clock.
     Realtime,

@@ -37,8 +37,8 @@ use rcm_core::{CoreError, Inertia};
 
 use crate::still::{NotStill, StillEstimate, StillSettings};
 
-/// Which of the paper's two designs holds the RCM.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// Which of the paper's two designs holds the RCM (`controller.level`; `holder up --level`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Level {
     /// Eq. 21: projected admittance, joint position commands.
     Command,

@@ -17,8 +17,10 @@
 //! The default band is 50 counts of the coarsest joint's resolution (the RA605's wrist, 50:1
 //! behind a 17-bit encoder: 9.6e-7 rad) over the 50 ms filter: 9.6e-4 rad/s (0.055 deg/s).
 //! That is 25 times a servo's dither of a count or two, and 4 times the settling of the
-//! simulated industrial arm after its start (about 12 such counts on joint 3, 5 at the tare);
-//! a motion of 0.06 deg/s, a millimetre at the tool in 20 s, is not still. The arm counts as
+//! simulated industrial arm after its start (about 12 such counts on joint 3, 5 at the tare).
+//! Any joint turning steadily faster than that, 0.055 deg/s, is not still; one threshold serves
+//! every joint, so at the tool that is from about 0.05 mm/s (the wrist) to 0.7 mm/s (the base
+//! joints' longer lever). The arm counts as
 //! still while every joint's filtered speed stays under the threshold, and a tare needs it
 //! still for `samples` cycles in a row.
 //!

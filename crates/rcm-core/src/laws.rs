@@ -1509,7 +1509,7 @@ fn rcm_status<const N: usize>(
 /// while the least force of each reading (the point of a segment nearest zero, not linear in
 /// the reading) does not average them out. On the simulated industrial arm at the servo level
 /// the payload's vibration behind elastic joints swings each reading's least wall force between
-/// 0 and 3.5 N while the wall feels under 0.9 N; filtered after, those swings drove relief and
+/// 0 and 3.5 N while the wall feels under 1 N; filtered after, those swings drove relief and
 /// raised the true standing wall force in push-y from 0.05 to 0.34 N (`tests/sim_relief.rs`).
 fn relieve<const N: usize>(
     params: &Params<N>,
