@@ -317,20 +317,24 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
         Some(summary.clone()),
     )?;
     let iox = iox_root.to_string_lossy().to_string();
-    let mut driver = spawn(
-        "holder-ft",
-        os(&[
-            "ft",
-            "--sensor",
-            &format!("127.0.0.1:{port}"),
-            "--prefix",
-            prefix,
-            "--iceoryx-root",
-            &iox,
-        ]),
-        opts.verbose,
-        None,
-    )?;
+    // The sensor driver, started here and again by the supervision if it dies.
+    let spawn_driver = || {
+        spawn(
+            "holder-ft",
+            os(&[
+                "ft",
+                "--sensor",
+                &format!("127.0.0.1:{port}"),
+                "--prefix",
+                prefix,
+                "--iceoryx-root",
+                &iox,
+            ]),
+            opts.verbose,
+            None,
+        )
+    };
+    let mut driver = spawn_driver()?;
 
     // Wait for the daemon's node before the robot starts driving the loop.
     let ipc = Ipc::open(IpcConfig::isolated(&iox_root, prefix, "holder-up"))?;
@@ -383,22 +387,6 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
     drop(reserved);
     let mut sim = spawn("holder-sim", sim_args, opts.verbose, None)?;
 
-    let spawn_driver = || {
-        spawn(
-            "holder-ft",
-            os(&[
-                "ft",
-                "--sensor",
-                &format!("127.0.0.1:{port}"),
-                "--prefix",
-                prefix,
-                "--iceoryx-root",
-                &iox,
-            ]),
-            opts.verbose,
-            None,
-        )
-    };
     let seen = supervise([&mut sim, &mut daemon, &mut driver], spawn_driver, &stop);
     let mut clean = seen.died.is_none() && seen.driver_restarts == 0;
     if let Some(d) = &seen.died {

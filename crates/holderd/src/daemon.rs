@@ -400,19 +400,16 @@ fn run_n<const N: usize>(
         );
     }
 
-    // The log: its header makes every file self-contained. Its name is locked as the instance is.
-    let dir = c.log.dir.clone();
-    let _log_lock = if c.log.enabled {
+    // The log: its header makes every file self-contained. Its name is locked as the instance
+    // is, for as long as the loop runs.
+    let (logger, log, _log_lock) = if c.log.enabled {
+        let dir = c.log.dir.clone();
         std::fs::create_dir_all(&dir)
             .with_context(|| format!("cannot create the log folder {}", dir.display()))?;
-        Some(lock::take(
+        let log_lock = lock::take(
             &lock::log_lock_path(&dir, &c.log.name),
             &format!("the log {:?} in {}", c.log.name, dir.display()),
-        )?)
-    } else {
-        None
-    };
-    let (logger, log) = if c.log.enabled {
+        )?;
         let mut lc = LoggerConfig::new(&dir, &c.log.name);
         lc.compression = match c.log.compression.as_str() {
             "lz4" => Compression::Lz4,
@@ -449,9 +446,9 @@ fn run_n<const N: usize>(
                 .context("the controller's start snapshot: a tool identification holds samples")?,
         };
         let (logger, handle) = Logger::start(lc, header).context("cannot start the logger")?;
-        (Some(logger), Some(handle))
+        (Some(logger), Some(handle), Some(log_lock))
     } else {
-        (None, None)
+        (None, None, None)
     };
 
     // The peers' liveness comes from a thread of its own, started before the real-time settings

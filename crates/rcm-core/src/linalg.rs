@@ -602,6 +602,30 @@ fn jacobi_cyclic<const M: usize>(g: &mut [[f64; M]; M], tol: f64) {
     }
 }
 
+/// Scales `g`, whose largest entry is `big`, by the power of two `2^k` that brings that entry
+/// near 1 when `outside` (its safe range) says so and it is not zero, exactly; returns `k` (a
+/// subnormal largest entry counts as 2^-1023 and comes to at least 2^-51).
+#[inline(always)]
+fn scale_to_unit<const M: usize>(g: &mut [[f64; M]; M], big: f64, outside: bool) -> Option<i32> {
+    if !(big > 0.0 && outside) {
+        return None;
+    }
+    let exponent = ((big.to_bits() >> 52) & 0x7ff) as i32 - 1023;
+    let k = (-exponent).clamp(-1022, 1023);
+    for x in g.iter_mut().flatten() {
+        *x *= pow2(k);
+    }
+    Some(k)
+}
+
+/// A value of a matrix [`scale_to_unit`] scaled by `2^k`, scaled back: times `2^-k` in two
+/// exact factors (2^-1023 is not a normal number).
+#[inline(always)]
+fn scaled_back(v: f64, k: i32) -> f64 {
+    let (k1, k2) = (k / 2, k - k / 2);
+    v * pow2(-k1) * pow2(-k2)
+}
+
 /// The eigenvalues of a symmetric M x M matrix (only its upper triangle is read), descending,
 /// by Jacobi rotations without eigenvectors: for M = 4 two disjoint pairs at a time, the pairing
 /// chosen by size (see `jacobi_4`), for other sizes cyclically (see `jacobi_cyclic`).
@@ -640,18 +664,11 @@ pub fn sym_eigenvalues<const M: usize>(a: &SMatrix<f64, M, M>) -> SVector<f64, M
         });
     }
     let big = big[0].max(big[1]).max(big[2].max(big[3]));
-    // The power of two that brings the largest entry near 1 when it is outside the safe range
-    // (a subnormal largest entry counts as 2^-1023 and comes to at least 2^-51).
-    let scale = if big > 0.0 && !(EIGEN_SAFE_MIN..=EIGEN_SAFE_MAX).contains(&big) {
-        let exponent = ((big.to_bits() >> 52) & 0x7ff) as i32 - 1023;
-        let k = (-exponent).clamp(-1022, 1023);
-        for x in g.iter_mut().flatten() {
-            *x *= pow2(k);
-        }
-        Some(k)
-    } else {
-        None
-    };
+    let scale = scale_to_unit(
+        &mut g,
+        big,
+        !(EIGEN_SAFE_MIN..=EIGEN_SAFE_MAX).contains(&big),
+    );
     let mut fro2 = [0.0f64; 4];
     unroll!(M, i => {
         unroll!(M, k => {
@@ -668,9 +685,7 @@ pub fn sym_eigenvalues<const M: usize>(a: &SMatrix<f64, M, M>) -> SVector<f64, M
     }
     let mut values = SVector::<f64, M>::from_fn(|k, _| g[k][k]);
     if let Some(k) = scale {
-        // 2^-k in two exact factors (2^-1023 is not a normal number).
-        let (k1, k2) = (k / 2, k - k / 2);
-        values = values.map(|v| v * pow2(-k1) * pow2(-k2));
+        values = values.map(|v| scaled_back(v, k));
     }
     // Insertion sort, descending: M is tiny.
     for k in 1..M {
@@ -942,16 +957,11 @@ pub fn sym_extreme_eigenvalues<const M: usize>(a: &SMatrix<f64, M, M>) -> (f64, 
         return (f64::INFINITY, f64::NEG_INFINITY);
     }
     let big = big[0].max(big[1]).max(big[2].max(big[3]));
-    let scale = if big > 0.0 && (M > 8 || !(EXTREME_SAFE_MIN..=EXTREME_SAFE_MAX).contains(&big)) {
-        let exponent = ((big.to_bits() >> 52) & 0x7ff) as i32 - 1023;
-        let k = (-exponent).clamp(-1022, 1023);
-        for x in g.iter_mut().flatten() {
-            *x *= pow2(k);
-        }
-        Some(k)
-    } else {
-        None
-    };
+    let scale = scale_to_unit(
+        &mut g,
+        big,
+        M > 8 || !(EXTREME_SAFE_MIN..=EXTREME_SAFE_MAX).contains(&big),
+    );
     // The reduction works on `A - mu I`, `mu` the mean of the diagonal: its rounding is of
     // the order of `eps |A - mu I|` rather than `eps |A|`, which for a tight cluster of
     // eigenvalues (a multiple of the identity, nearly) is much less.
@@ -973,9 +983,8 @@ pub fn sym_extreme_eigenvalues<const M: usize>(a: &SMatrix<f64, M, M>) -> (f64, 
     lo += mu;
     hi += mu;
     if let Some(k) = scale {
-        let (k1, k2) = (k / 2, k - k / 2);
-        lo = lo * pow2(-k1) * pow2(-k2);
-        hi = hi * pow2(-k1) * pow2(-k2);
+        lo = scaled_back(lo, k);
+        hi = scaled_back(hi, k);
     }
     (hi, lo)
 }
