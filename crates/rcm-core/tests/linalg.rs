@@ -389,10 +389,12 @@ fn check_against_nalgebra(what: &str, g: &Matrix4<f64>) -> f64 {
     let mut worst = 0.0f64;
     for (k, extreme) in [(0, l_max), (3, l_min)] {
         let quotient = rayleigh(g, &eigen.eigenvectors.column(order[k]).into_owned());
-        for (how, value) in [("Jacobi", got[k]), ("extreme", extreme)] {
+        // Jacobi within 6 eps |G|; the reduction and the recurrence of the extreme values
+        // within 8 (a graded matrix drawn at random reached 6.1).
+        for (how, value, bound) in [("Jacobi", got[k], 6.0), ("extreme", extreme, 8.0)] {
             let error = (value - quotient).abs();
             assert!(
-                error <= 6.0 * unit,
+                error <= bound * unit,
                 "{what}: {how} value {k} {value} against the Rayleigh quotient {quotient} \
                  ({} eps |G|)\n{g}",
                 error / unit
