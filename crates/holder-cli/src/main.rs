@@ -73,7 +73,7 @@ enum Command {
         /// A holderd configuration to start from.
         #[arg(long)]
         config: Option<PathBuf>,
-        /// The simulator's plant: nominal, realistic or a TOML file.
+        /// The simulator's plant: nominal, realistic, industrial or a TOML file.
         #[arg(long, default_value = "nominal")]
         plant: String,
         /// The simulator's noise seed.
@@ -122,7 +122,7 @@ enum Command {
         #[command(subcommand)]
         what: BenchCommand,
     },
-    /// The paper's comparison: both controller levels, both plants, every scenario, through
+    /// The paper's comparison: both controller levels, the three plants, every scenario, through
     /// the whole system in lockstep; the small-mass model's sweeps and the studies further than
     /// the paper. Writes report.md, table.csv and figures 2, 3, 8 and 9.
     Compare(holder_cli::compare::CompareArgs),

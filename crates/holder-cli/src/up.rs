@@ -36,7 +36,7 @@ pub struct UpOptions {
     pub log: PathBuf,
     /// A daemon configuration to start from.
     pub config: Option<PathBuf>,
-    /// The simulator's plant: nominal, realistic or a file.
+    /// The simulator's plant: nominal, realistic, industrial or a file.
     pub plant: String,
     /// Noise seed of the simulator.
     pub seed: u64,

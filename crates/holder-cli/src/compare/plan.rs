@@ -1,5 +1,5 @@
-//! Which whole-system runs a comparison makes: the paper's table (both controller levels, both
-//! plants, every scenario), the small-mass model's sweeps (figures 2 and 3) and the studies
+//! Which whole-system runs a comparison makes: the paper's table (both controller levels, the
+//! three plants, every scenario), the small-mass model's sweeps (figures 2 and 3) and the studies
 //! further than the paper (sensitivity, drift correction, trocar force relief, the servo
 //! level's oscillation). Variants of a scenario or a plant (another body-wall stiffness, a push
 //! strong enough to reach the paper's 0.5 m/s line, another model error) are written as TOML
