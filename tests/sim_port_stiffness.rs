@@ -10,7 +10,7 @@
 //! whose model is exact, so its gravity compensation holds the unloaded pose). Statically
 //! `tau = J^T F = K dq`, so the port moves by `dp = J_v K^-1 J_v^T F`, `J_v` the linear
 //! Jacobian of the shaft's point at the port. The measured stiffness is
-//! `holder_replay::metrics::port_stiffness` on the truth: the true lateral wall force over the
+//! `holder_lab::metrics::port_stiffness` on the truth: the true lateral wall force over the
 //! shaft's true lateral displacement at the port's first rest point, each the change of its
 //! mean over the last half second from its mean before the load. The load: the wall's rest point
 //! moves 4 mm across the shaft from t = 1 s over 1 s (2 N at 0.5 N/mm); nobody touches the
@@ -23,8 +23,8 @@ mod lockstep;
 
 use std::path::PathBuf;
 
+use holder_lab::metrics::{RunLog, TruthSample, port_stiffness};
 use holder_model::Model;
-use holder_replay::metrics::{RunLog, TruthSample, port_stiffness};
 use holder_sim::scenario::Scenario;
 use holder_sim::servo::ServoConfig;
 use holderd::config::Loaded;

@@ -1,11 +1,9 @@
-//! The `holder` command's subcommands, as library functions so that tests and other binaries can
-//! call them. The binary (`src/main.rs`) is the clap definition and the glue around these.
+//! The `holder` command's own parts, as library functions so that tests can call them: the
+//! argument types shared by its subcommands ([`args`]), the operator's requests to a running
+//! holderd ([`ctl`]) and the model inspection ([`model`]). The binary (`src/main.rs`) is the clap
+//! definition and the glue around these and around holder-lab (whole-system runs, the bench
+//! loop, the comparison, resim) and holder-replay.
 
 pub mod args;
-pub mod bench_loop;
-pub mod compare;
 pub mod ctl;
-pub mod loop_plot;
 pub mod model;
-pub mod resim;
-pub mod up;

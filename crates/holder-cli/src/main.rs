@@ -125,7 +125,7 @@ enum Command {
     /// The paper's comparison: both controller levels, the three plants, every scenario, through
     /// the whole system in lockstep; the small-mass model's sweeps and the studies further than
     /// the paper. Writes report.md, table.csv and figures 2, 3, 8 and 9.
-    Compare(holder_cli::compare::CompareArgs),
+    Compare(holder_lab::compare::CompareArgs),
     /// Replay an MCAP log through the controller and compare every command bit for bit;
     /// what-if with --set; CSV, plots and a summary.
     Replay(holder_replay::cli::ReplayArgs),
@@ -175,7 +175,7 @@ enum BenchCommand {
         /// Draw the histograms into this file (.png or .svg).
         #[arg(long)]
         plot: Option<PathBuf>,
-        /// A holderd configuration to start from (its [realtime] section applies to both loops).
+        /// A holderd configuration to start from (its `[realtime]` section applies to both loops).
         #[arg(long)]
         config: Option<PathBuf>,
         /// A daemon setting, table.key=value (repeatable), e.g. realtime.cpu=1.
@@ -224,7 +224,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             iceoryx_root,
             sim_args,
         } => {
-            let opts = holder_cli::up::UpOptions {
+            let opts = holder_lab::up::UpOptions {
                 scenario,
                 level: word(level),
                 mode: word(mode),
@@ -236,11 +236,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 rate,
                 set,
                 sim_args,
-                root: holder_cli::up::find_root(),
+                root: holder_lab::up::find_root(),
                 verbose,
                 iceoryx_root,
             };
-            holder_cli::up::run_cli(&opts)
+            holder_lab::up::run_cli(&opts)
         }
         Command::Ctl {
             command,
@@ -279,7 +279,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
         }
         Command::Replay(args) if args.resim => {
-            let opts = holder_cli::resim::ResimOptions {
+            let opts = holder_lab::resim::ResimOptions {
                 out: args.out.clone().unwrap_or_else(|| {
                     let stem = args.log.file_stem().unwrap_or_default().to_string_lossy();
                     args.log.with_file_name(format!("{stem}-resim.mcap"))
@@ -288,10 +288,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 sets: args.set,
                 scenario: args.scenario,
                 plant: args.plant,
-                root: holder_cli::up::find_root(),
+                root: holder_lab::up::find_root(),
                 verbose: false,
             };
-            holder_cli::resim::run_cli(&opts, args.json, &mut std::io::stdout())
+            holder_lab::resim::run_cli(&opts, args.json, &mut std::io::stdout())
                 .map(|()| ExitCode::SUCCESS)
         }
         Command::Bench {
@@ -307,7 +307,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     set,
                     verbose,
                 },
-        } => holder_cli::bench_loop::run_cli(&holder_cli::bench_loop::LoopOptions {
+        } => holder_lab::bench_loop::run_cli(&holder_lab::bench_loop::LoopOptions {
             rate,
             seconds,
             reference_seconds,
@@ -316,7 +316,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             config,
             set,
             plot,
-            root: holder_cli::up::find_root(),
+            root: holder_lab::up::find_root(),
             verbose,
         }),
         Command::Bench {
@@ -327,9 +327,9 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     ticks,
                     out,
                 },
-        } => holder_cli::bench_loop::run_pacer(&iceoryx_root, rate, ticks, &out)
+        } => holder_lab::bench_loop::run_pacer(&iceoryx_root, rate, ticks, &out)
             .map(|()| ExitCode::SUCCESS),
-        Command::Compare(args) => holder_cli::compare::run_cli(&args),
+        Command::Compare(args) => holder_lab::compare::run_cli(&args),
         Command::Replay(args) => holder_replay::cli::run_cli(args),
         Command::Play(args) => holder_replay::cli::run_play_cli(args),
         Command::Sim { args } => Ok(holder_sim::cli::main_from(with_name("holder-sim", args))),

@@ -10,9 +10,9 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use holder_cli::compare::report::{COLUMNS, TableRow, read_table};
-use holder_cli::compare::stats::Spread;
-use holder_replay::metrics::{
+use holder_lab::compare::report::{COLUMNS, TableRow, read_table};
+use holder_lab::compare::stats::Spread;
+use holder_lab::metrics::{
     Motion, RunLog, RunMetrics, fit_mass_damper, release_time, steady_response, touch_window,
 };
 use nalgebra::Vector3;
@@ -203,7 +203,7 @@ fn the_committed_reduced_table_names_the_reduced_plan() {
     let rows = read_table(&root().join("docs/comparison/reduced/table.csv")).expect("reads");
     let dir = tempfile::tempdir().unwrap();
     let plan =
-        holder_cli::compare::plan::plan(holder_cli::compare::Size::Reduced, &root(), dir.path())
+        holder_lab::compare::plan::plan(holder_lab::compare::Size::Reduced, &root(), dir.path())
             .unwrap();
     assert_eq!(
         rows.iter().map(|r| r.id.as_str()).collect::<Vec<_>>(),

@@ -68,7 +68,7 @@ pub enum ModelError {
     MissingElement {
         /// The incomplete element, e.g. "joint `joint_2`".
         element: String,
-        /// What it lacks, e.g. "<child link=...>".
+        /// What it lacks, e.g. `"<child link=...>"`.
         missing: &'static str,
         /// The element's line.
         line: Line,

@@ -23,7 +23,6 @@
 pub mod cli;
 mod error;
 pub mod euler;
-pub mod metrics;
 mod play;
 pub mod plot;
 mod replay;

@@ -181,7 +181,7 @@ const TILT_STEP_DEG: f64 = 2.5;
 /// The start pose of `scenario` ([`start_tool_pose`] at its trocar, depth and start tilt),
 /// solved from `seed`. Where that search ends outside the joint limits or does not converge (a
 /// tilt can pull damped least squares from the seed onto another branch of the arm), the tilt
-/// is walked from zero in steps of at most [`TILT_STEP_DEG`], each solved from the last, so the
+/// is walked from zero in steps of at most `TILT_STEP_DEG`, each solved from the last, so the
 /// start stays on the upright pose's branch; the first error is returned if the walk fails too.
 pub fn find_tilted_start_pose(
     chain: &Chain<DOF>,

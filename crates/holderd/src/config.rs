@@ -525,7 +525,7 @@ pub struct Config {
 pub struct Loaded {
     /// The values.
     pub config: Config,
-    /// The file ("<defaults>" when none was given).
+    /// The file (`"<defaults>"` when none was given).
     pub path: PathBuf,
     /// Its text.
     pub text: String,

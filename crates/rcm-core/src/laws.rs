@@ -722,7 +722,7 @@ pub fn external_wrench_world<const N: usize>(
 /// [`external_wrench_world`] on a moving tool: the fraction `share` of the payload's inertial
 /// wrench (the force and moment that accelerate it, which the reading lacks) added back, the
 /// payload moving with the last link's `motion` (world; its time derivatives at the joint
-/// accelerations the payload has, see [`kinematics::Motion::accelerated`]). `share = 0` is
+/// accelerations the payload has, e.g. [`trocar_motion`]'s). `share = 0` is
 /// [`external_wrench_world`]; `share = 1` is [`wrench::external_wrench_inertial`] in the world.
 pub fn external_wrench_world_moving<const N: usize>(
     params: &Params<N>,

@@ -630,7 +630,7 @@ fn scaled_back(v: f64, k: i32) -> f64 {
 /// by Jacobi rotations without eigenvectors: for M = 4 two disjoint pairs at a time, the pairing
 /// chosen by size (see `jacobi_4`), for other sizes cyclically (see `jacobi_cyclic`).
 ///
-/// A pair is rotated while [`needs_turn`] holds for the tolerance `tol = eps * |A|_F`, so that
+/// A pair is rotated while `needs_turn` holds for the tolerance `tol = eps * |A|_F`, so that
 /// each value ends within a few `tol` of an eigenvalue of `A`, as for Jacobi or QR iterations
 /// run to convergence: a small eigenvalue of an ill-conditioned matrix has this absolute error,
 /// not a small relative one.

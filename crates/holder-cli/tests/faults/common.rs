@@ -273,7 +273,7 @@ impl System {
     /// Start the daemon and the driver (the simulator comes with [`System::start_sim`]).
     pub fn start(dir: &Path, sets: &[&str]) -> System {
         let iox = private_dir(&dir.join("iox"));
-        let (reserved, port) = holder_cli::up::reserve_udp_port().unwrap();
+        let (reserved, port) = holder_lab::up::reserve_udp_port().unwrap();
         let urdf = root().join("models/ra605_710.urdf");
         let base = holderd::config::Loaded::from_str(
             &format!("[robot]\nurdf = {:?}\n", urdf.display().to_string()),

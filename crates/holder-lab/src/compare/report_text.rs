@@ -3,7 +3,7 @@
 
 use std::fmt::Write as _;
 
-use holder_replay::metrics::RunMetrics;
+use crate::metrics::RunMetrics;
 
 use super::RunResult;
 use super::plan::{ENVELOPE_STIFFNESS, Group, LEVELS, PLANTS, SCENARIOS, SEEDS};
@@ -202,7 +202,7 @@ pub(super) fn one<'a>(
 /// The port stiffness each level has on each plant, measured by the stiffness runs.
 pub fn port_stiffness(results: &[RunResult], level: &str, plant: &str) -> Option<f64> {
     let r = one(results, &Group::Stiffness, level, plant)?;
-    holder_replay::metrics::port_stiffness(r.log.as_ref()?, 1.0)
+    crate::metrics::port_stiffness(r.log.as_ref()?, 1.0)
 }
 
 /// The designs matched at the port, and each design's envelope.

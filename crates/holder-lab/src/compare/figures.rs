@@ -11,8 +11,8 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::metrics::{Motion, RunLog, steady_response, touch_window};
 use anyhow::{Context, Result};
-use holder_replay::metrics::{Motion, RunLog, steady_response, touch_window};
 use holder_replay::plot::axis_range;
 use nalgebra::Vector3;
 use plotters::coord::Shift;

@@ -25,7 +25,7 @@ use nalgebra::{Matrix2, Quaternion, UnitQuaternion, Vector2, Vector3};
 use rcm_core::mass_damper::Deadband;
 use serde::Serialize;
 
-use crate::error::ReplayError;
+use holder_replay::ReplayError;
 
 /// One cycle of the simulator's ground truth.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -669,7 +669,7 @@ impl RunMetrics {
             (force > 0.5).then(|| moved * 1e3 / force)
         });
         let mut compute: Vec<u64> = run.states.iter().map(|s| s.compute_ns).collect();
-        let p = crate::Percentiles::of(&mut compute);
+        let p = holder_replay::Percentiles::of(&mut compute);
         let settle = settling(run);
         RunMetrics {
             max_rcm_mm: held.max_rcm * 1e3,

@@ -4,7 +4,7 @@
 
 use std::fmt::Write as _;
 
-use holder_replay::metrics::STANDING_WINDOW_S;
+use crate::metrics::STANDING_WINDOW_S;
 use holderd::controller::Fault;
 
 use super::RunResult;

@@ -5,7 +5,7 @@
 //! [`plan`] lists the runs; each is an ordinary `holder up --mode lockstep` (the simulator, the
 //! sensor driver and holderd as three processes, [`crate::up`]), started as a child process of
 //! this binary so its output stays out of the progress bar, and `jobs` of them run at once.
-//! Every log is measured with `holder_replay::metrics`; [`report`] writes the markdown report
+//! Every log is measured with `crate::metrics`; [`report`] writes the markdown report
 //! and the table as CSV, [`figures`] the paper's figures 2, 3, 8 and 9.
 
 pub mod arms;
@@ -23,8 +23,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
+use crate::metrics::{RunLog, RunMetrics};
 use anyhow::{Context, Result, bail};
-use holder_replay::metrics::{RunLog, RunMetrics};
 
 pub use plan::{Group, RunSpec, Size};
 

@@ -12,8 +12,8 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use crate::metrics::RunMetrics;
 use anyhow::{Context, Result, bail};
-use holder_replay::metrics::RunMetrics;
 
 use super::plan::{Group, LEVELS, PLANTS, SCENARIOS, SEEDS, Size};
 use super::stats::{self, Spread};

@@ -404,7 +404,7 @@ fn pace_reference(root: &Path, rate: f64, ticks: u64, stop: &AtomicBool) -> Resu
     Ok(starts)
 }
 
-/// `holder bench pacer`: [`pace_reference`] in a process of its own, the tick starts written to
+/// `holder bench pacer`: `pace_reference` in a process of its own, the tick starts written to
 /// `out` as a pacing log. SIGINT or SIGTERM ends the pacing early; the ticks so far are written.
 pub fn run_pacer(root: &Path, rate: f64, ticks: u64, out: &Path) -> Result<()> {
     if !(rate.is_finite() && rate > 0.0) {

@@ -2,7 +2,7 @@
 //! figure is reported as the median over them with its range. A difference between two designs
 //! counts only where the ranges do not overlap; within them it is noise.
 
-use holder_replay::metrics::RunMetrics;
+use crate::metrics::RunMetrics;
 
 use super::RunResult;
 use super::plan::Group;

@@ -10,8 +10,8 @@
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
+use crate::metrics::{Motion, RunLog, fit_mass_damper, touch_window};
 use holder_replay::euler::zxz;
-use holder_replay::metrics::{Motion, RunLog, fit_mass_damper, touch_window};
 
 use super::RunResult;
 use super::plan::{FIG3_FORCE, FIG3_MASS, FIG89_TILT_DEG, Group, LEVELS, PLANTS};
