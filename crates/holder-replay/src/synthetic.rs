@@ -13,11 +13,10 @@
 //! real loop to time). Used by the tests and benchmarks of replay; whole-system logs come from
 //! `holder up`.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use holder_log::{Compression, LogHeader, Logger, LoggerConfig, SnapshotRecord};
+use holder_log::{Compression, Logger, LoggerConfig, SnapshotRecord};
 use holderd::config::Loaded;
 use holderd::controller::{Action, CommandMode, CycleInput, Level, WrenchIn};
 use holderd::records;
@@ -177,23 +176,10 @@ fn run<const N: usize>(
     lc.chunk_max_bytes = session.chunk_bytes;
     lc.chunk_max_duration = Duration::from_secs(1);
     lc.queue_capacity = 1 << 13;
-    let mut meta = BTreeMap::new();
-    meta.insert("level".to_string(), c.controller.level.clone());
-    meta.insert("joints".to_string(), N.to_string());
-    meta.insert(
-        "urdf_path".to_string(),
-        loaded.urdf_path().display().to_string(),
-    );
-    let header = LogHeader {
-        urdf: session.urdf.clone(),
-        config_toml: loaded.effective_toml(),
-        joint_names: model.joint_names.clone(),
-        frame_names: vec!["world".into(), "tool".into()],
-        metadata: vec![("holder.run".to_string(), meta)],
-        snapshot: SnapshotRecord::new(0, 0, START_SNAPSHOT).ok_or_else(|| {
-            ReplayError::Option("the start snapshot does not fit a record".into())
-        })?,
-    };
+    // The daemon's own header, with the marker snapshot replay starts a synthetic log from.
+    let snapshot = SnapshotRecord::new(0, 0, START_SNAPSHOT)
+        .ok_or_else(|| ReplayError::Option("the start snapshot does not fit a record".into()))?;
+    let header = holderd::daemon::log_header(loaded, &session.urdf, &model, snapshot);
     let (logger, log) = Logger::start(lc, header)?;
 
     let params = *controller.params();

@@ -1,4 +1,6 @@
-//! The daemon's loop: the only place that touches IPC, the log, clocks and signals.
+//! The daemon's loop: with its two parts, the only place that touches IPC, the log and the
+//! clocks. `ports` opens the iceoryx2 ports (with the instance's lock) and the log (with its
+//! name's lock); `task` is the loop's lifecycle: start, one cycle per joint state, stop.
 //!
 //! The robot drives the loop: each joint state starts one control cycle. The cycle pairs the
 //! joint state (tick k) with the newest wrench sample whose sequence is at most k (in lockstep it
@@ -10,34 +12,26 @@
 //! checked a few times a second between cycles. SIGTERM and SIGINT finish the cycle, command an
 //! explicit position hold, close the log and return.
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use hdrhistogram::Histogram;
-use holder_log::{
-    Compression, CycleRecords, LogHeader, Logger, LoggerConfig, Record, SNAPSHOT_BYTES,
-    SimTruthRecord, SnapshotRecord,
-};
+use holder_log::{LogHeader, SNAPSHOT_BYTES, SimTruthRecord, SnapshotRecord};
 use holder_model::{LoadOptions, Model, joint_count, load_str};
-use holder_msgs::{
-    ControlLevel, ControllerState as MsgState, ControllerStatus, Ipc, IpcConfig, JointCommand,
-    JointCommandMode, JointState, LatencySummary, OperatorReply, OperatorRequest, SimTruth,
-    WrenchSample, joint_state_flags, monotonic_ns, status_flags,
-};
-use nalgebra::SVector;
+use holder_msgs::{Ipc, JointCommand, JointState, LatencySummary, SimTruth, WrenchSample};
 
 use crate::config::Loaded;
-use crate::controller::{
-    Action, BelowPayloadInertia, CommandMode, Controller, CycleInput, Fault, Level, NoSnapshot,
-    State, WrenchIn, snapshot_max_len,
-};
+use crate::controller::{BelowPayloadInertia, Controller, NoSnapshot, WrenchIn, snapshot_max_len};
 use crate::lock;
-use crate::records;
-use crate::rt;
-use crate::service;
+
+mod ports;
+mod task;
+
+use task::Task;
 
 /// The name of the log's metadata record with the `[log.session]` notes.
 pub const SESSION_METADATA: &str = "holder.session";
@@ -121,6 +115,28 @@ impl Timing {
             overruns_cpu: 0,
             budget_ns: (period_s * 1e9) as u64,
         })
+    }
+
+    /// Records one cycle's figures, ns: its wake-up (from the sample's stamp `stamp_ns` to its
+    /// arrival `wake_ns`), its sample-to-command latency (to `sent_ns`) and its compute time
+    /// (the thread's CPU time from `cpu0_ns` to `cpu1_ns`), with its overruns both ways.
+    /// Returns `[wake, latency, compute]`.
+    fn record(
+        &mut self,
+        stamp_ns: u64,
+        (wake_ns, cpu0_ns): (u64, u64),
+        (sent_ns, cpu1_ns): (u64, u64),
+    ) -> [u64; 3] {
+        let wake = wake_ns.saturating_sub(stamp_ns);
+        let latency = sent_ns.saturating_sub(stamp_ns);
+        let compute = cpu1_ns.saturating_sub(cpu0_ns);
+        let _ = self.wake.record(wake.max(1));
+        let _ = self.latency.record(latency.max(1));
+        let _ = self.compute.record(compute.max(1));
+        let [late, long] = overran(latency, compute, self.budget_ns);
+        self.overruns_wall += u64::from(late);
+        self.overruns_cpu += u64::from(long);
+        [wake, latency, compute]
     }
 
     fn summary(h: &Histogram<u64>) -> LatencySummary {
@@ -240,6 +256,38 @@ pub fn snapshot_record<const N: usize>(
         })
 }
 
+/// The header that makes every log file self-contained, as holderd writes it: the URDF, the
+/// effective configuration, the model's joint names, the run's metadata (`holder.run`: level,
+/// joints, URDF path; the `[log.session]` notes under [`SESSION_METADATA`] when there are any)
+/// and the start snapshot `snapshot`. Every writer of holder logs builds its header here.
+pub fn log_header<const N: usize>(
+    loaded: &Loaded,
+    urdf: &str,
+    model: &Model<N>,
+    snapshot: SnapshotRecord,
+) -> LogHeader {
+    let c = &loaded.config;
+    let mut meta = BTreeMap::new();
+    meta.insert("level".to_string(), c.controller.level.clone());
+    meta.insert("joints".to_string(), N.to_string());
+    meta.insert(
+        "urdf_path".to_string(),
+        loaded.urdf_path().display().to_string(),
+    );
+    let mut metadata = vec![("holder.run".to_string(), meta)];
+    if !c.log.session.is_empty() {
+        metadata.push((SESSION_METADATA.to_string(), c.log.session.clone()));
+    }
+    LogHeader {
+        urdf: urdf.to_string(),
+        config_toml: loaded.effective_toml(),
+        joint_names: model.joint_names.clone(),
+        frame_names: vec!["world".into(), "tool".into()],
+        metadata,
+        snapshot,
+    }
+}
+
 /// The warning for a rotational virtual mass below the tool's own inertia about the trocar
 /// ([`BelowPayloadInertia`]), or `None`; printed at start. The controller checks again whenever
 /// the payload changes, and its reply carries the warning.
@@ -324,615 +372,8 @@ fn run_n<const N: usize>(
     opts: &LoadOptions,
     shutdown: Arc<AtomicBool>,
 ) -> Result<RunSummary> {
-    let c = &loaded.config;
-    let (model, mut controller) = build::<N>(loaded, urdf, opts)?;
-    let level = controller.settings().level;
-    let period = 1.0 / c.robot.rate_hz;
-    let lockstep = c.procedure.pairing == "lockstep";
-    // In lockstep nothing keeps time with the wall clock, so the loop waits for the logger (up
-    // to a second per record) rather than outrunning it: a simulated session of any length is
-    // logged whole. In real time the control thread never waits on the log.
-    let push = |log: &holder_log::LoggerHandle, r: Record| {
-        if lockstep {
-            log.push_waiting(r, Duration::from_secs(1))
-        } else {
-            log.push(r)
-        }
-    };
-    let push_cycle = |log: &holder_log::LoggerHandle, cycle: CycleRecords| {
-        if lockstep {
-            log.push_cycle_waiting(cycle, Duration::from_secs(1))
-        } else {
-            log.push_cycle(cycle)
-        }
-    };
-
-    holder_msgs::quiet_ipc_logging();
-    let ipc_config = match &c.ipc.root {
-        Some(root) => {
-            let config = IpcConfig::isolated(root.clone(), &c.ipc.prefix, NODE_NAME);
-            match crate::access::check_root(root, c.ipc.group.as_deref())? {
-                Some(gid) => config.with_group(gid),
-                None => config,
-            }
-        }
-        None => {
-            eprintln!(
-                "holderd: warning: shared memory in the system-wide iceoryx2 instance; set [ipc] root for access control"
-            );
-            IpcConfig::new(&c.ipc.prefix, NODE_NAME)
-        }
-    };
-    // One controller per instance (see `lock`), in the root checked above: held until the loop
-    // ends.
-    let _instance_lock = lock::take(
-        &lock::instance_lock_path(c.ipc.root.as_deref(), &c.ipc.prefix),
-        &format!("this iceoryx2 instance with prefix {:?}", c.ipc.prefix),
-    )?;
-    let ipc = Ipc::open(ipc_config).context("cannot open shared memory")?;
-    refuse_other_controllers(&ipc)?;
-    let cleaned = ipc.startup_cleanup();
-    eprintln!(
-        "holderd: shared memory under prefix \"{}\" ({cleaned:?})",
-        c.ipc.prefix
-    );
-    let names = ipc.names().clone();
-    let mut joint_sub = ipc.subscriber::<JointState>(&names.joint_state())?;
-    let mut wrench_sub = ipc.subscriber::<WrenchSample>(&names.wrench())?;
-    let mut request_sub = ipc.subscriber::<OperatorRequest>(&names.request())?;
-    let mut deadman_sub = ipc.subscriber::<OperatorRequest>(&names.deadman())?;
-    let mut command_pub = ipc.publisher::<JointCommand>(&names.joint_command())?;
-    let mut status_pub = ipc.publisher::<ControllerStatus>(&names.status())?;
-    let mut reply_pub = ipc.publisher::<OperatorReply>(&names.reply())?;
-    // The simulator's ground truth, when there is one: logged for analysis, never given to
-    // the controller.
-    let mut truth_sub = ipc.subscriber::<SimTruth>(&names.sim_truth())?;
-    if let (Some(group), Some(_)) = (&c.ipc.group, ipc.group()) {
-        // Every port handed its resources over when it was created; this pass only times one.
-        // Later passes run on holder-msgs' sharing thread, never in this loop.
-        let t0 = Instant::now();
-        let report = ipc.share()?;
-        eprintln!(
-            "holderd: iceoryx2 resources shared with group {group:?} ({} of this process; a pass takes {} us, every {} ms off the control thread)",
-            report.seen,
-            t0.elapsed().as_micros(),
-            holder_msgs::SHARE_INTERVAL.as_millis()
-        );
-    }
-
-    // The log: its header makes every file self-contained. Its name is locked as the instance
-    // is, for as long as the loop runs.
-    let (logger, log, _log_lock) = if c.log.enabled {
-        let dir = c.log.dir.clone();
-        std::fs::create_dir_all(&dir)
-            .with_context(|| format!("cannot create the log folder {}", dir.display()))?;
-        let log_lock = lock::take(
-            &lock::log_lock_path(&dir, &c.log.name),
-            &format!("the log {:?} in {}", c.log.name, dir.display()),
-        )?;
-        let mut lc = LoggerConfig::new(&dir, &c.log.name);
-        lc.compression = match c.log.compression.as_str() {
-            "lz4" => Compression::Lz4,
-            "none" => Compression::None,
-            _ => Compression::Zstd,
-        };
-        lc.chunk_max_duration = Duration::from_secs_f64(c.log.chunk_ms * 1e-3);
-        lc.rotate_bytes = (c.log.rotate_mb > 0.0).then_some((c.log.rotate_mb * 1e6) as u64);
-        lc.rotate_duration =
-            (c.log.rotate_s > 0.0).then(|| Duration::from_secs_f64(c.log.rotate_s));
-        lc.queue_capacity = c.log.queue;
-        lc.file_size_limit = (c.log.file_size_limit > 0).then_some(c.log.file_size_limit);
-        let mut meta = std::collections::BTreeMap::new();
-        meta.insert("level".to_string(), c.controller.level.clone());
-        meta.insert("joints".to_string(), N.to_string());
-        meta.insert(
-            "urdf_path".to_string(),
-            loaded.urdf_path().display().to_string(),
-        );
-        let header = LogHeader {
-            urdf: urdf.to_string(),
-            config_toml: loaded.effective_toml(),
-            joint_names: model.joint_names.clone(),
-            frame_names: vec!["world".into(), "tool".into()],
-            metadata: {
-                let mut m = vec![("holder.run".to_string(), meta)];
-                if !c.log.session.is_empty() {
-                    m.push((SESSION_METADATA.to_string(), c.log.session.clone()));
-                }
-                m
-            },
-            snapshot: snapshot_record(&controller, 0, 0)
-                .context("the controller's start snapshot")?
-                .context("the controller's start snapshot: a tool identification holds samples")?,
-        };
-        let (logger, handle) = Logger::start(lc, header).context("cannot start the logger")?;
-        (Some(logger), Some(handle), Some(log_lock))
-    } else {
-        (None, None, None)
-    };
-
-    // The peers' liveness comes from a thread of its own, started before the real-time settings
-    // so that it keeps normal scheduling and any CPU: listing the nodes takes a few hundred
-    // microseconds, which on this thread made the sample that arrived meanwhile late.
-    let peer_names = [c.ipc.robot_node.as_str(), c.ipc.sensor_node.as_str()];
-    let peers = ipc
-        .watch_peers(&peer_names, PEER_CHECK)
-        .context("cannot watch the peers")?;
-    let mut deaths_seen = [0u64; 2];
-
-    rt::apply(&c.realtime);
-    let spin = c.realtime.wake == "spin";
-    let snapshot_every = (c.robot.rate_hz.round() as u64).max(1);
-    let mut timing = Timing::new(period)?;
-    let mut summary = RunSummary::default();
-    let mut rcm_sq = 0.0;
-    let mut rcm_n = 0u64;
-    let mut wrench = WrenchIn {
-        seq: 0,
-        stamp_ns: 0,
-        force: [0.0; 3],
-        torque: [0.0; 3],
-        flags: 0,
-    };
-    let mut pending_wrench: Option<WrenchSample> = None;
-    let mut last_tick = 0u64;
-    let mut first_time: Option<u64> = None;
-    let mut last_time = 0u64;
-    let mut last_joint_at = Instant::now();
-    let mut robot_seen = false;
-    let mut sensor_missing = false;
-    // A fault the loop detected, handed to the controller with the next cycle's input.
-    let mut pending: Option<Fault> = None;
-    // The last tare request: its answer may come cycles later.
-    let mut tare_request: Option<OperatorRequest> = None;
-    let mut sensor_seen = false;
-    let joint_deadline = Duration::from_secs_f64(c.procedure.joint_state_timeout_ms * 1e-3);
-    let pairing_wait = Duration::from_secs_f64(c.procedure.pairing_wait_ms * 1e-3);
-    let mut status = ControllerStatus::new(
-        MsgState::Idle,
-        if level == Level::Servo {
-            ControlLevel::Servo
-        } else {
-            ControlLevel::Command
-        },
-    );
-    eprintln!(
-        "holderd: {} joints, {} level, {} Hz, pairing {}, wake {}, log {}",
-        N,
-        c.controller.level,
-        c.robot.rate_hz,
-        c.procedure.pairing,
-        c.realtime.wake,
-        if c.log.enabled {
-            c.log.dir.display().to_string()
-        } else {
-            "off".into()
-        }
-    );
-    if c.procedure.deadman_latched {
-        eprintln!(
-            "holderd: warning: deadman_latched is on: co-working runs without an enabling signal (procedure.simulation)"
-        );
-    }
-    if let Some(text) = below_payload_inertia(controller.params()) {
-        eprintln!("holderd: warning: {text}");
-    }
-
-    // Ready: systemd (Type=notify) starts what waits on holderd now; its watchdog is fed while
-    // this loop goes round.
-    let progress = service::Progress::default();
-    let service = service::Service::ready(&progress);
-    loop {
-        progress.beat();
-        if shutdown.load(Ordering::Relaxed) {
-            break;
-        }
-        // A peer the watch found dead since the last look: a fault if it was one we had heard.
-        for (i, (name, seen)) in peer_names
-            .into_iter()
-            .zip([robot_seen, sensor_seen])
-            .enumerate()
-        {
-            let deaths = peers.deaths(i);
-            if deaths == deaths_seen[i] {
-                continue;
-            }
-            deaths_seen[i] = deaths;
-            if seen {
-                eprintln!("holderd: peer {name} died");
-                if pending.is_none() && controller.state() != State::Fault {
-                    // As for a silent robot: the fault enters the controller with the next
-                    // joint state (if the robot is the one that died, there is none), and the
-                    // status and the summary say so at once.
-                    pending = Some(Fault::PeerDead);
-                    summary.faults.push(Fault::PeerDead.text().to_string());
-                    status.state = State::Fault.code();
-                    status.fault = Fault::PeerDead.code();
-                    let _ = status_pub.send(&status);
-                }
-            }
-        }
-        // Wait for the robot.
-        let js = if spin {
-            let mut got = None;
-            let until = Instant::now() + Duration::from_millis(20);
-            while Instant::now() < until {
-                if let Some(s) = joint_sub.recv().ok().flatten() {
-                    got = Some(s);
-                    break;
-                }
-                std::hint::spin_loop();
-            }
-            got
-        } else {
-            match joint_sub.wait(Duration::from_millis(20)) {
-                Ok(s) => s,
-                Err(e) => {
-                    eprintln!("holderd: refused joint state: {e}");
-                    None
-                }
-            }
-        };
-        let Some(js) = js else {
-            if robot_seen
-                && last_joint_at.elapsed() > joint_deadline
-                && controller.state() != State::Fault
-                && pending.is_none()
-            {
-                // No command can reach a silent robot; the fault enters the controller with the
-                // next joint state (and so the log). The status says so at once.
-                eprintln!("holderd: the robot stopped sending joint states");
-                summary.faults.push(Fault::RobotSilent.text().to_string());
-                pending = Some(Fault::RobotSilent);
-                status.state = State::Fault.code();
-                status.fault = Fault::RobotSilent.code();
-                let _ = status_pub.send(&status);
-            }
-            continue;
-        };
-        let wake_ns = monotonic_ns();
-        let cpu0 = thread_cpu_ns();
-        last_joint_at = Instant::now();
-        robot_seen = true;
-        if js.n as usize != N {
-            eprintln!(
-                "holderd: refused joint state with {} joints (model has {N})",
-                js.n
-            );
-            continue;
-        }
-        // An out-of-order or repeated tick goes to the controller, which faults on it.
-        last_tick = js.tick;
-
-        // Pair the wrench: newest with sequence <= tick (lockstep: wait for sequence == tick).
-        let tick_seq = js.tick as u32;
-        let mut newest: Option<WrenchSample> = pending_wrench.take();
-        let take = |s: WrenchSample,
-                    newest: &mut Option<WrenchSample>,
-                    pending: &mut Option<WrenchSample>| {
-            if lockstep && s.rdt_sequence > tick_seq {
-                *pending = Some(s);
-            } else {
-                *newest = Some(s);
-            }
-        };
-        loop {
-            match wrench_sub.recv() {
-                Ok(Some(s)) => take(s, &mut newest, &mut pending_wrench),
-                Ok(None) => break,
-                Err(e) => eprintln!("holderd: refused wrench sample: {e}"),
-            }
-            if pending_wrench.is_some() {
-                break;
-            }
-        }
-        // Wait the full bound only while the sensor keeps up: once a wait has timed out (a
-        // silent or frozen sensor, which the controller's watchdog turns into a fault), the
-        // loop waits only briefly, to catch the sensor when it returns.
-        if lockstep && newest.is_none_or(|s| s.rdt_sequence < tick_seq) && pending_wrench.is_none()
-        {
-            let bound = if sensor_missing {
-                Duration::from_millis(2)
-            } else {
-                pairing_wait
-            };
-            let until = Instant::now() + bound;
-            while newest.is_none_or(|s| s.rdt_sequence < tick_seq) {
-                let left = until.saturating_duration_since(Instant::now());
-                if left.is_zero() {
-                    break;
-                }
-                match wrench_sub.wait(left) {
-                    Ok(Some(s)) => {
-                        take(s, &mut newest, &mut pending_wrench);
-                        if pending_wrench.is_some() {
-                            break;
-                        }
-                    }
-                    Ok(None) => break,
-                    Err(e) => eprintln!("holderd: refused wrench sample: {e}"),
-                }
-            }
-        }
-        if lockstep {
-            sensor_missing = newest.is_none_or(|s| s.rdt_sequence < tick_seq);
-        }
-        if let Some(s) = newest {
-            wrench = wrench_in(&s);
-            sensor_seen = true;
-        }
-
-        // Operator: deadman heartbeats and at most one request per cycle.
-        let mut requests = 0u32;
-        let mut request_seq = 0u64;
-        let mut request_arg = [0.0; 4];
-        let mut request_msg: Option<OperatorRequest> = None;
-        while let Ok(Some(_)) = deadman_sub.recv() {
-            requests |= Action::Deadman.bit();
-        }
-        match request_sub.recv() {
-            Ok(Some(r)) => {
-                if let Some(a) = Action::from_code(r.action) {
-                    if a == Action::Shutdown {
-                        shutdown.store(true, Ordering::Relaxed);
-                    }
-                    if a == Action::Deadman {
-                        requests |= a.bit();
-                    } else {
-                        requests |= a.bit();
-                        request_seq = r.header.seq;
-                        request_arg = r.arg;
-                        request_msg = Some(r);
-                    }
-                }
-            }
-            Ok(None) => {}
-            Err(e) => eprintln!("holderd: refused operator request: {e}"),
-        }
-
-        summary.late_commands += u64::from(js.flags & joint_state_flags::LATE_COMMAND != 0);
-        let input = CycleInput::<N> {
-            tick: js.tick,
-            robot_time_ns: js.sim_time_ns,
-            q: SVector::from_column_slice(&js.position[..N]),
-            qd: SVector::from_column_slice(&js.velocity[..N]),
-            tau: SVector::from_column_slice(&js.torque[..N]),
-            joint_flags: js.flags,
-            wrench,
-            requests,
-            request_seq,
-            request_arg,
-            raised: pending.take().map_or(0, Fault::code),
-        };
-        let out = controller.step(&input);
-
-        // Command out.
-        let cmd = match out.mode {
-            CommandMode::Position => {
-                JointCommand::position(js.tick, out.values.as_slice(), out.velocity.as_slice())
-            }
-            CommandMode::Torque => JointCommand::torque(js.tick, out.values.as_slice()),
-            CommandMode::Hold => Ok(JointCommand::hold(js.tick, N as u32)),
-            CommandMode::Brake => Ok(JointCommand::new(
-                js.tick,
-                JointCommandMode::Brake,
-                N as u32,
-            )),
-        };
-        if let Ok(cmd) = cmd {
-            let _ = command_pub.send(&cmd);
-        }
-        let sent_ns = monotonic_ns();
-        let cpu1 = thread_cpu_ns();
-
-        // Timing.
-        let wake = wake_ns.saturating_sub(js.header.stamp_ns);
-        let latency = sent_ns.saturating_sub(js.header.stamp_ns);
-        let compute = cpu1.saturating_sub(cpu0);
-        let _ = timing.wake.record(wake.max(1));
-        let _ = timing.latency.record(latency.max(1));
-        let _ = timing.compute.record(compute.max(1));
-        let [late, long] = overran(latency, compute, timing.budget_ns);
-        timing.overruns_wall += u64::from(late);
-        timing.overruns_cpu += u64::from(long);
-
-        // Log: inputs and outputs are critical; losing one is a fault.
-        let t = js.sim_time_ns;
-        first_time.get_or_insert(t);
-        last_time = t;
-        if let Some(log) = &log {
-            let mut cycle = records::cycle_records(
-                &input,
-                &out,
-                t,
-                if level == Level::Servo { 1 } else { 0 },
-                [wake, latency, compute],
-                timing.overruns_wall,
-                log.health().dropped,
-            );
-            // The simulator's truth goes with the cycle; a second one (after a stall) follows
-            // it alone.
-            let truth = truth_sub.recv().ok().flatten();
-            note_truth(&mut summary, truth.as_ref());
-            cycle.truth = truth.map(|t| truth_record(&t));
-            // One queue entry for the cycle: only its critical records (the input and the
-            // command) make a full queue an error.
-            let failed = push_cycle(log, cycle).is_err();
-            while let Ok(Some(truth)) = truth_sub.recv() {
-                note_truth(&mut summary, Some(&truth));
-                let _ = push(log, Record::SimTruth(truth_record(&truth)));
-            }
-            if (failed || log.health().failed) && controller.state() != State::Fault {
-                pending.get_or_insert(Fault::LogFailure);
-            }
-        } else {
-            while let Ok(Some(truth)) = truth_sub.recv() {
-                note_truth(&mut summary, Some(&truth));
-            }
-        }
-
-        // A snapshot every second of robot time: replay can start there, and the log rotates
-        // only at snapshots, so every file starts from one. One that cannot be written is a log
-        // failure, as a lost push is; none while a tool identification holds samples.
-        if let Some(log) = &log
-            && js.tick.is_multiple_of(snapshot_every)
-        {
-            let failed = match snapshot_record(&controller, t, js.tick) {
-                Ok(Some(snap)) => push(log, Record::Snapshot(snap)).is_err(),
-                Ok(None) => false,
-                Err(e) => {
-                    eprintln!("holderd: snapshot not logged: {e}");
-                    true
-                }
-            };
-            if failed {
-                pending.get_or_insert(Fault::LogFailure);
-            }
-        }
-
-        // In lockstep the robot steps only once it has our command, so its silence counts from
-        // the end of our own cycle (which may have waited on the logger), not from the last
-        // joint state's arrival.
-        if lockstep {
-            last_joint_at = Instant::now();
-        }
-
-        // Status, reply, transitions.
-        status.tick = js.tick;
-        status.state = out.state.code();
-        status.fault = out.fault.code();
-        status.flags = (if out.registered {
-            status_flags::RCM_REGISTERED
-        } else {
-            0
-        }) | (if out.deadman_alive {
-            status_flags::DEADMAN_ALIVE
-        } else {
-            0
-        }) | (if out.tared { status_flags::TARED } else { 0 })
-            | (if log.is_some() {
-                status_flags::LOGGING
-            } else {
-                0
-            });
-        status.rcm_error_m = out.status.rcm_error_norm();
-        status.trocar_force_n = out.status.trocar_force;
-        status.insertion_m = out.status.depth;
-        status.cycles += 1;
-        if status.cycles.is_multiple_of(100) {
-            status.wake_latency = Timing::summary(&timing.wake);
-            status.sample_to_command = Timing::summary(&timing.latency);
-            status.compute = Timing::summary(&timing.compute);
-        }
-        status.overruns = timing.overruns_wall;
-        status.log_dropped = log.as_ref().map_or(0, |l| l.health().dropped);
-        if let Some(tr) = controller.trocar() {
-            status.rcm_point = tr.point.into();
-        }
-        let _ = status_pub.send(&status);
-        // A tare answers again when its average completes, cycles after its request.
-        if let Some(req) = request_msg
-            && req.action == Action::Tare as u32
-        {
-            tare_request = Some(req);
-        }
-        let answered = match (out.reply, request_msg) {
-            (Some(reply), Some(req)) if reply.seq == req.header.seq => Some((reply, req)),
-            (Some(reply), _) => tare_request
-                .filter(|req| reply.seq == req.header.seq)
-                .map(|req| (reply, req)),
-            _ => None,
-        };
-        if let Some((reply, req)) = answered {
-            let mut msg = OperatorReply::new(&req, reply.ok, reply.action as u32);
-            msg.set_message_truncated(reply.text);
-            let _ = reply_pub.send(&msg);
-            // Every answer is in the log, a refusal as much as a transition.
-            if let Some(log) = &log {
-                let record = holder_log::OperatorReplyRecord {
-                    time_ns: js.sim_time_ns,
-                    tick: js.tick,
-                    request_seq: req.header.seq,
-                    client_id: req.client_id,
-                    action: reply.action as u32,
-                    action_name: holder_log::FixedText::new(reply.action.name()),
-                    ok: reply.ok,
-                    text: holder_log::FixedText::new(reply.text),
-                };
-                if push(log, Record::OperatorReply(record)).is_err()
-                    && controller.state() != State::Fault
-                {
-                    pending.get_or_insert(Fault::LogFailure);
-                }
-            }
-            eprintln!(
-                "holderd: request {}: {} ({})",
-                reply.action.name(),
-                if reply.ok { "done" } else { "refused" },
-                reply.text
-            );
-            if let Some(warning) = reply.warning {
-                eprintln!("holderd: warning: {warning}");
-            }
-            if !reply.ok {
-                let text = format!("{}: {}", reply.action.name(), reply.text);
-                status.note_refusal(&text);
-                summary.note_refusal(text);
-            }
-        }
-        if out.state == State::CoWorking && summary.coworking_from_s.is_none() {
-            summary.coworking_from_s =
-                first_time.map(|f| js.sim_time_ns.saturating_sub(f) as f64 * 1e-9);
-        }
-        if let Some(tr) = out.transition {
-            eprintln!(
-                "holderd: {} -> {}: {}",
-                tr.from.name(),
-                tr.to.name(),
-                tr.reason
-            );
-            // A silent robot or a dead peer was already reported when the loop detected it.
-            if tr.to == State::Fault && summary.faults.last().is_none_or(|f| f != tr.reason) {
-                summary.faults.push(tr.reason.to_string());
-            }
-        }
-        if out.registered && matches!(out.state, State::Holding | State::CoWorking) {
-            let e = out.status.rcm_error_norm();
-            summary.max_rcm_error = summary.max_rcm_error.max(e);
-            rcm_sq += e * e;
-            rcm_n += 1;
-        }
-        summary.max_trocar_force = summary.max_trocar_force.max(out.status.trocar_force);
-        summary.cycles += 1;
-    }
-
-    // Shutdown: an explicit position hold, so a torque-mode arm is not left to sag.
-    service.stopping();
-    if robot_seen {
-        let tick = final_hold::<N>(&mut joint_sub, &mut command_pub, last_tick, joint_deadline);
-        eprintln!("holderd: shutting down: hold commanded (answering tick {tick})");
-    }
-    summary.duration_s = first_time.map_or(0.0, |f| last_time.saturating_sub(f) as f64 * 1e-9);
-    summary.rms_rcm_error = if rcm_n > 0 {
-        (rcm_sq / rcm_n as f64).sqrt()
-    } else {
-        0.0
-    };
-    summary.latency_ns = Timing::percentiles(&timing.latency);
-    summary.compute_ns = Timing::percentiles(&timing.compute);
-    summary.overruns_wall = timing.overruns_wall;
-    summary.overruns_cpu = timing.overruns_cpu;
-    if let Some(logger) = logger {
-        drop(log);
-        match logger.finish() {
-            Ok(s) => {
-                summary.log_files = s.files;
-                summary.log_dropped = s.dropped;
-            }
-            Err(e) => eprintln!("holderd: log: {e}"),
-        }
-    }
-    Ok(summary)
+    let (model, controller) = build::<N>(loaded, urdf, opts)?;
+    Task::start(loaded, urdf, &model, controller)?.run(&shutdown)
 }
 
 /// Check a configuration and its robot model without touching any process.
