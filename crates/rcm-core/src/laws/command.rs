@@ -2,16 +2,15 @@
 //! by closed-loop differential IK from the last command; a joint position command.
 
 use super::bounds::{
-    approach_bound, bound_command, joint_approach_scale, singularity_scale, step_bounds, task_scale,
+    approach_bound, joint_approach_scale, singularity_scale, step_bounds, task_scale,
 };
 use super::io::{
-    CommandMode, FLAG_JOINT_APPROACH, FLAG_NEAR_SINGULAR, FLAG_RELIEVING, FLAG_TASK_SCALED, Input,
-    Output, check_input,
+    FLAG_JOINT_APPROACH, FLAG_RELIEVING, FLAG_TASK_SCALED, Input, Output, check_input,
 };
 use super::params::Params;
 use super::payload::{moving_quiet_reading, payload_parts};
 use super::port::{rcm_status, relieve};
-use super::position::{Singularity, ik_condition_at, ik_step};
+use super::position::{Singularity, ik_condition_at, ik_step, position_output};
 use super::reference::{RcmReference, advance_reference, felt_wrench};
 use crate::error::CoreError;
 use crate::kinematics;
@@ -142,28 +141,16 @@ pub fn command_step<const N: usize>(
         q_ik = approach_bound(params, &state.q_cmd, &q_ik, dt);
         flags |= FLAG_TASK_SCALED;
     }
-    let (q_cmd, f) = bound_command(params, &state.q_cmd, &q_ik, &input.q, dt);
-    flags |= f;
-    if cond > params.limits.cond_slow {
-        flags |= FLAG_NEAR_SINGULAR;
-    }
-    let qd = (q_cmd - state.q_cmd) / dt;
+    status.tool_speed = v_origin;
+    status.tip_speed = v_tip;
+    status.flags = flags;
+    let out = position_output(params, &state.q_cmd, &q_ik, input, cond, status);
     *state = CommandState {
         alpha: (reference.omega - state.reference.omega) / dt,
         depth_accel: (reference.depth_rate - state.reference.depth_rate) / dt,
         reference,
-        q_cmd,
+        q_cmd: out.q,
         bias: state.bias,
     };
-    status.condition = cond;
-    status.tool_speed = v_origin;
-    status.tip_speed = v_tip;
-    status.flags = flags;
-    Ok(Output {
-        mode: CommandMode::Position,
-        q: q_cmd,
-        qd,
-        tau: SVector::zeros(),
-        status,
-    })
+    Ok(out)
 }

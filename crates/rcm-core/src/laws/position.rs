@@ -1,6 +1,9 @@
 //! What the two position-command laws (translation and command level) share: the tool's pose,
-//! one closed-loop differential IK step from the previous command, and its condition number.
+//! one closed-loop differential IK step from the previous command and its condition number,
+//! and the last stage, which bounds the joint command and makes the output.
 
+use super::bounds::bound_command;
+use super::io::{CommandMode, FLAG_NEAR_SINGULAR, Input, Output, Status};
 use super::params::{Params, task_length};
 use crate::chain::ToolFrames;
 use crate::error::CoreError;
@@ -77,4 +80,34 @@ pub(super) fn ik_condition_at<const N: usize>(params: &Params<N>, q: &SVector<f6
     linalg::svd(&ik_jacobian(params, &fk, &pose))
         .range_inverse(&PinvConfig::default())
         .condition
+}
+
+/// The last stage of both position-command laws: the IK's joint positions `q_ik` (rad) bounded
+/// ([`bound_command`]: the step from the previous command `q_prev`, the joint limits, the
+/// distance from the measured `input.q`), [`FLAG_NEAR_SINGULAR`] raised if the step's condition
+/// `cond` is above `cond_slow`, and the output: the command, its velocity over the step
+/// (rad/s) and `status` (the law's own measurements, speeds and flags) with the condition and
+/// the flags raised here. The law's state takes the output's `q` as its last command.
+pub(super) fn position_output<const N: usize>(
+    params: &Params<N>,
+    q_prev: &SVector<f64, N>,
+    q_ik: &SVector<f64, N>,
+    input: &Input<N>,
+    cond: f64,
+    mut status: Status,
+) -> Output<N> {
+    let dt = input.dt;
+    let (q_cmd, f) = bound_command(params, q_prev, q_ik, &input.q, dt);
+    status.flags |= f;
+    if cond > params.limits.cond_slow {
+        status.flags |= FLAG_NEAR_SINGULAR;
+    }
+    status.condition = cond;
+    Output {
+        mode: CommandMode::Position,
+        q: q_cmd,
+        qd: (q_cmd - q_prev) / dt,
+        tau: SVector::zeros(),
+        status,
+    }
 }

@@ -1,14 +1,11 @@
 //! The fixed-attitude translation law: the surgeon's force moves the tool, the attitude is held
 //! (used to bring the scope to the port before an RCM is registered).
 
-use super::bounds::{approach_bound, bound_command, joint_approach_scale, speed_scale};
-use super::io::{
-    CommandMode, FLAG_JOINT_APPROACH, FLAG_NEAR_SINGULAR, FLAG_SPEED_LIMITED, Input, Output,
-    Status, check_input,
-};
+use super::bounds::{approach_bound, joint_approach_scale, speed_scale};
+use super::io::{FLAG_JOINT_APPROACH, FLAG_SPEED_LIMITED, Input, Output, Status, check_input};
 use super::params::Params;
 use super::payload::external_wrench_world;
-use super::position::{Singularity, ik_step, tool_pose};
+use super::position::{Singularity, ik_step, position_output, tool_pose};
 use crate::error::CoreError;
 use crate::kinematics;
 use crate::wrench::Wrench;
@@ -74,52 +71,35 @@ pub fn translate_step<const N: usize>(
         v *= scale;
         flags |= FLAG_SPEED_LIMITED;
     }
-    let mut reference = state.reference;
-    reference.translation.vector += v * dt;
-    let (mut q_ik, mut cond) = ik_step(
-        params,
-        &state.q_cmd,
-        (&state.reference, &reference),
-        Singularity::Refuse,
-    )?;
+    // The reference moved at the velocity `v` (m/s) over the step, the IK's joint positions for
+    // it and their condition.
+    let solve = |v: &Vector3<f64>| {
+        let mut reference = state.reference;
+        reference.translation.vector += v * dt;
+        let target = (&state.reference, &reference);
+        ik_step(params, &state.q_cmd, target, Singularity::Refuse)
+            .map(|(q, cond)| (reference, q, cond))
+    };
+    let (mut reference, mut q_ik, mut cond) = solve(&v)?;
     // Slow down at the edge of the joints' reach, as the RCM laws do.
     let approach = joint_approach_scale(params, &state.q_cmd, &((q_ik - state.q_cmd) / dt), 0.0);
     if approach < 1.0 {
         v *= approach;
-        reference = state.reference;
-        reference.translation.vector += v * dt;
-        (q_ik, cond) = ik_step(
-            params,
-            &state.q_cmd,
-            (&state.reference, &reference),
-            Singularity::Refuse,
-        )?;
+        (reference, q_ik, cond) = solve(&v)?;
         q_ik = approach_bound(params, &state.q_cmd, &q_ik, dt);
         flags |= FLAG_JOINT_APPROACH;
     }
-    let (q_cmd, f) = bound_command(params, &state.q_cmd, &q_ik, &input.q, dt);
-    flags |= f;
-    if cond > l.cond_slow {
-        flags |= FLAG_NEAR_SINGULAR;
-    }
-    let qd = (q_cmd - state.q_cmd) / dt;
-    *state = TranslateState {
-        reference,
-        velocity: v,
-        q_cmd,
-        bias: state.bias,
-    };
     let mut status = Status::empty();
-    status.condition = cond;
     status.external = ext;
     status.tool_speed = v.norm();
     status.tip_speed = v.norm();
     status.flags = flags;
-    Ok(Output {
-        mode: CommandMode::Position,
-        q: q_cmd,
-        qd,
-        tau: SVector::zeros(),
-        status,
-    })
+    let out = position_output(params, &state.q_cmd, &q_ik, input, cond, status);
+    *state = TranslateState {
+        reference,
+        velocity: v,
+        q_cmd: out.q,
+        bias: state.bias,
+    };
+    Ok(out)
 }
