@@ -4,14 +4,11 @@
 use super::bounds::{
     approach_bound, joint_approach_scale, singularity_scale, step_bounds, task_scale,
 };
-use super::io::{
-    FLAG_JOINT_APPROACH, FLAG_RELIEVING, FLAG_TASK_SCALED, Input, Output, check_input,
-};
+use super::io::{FLAG_JOINT_APPROACH, FLAG_TASK_SCALED, Input, Output, check_input};
 use super::params::Params;
-use super::payload::{moving_quiet_reading, payload_parts};
-use super::port::{rcm_status, relieve};
+use super::payload::moving_quiet_reading;
 use super::position::{Singularity, ik_condition_at, ik_step, position_output};
-use super::reference::{RcmReference, advance_reference, felt_wrench};
+use super::reference::{RcmAdvance, RcmReference, advance_rcm};
 use crate::error::CoreError;
 use crate::kinematics;
 use crate::rcm::{Shaft, Trocar};
@@ -59,6 +56,65 @@ impl<const N: usize> CommandState<N> {
     }
 }
 
+/// The command level's closed-loop differential IK over one step: from the last command
+/// `q_prev` (rad), for the reference's motion from `previous`, whose tool pose is `from`.
+struct CommandIk<'a, const N: usize> {
+    params: &'a Params<N>,
+    q_prev: &'a SVector<f64, N>,
+    previous: &'a RcmReference,
+    from: Isometry3<f64>,
+    dt: f64,
+}
+
+impl<'a, const N: usize> CommandIk<'a, N> {
+    fn new(params: &'a Params<N>, state: &'a CommandState<N>, dt: f64) -> Self {
+        Self {
+            params,
+            q_prev: &state.q_cmd,
+            previous: &state.reference,
+            from: state.reference.tool_pose(params.tool.tip_offset),
+            dt,
+        }
+    }
+
+    /// The joint positions (rad) for the tool pose of the reference `next`, and the step's
+    /// condition.
+    #[inline]
+    fn solve(&self, next: &RcmReference) -> Result<(SVector<f64, N>, f64), CoreError> {
+        let target = next.tool_pose(self.params.tool.tip_offset);
+        self.to(&target)
+    }
+
+    /// The joint positions (rad) that keep the reference where it was (correcting the residual
+    /// alone), and the step's condition.
+    #[inline]
+    fn hold(&self) -> Result<(SVector<f64, N>, f64), CoreError> {
+        self.to(&self.from)
+    }
+
+    #[inline]
+    fn to(&self, target: &Isometry3<f64>) -> Result<(SVector<f64, N>, f64), CoreError> {
+        let motion = (&self.from, target);
+        ik_step(self.params, self.q_prev, motion, Singularity::Damp)
+    }
+
+    /// Only the share `s` (0 to 1) of the reference's motion to `next`
+    /// ([`RcmReference::part_way`]), solved again so that the IK still corrects the whole
+    /// residual (scaling the joint step would scale the RCM's correction too), and scaled once
+    /// more if it still approaches a joint limit too fast ([`approach_bound`]): the reference,
+    /// its joint positions (rad) and the step's condition.
+    fn part_way(
+        &self,
+        next: &RcmReference,
+        s: f64,
+    ) -> Result<(RcmReference, SVector<f64, N>, f64), CoreError> {
+        let reference = self.previous.part_way(next, s);
+        let (q, cond) = self.solve(&reference)?;
+        let q = approach_bound(self.params, self.q_prev, &q, self.dt);
+        Ok((reference, q, cond))
+    }
+}
+
 /// The command-level RCM law (eq. 21 in RCM coordinates).
 pub fn command_step<const N: usize>(
     params: &Params<N>,
@@ -69,47 +125,20 @@ pub fn command_step<const N: usize>(
     let dt = input.dt;
     let fk = kinematics::forward(&params.chain, &input.q);
     let shaft = Shaft::new(&fk, &params.tool);
-    // The payload moves as the reference did over its last step (see the module docs).
-    let payload = payload_parts(
+    let RcmAdvance {
+        mut status,
+        mut reference,
+        ..
+    } = advance_rcm(
         params,
-        &fk,
-        &state.reference,
-        &state.alpha,
-        state.depth_accel,
-    );
-    let (mut status, ext, parts) = rcm_status(
-        params,
-        &fk,
-        &shaft,
+        (&fk, &shaft),
         input,
         &state.bias,
-        &state.reference.trocar,
-        &payload,
+        &state.reference,
+        (&state.alpha, state.depth_accel),
     );
-    let mut reference = state.reference;
-    let relieved = relieve(params, (&fk, &shaft), &mut reference, &parts, dt);
-    let felt = felt_wrench(
-        &params.admittance,
-        &ext,
-        &(reference.rotation * Vector3::z()),
-    );
-    let (mut flags, v_origin, v_tip) = advance_reference(
-        &params.admittance,
-        &params.limits,
-        params.tool.tip_offset,
-        &mut reference,
-        &felt,
-        dt,
-    );
-    if relieved {
-        flags |= FLAG_RELIEVING;
-    }
-    let target = reference.tool_pose(params.tool.tip_offset);
-    let previous = state.reference.tool_pose(params.tool.tip_offset);
-    let ik = |target: &Isometry3<f64>| {
-        ik_step(params, &state.q_cmd, (&previous, target), Singularity::Damp)
-    };
-    let (mut q_ik, mut cond) = ik(&target)?;
+    let ik = CommandIk::new(params, state, dt);
+    let (mut q_ik, mut cond) = ik.solve(&reference)?;
     let approach = joint_approach_scale(params, &state.q_cmd, &((q_ik - state.q_cmd) / dt), 0.0);
     // Near a singularity, a step toward it slows too (see `singularity_scale`).
     let singular = if cond > params.limits.cond_slow {
@@ -118,32 +147,21 @@ pub fn command_step<const N: usize>(
         1.0
     };
     if approach.min(singular) < 1.0 {
-        // Only part of the reference's motion, solved again so that the IK still corrects the
-        // whole residual (scaling the joint step would scale the RCM's correction too).
-        reference = state.reference.part_way(&reference, approach.min(singular));
-        let target = reference.tool_pose(params.tool.tip_offset);
-        (q_ik, cond) = ik(&target)?;
-        q_ik = approach_bound(params, &state.q_cmd, &q_ik, dt);
+        (reference, q_ik, cond) = ik.part_way(&reference, approach.min(singular))?;
         if approach < 1.0 {
-            flags |= FLAG_JOINT_APPROACH;
+            status.flags |= FLAG_JOINT_APPROACH;
         }
     }
     // The step and deviation bounds slow the reference, not the IK's correction of the RCM.
     let (lo, hi) = step_bounds(params, &state.q_cmd, &input.q, dt);
     let step = q_ik - state.q_cmd;
     if (0..N).any(|i| step[i] < lo[i] || step[i] > hi[i]) {
-        let (q_hold, _) = ik(&previous)?;
+        let (q_hold, _) = ik.hold()?;
         let base = q_hold - state.q_cmd;
         let s = task_scale(&base, &(q_ik - q_hold), &lo, &hi);
-        reference = state.reference.part_way(&reference, s);
-        let target = reference.tool_pose(params.tool.tip_offset);
-        (q_ik, cond) = ik(&target)?;
-        q_ik = approach_bound(params, &state.q_cmd, &q_ik, dt);
-        flags |= FLAG_TASK_SCALED;
+        (reference, q_ik, cond) = ik.part_way(&reference, s)?;
+        status.flags |= FLAG_TASK_SCALED;
     }
-    status.tool_speed = v_origin;
-    status.tip_speed = v_tip;
-    status.flags = flags;
     let out = position_output(params, &state.q_cmd, &q_ik, input, cond, status);
     *state = CommandState {
         alpha: (reference.omega - state.reference.omega) / dt,

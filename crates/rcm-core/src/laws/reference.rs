@@ -1,11 +1,16 @@
 //! The admittance's reference in RCM coordinates ([`RcmReference`]), shared by the command and
 //! servo levels, and its step under the wrench the admittance feels: the small-mass model, the
-//! hold springs, the speed limits of the named points, the insertion range and the pivot cone.
+//! hold springs, the speed limits of the named points, the insertion range and the pivot cone;
+//! and the first stage of both RCM laws, which measures at the trocar and advances the reference.
 
 use super::bounds::{LIMIT_APPROACH_RATE, speed_scale};
-use super::io::{FLAG_CONE_LIMITED, FLAG_DEPTH_LIMITED, FLAG_SPEED_LIMITED};
-use super::params::Limits;
-use crate::kinematics;
+use super::io::{
+    FLAG_CONE_LIMITED, FLAG_DEPTH_LIMITED, FLAG_RELIEVING, FLAG_SPEED_LIMITED, Input, Status,
+};
+use super::params::{Limits, Params};
+use super::payload::payload_parts;
+use super::port::{rcm_status, relieve};
+use crate::kinematics::{self, Fk};
 use crate::mass_damper::Admittance;
 use crate::rcm::{Shaft, Trocar};
 use crate::wrench::{self, Wrench};
@@ -91,7 +96,7 @@ impl RcmReference {
 /// what the feed-forward leaves of it the RCM loop alone must resist (a deadband of 0.75 N there
 /// cost 1 to 3 mm of RCM error under a push; a residual lateral bias of a tenth of a newton
 /// fed forward moves the RCM by a tenth of a newton over the RCM stiffness).
-pub(super) fn felt_wrench(adm: &Admittance, ext: &Wrench, z: &Vector3<f64>) -> wrench::RcmWrench {
+fn felt_wrench(adm: &Admittance, ext: &Wrench, z: &Vector3<f64>) -> wrench::RcmWrench {
     let parts = wrench::rcm_decompose(ext, &nalgebra::Unit::new_unchecked(*z));
     wrench::RcmWrench {
         pivot_moment: adm.moment_deadband.apply_vec(parts.pivot_moment),
@@ -105,7 +110,7 @@ pub(super) fn felt_wrench(adm: &Admittance, ext: &Wrench, z: &Vector3<f64>) -> w
 /// shaft): the small-mass model in RCM coordinates, the hold springs, the speed limits per named
 /// point, the insertion range and the pivot cone. Returns the flags raised and the commanded
 /// tool-origin and tip speeds.
-pub(super) fn advance_reference(
+fn advance_reference(
     adm: &Admittance,
     limits: &Limits,
     tip_offset: f64,
@@ -173,4 +178,62 @@ pub(super) fn advance_reference(
     r.omega = omega;
     r.depth_rate = depth_rate;
     (flags, v_origin * scale, v_tip * scale)
+}
+
+/// What the first stage of an RCM law ([`advance_rcm`]) leaves for the rest of its step.
+pub(super) struct RcmAdvance {
+    /// The step's status: the measurements at the trocar ([`rcm_status`]), the commanded speeds
+    /// of the tool origin and the scope tip (m/s), and the flags raised by the reference's
+    /// limits and by relief; the law adds the condition and its own flags.
+    pub(super) status: Status,
+    /// The reference advanced over the step (with relief's move of the trocar).
+    pub(super) reference: RcmReference,
+    /// The wrench the admittance felt ([`felt_wrench`]: world, about the trocar, N and N m).
+    pub(super) felt: wrench::RcmWrench,
+    /// The shaft direction `felt` was split along: the reference's before its step (unit, world).
+    pub(super) z: Vector3<f64>,
+}
+
+/// The first stage of both RCM laws at the measured pose (`fk`, `shaft`): the payload moving as
+/// the reference `previous` did over its last step (its accelerations `alpha`, rad/s^2, world,
+/// and `depth_accel`, m/s^2; see the module docs of [`laws`](super)), the measurements at its
+/// trocar with the reading less the sensor `bias`, trocar force relief, and the reference
+/// advanced under the felt wrench ([`advance_reference`]).
+pub(super) fn advance_rcm<const N: usize>(
+    params: &Params<N>,
+    (fk, shaft): (&Fk<N>, &Shaft),
+    input: &Input<N>,
+    bias: &Wrench,
+    previous: &RcmReference,
+    (alpha, depth_accel): (&Vector3<f64>, f64),
+) -> RcmAdvance {
+    let dt = input.dt;
+    let payload = payload_parts(params, fk, previous, alpha, depth_accel);
+    let (mut status, ext, parts) =
+        rcm_status(params, fk, shaft, input, bias, &previous.trocar, &payload);
+    let mut reference = *previous;
+    let relieved = relieve(params, (fk, shaft), &mut reference, &parts, dt);
+    let z = reference.rotation * Vector3::z();
+    let felt = felt_wrench(&params.admittance, &ext, &z);
+    let (flags, v_origin, v_tip) = advance_reference(
+        &params.admittance,
+        &params.limits,
+        params.tool.tip_offset,
+        &mut reference,
+        &felt,
+        dt,
+    );
+    status.tool_speed = v_origin;
+    status.tip_speed = v_tip;
+    status.flags = if relieved {
+        flags | FLAG_RELIEVING
+    } else {
+        flags
+    };
+    RcmAdvance {
+        status,
+        reference,
+        felt,
+        z,
+    }
 }

@@ -8,13 +8,12 @@ mod terms;
 
 use super::bounds::{acceleration_bounds, clamp_joints, task_scale};
 use super::io::{
-    CommandMode, FLAG_JOINT_STEP_LIMITED, FLAG_RELIEVING, FLAG_TASK_SCALED, FLAG_TORQUE_SATURATED,
-    Input, Output, check_input,
+    CommandMode, FLAG_JOINT_STEP_LIMITED, FLAG_TASK_SCALED, FLAG_TORQUE_SATURATED, Input, Output,
+    check_input,
 };
 use super::params::{Params, ServoGains};
-use super::payload::{moving_quiet_reading, payload_parts};
-use super::port::{rcm_status, relieve};
-use super::reference::{RcmReference, advance_reference, felt_wrench};
+use super::payload::moving_quiet_reading;
+use super::reference::{RcmAdvance, RcmReference, advance_rcm};
 use crate::chain::Chain;
 use crate::dynamics;
 use crate::error::CoreError;
@@ -224,6 +223,63 @@ fn servo_torques<const N: usize>(
     (tau, base + task * s, flags)
 }
 
+/// The servo law's joint accelerations before the joint limits ([`ServoTerms`]) for the
+/// reference's step from `previous` to `next`, with the task's share `xi` (rad/s^2) for the task
+/// acceleration that step asks for ([`task_acceleration`]). Where the reference's motion leads
+/// somewhere the arm must not go fast, `next` is slowed ([`bound_reference`]) and `xi` solved
+/// again for it. Returns the terms, `xi` and the flags raised.
+fn hold_and_task<const N: usize>(
+    params: &Params<N>,
+    input: &Input<N>,
+    (rk, links): (&rcm::RcmKinematics<N>, &dynamics::FkDynamics<N>),
+    (previous, next): (&RcmReference, &mut RcmReference),
+) -> Result<(ServoTerms<N>, SVector<f64, N>, u32), CoreError> {
+    let dt = input.dt;
+    // The task acceleration of the reference's step from `previous` to `to`: its own
+    // acceleration over the step and the tracking loops.
+    let a_t = |to: &RcmReference| {
+        let alpha_ref = (to.omega - previous.omega) / dt;
+        let depth_acc_ref = (to.depth_rate - previous.depth_rate) / dt;
+        task_acceleration(&params.servo, rk, to, &alpha_ref, depth_acc_ref)
+    };
+    let terms = ServoTerms::new(params, input, rk, links, &a_t(next))?;
+    let qd_next = input.qd + (terms.qdd_c + terms.xi) * dt;
+    let (bounded, flags) =
+        bound_reference(params, &terms, rk, input, (previous, &mut *next, &qd_next));
+    let xi = if bounded {
+        terms.xi_for(&a_t(next))
+    } else {
+        terms.xi
+    };
+    Ok((terms, xi, flags))
+}
+
+/// The joints' acceleration bounds ([`acceleration_bounds`]) on the RCM hold's term less the
+/// self-motion's damping (`base`) and the task's term `xi` (rad/s^2): they scale the task term,
+/// not the RCM hold; only what the hold alone cannot fit is clamped, and the task term is then
+/// dropped. Returns the bounded `base`, `xi` and the flags raised.
+#[inline]
+fn fit_acceleration_bounds<const N: usize>(
+    params: &Params<N>,
+    input: &Input<N>,
+    terms: &ServoTerms<N>,
+    mut xi: SVector<f64, N>,
+) -> (SVector<f64, N>, SVector<f64, N>, u32) {
+    let base = terms.qdd_c - terms.self_damping;
+    let (lo, hi, mut flags) = acceleration_bounds(params, input);
+    let s = task_scale(&base, &xi, &lo, &hi);
+    if s < 1.0 {
+        xi *= s;
+        flags |= FLAG_TASK_SCALED;
+    }
+    let mut base_bounded = base;
+    if clamp_joints(&mut base_bounded, &lo, &hi) {
+        xi = SVector::zeros();
+        flags |= FLAG_JOINT_STEP_LIMITED;
+    }
+    (base_bounded, xi, flags)
+}
+
 /// The servo-level RCM law (eq. 22) with inverse dynamics, the payload's inertia counted once
 /// and the joint-space disturbance observer (see the module docs and [`ServoGains`]).
 pub fn servo_step<const N: usize>(
@@ -238,78 +294,33 @@ pub fn servo_step<const N: usize>(
     let trocar = state.reference.trocar;
     let shaft = Shaft::new(&fk, &params.tool);
     let rk = rcm::rcm_kinematics_of(&fk, &shaft, &trocar.point, &input.qd);
-    // The payload moves as the reference did over its last step (see the module docs).
-    let payload = payload_parts(
-        params,
-        &fk,
-        &state.reference,
-        &state.alpha,
-        state.depth_accel,
-    );
-    let (mut status, ext, parts) =
-        rcm_status(params, &fk, &shaft, input, &state.bias, &trocar, &payload);
-
     // The task reference from the same admittance as the command level.
-    let mut reference = state.reference;
-    let relieved = relieve(params, (&fk, &shaft), &mut reference, &parts, dt);
-    let omega_prev = reference.omega;
-    let rate_prev = reference.depth_rate;
-    let z_ref = reference.rotation * Vector3::z();
-    let felt = felt_wrench(&params.admittance, &ext, &z_ref);
-    let (mut flags, v_origin, v_tip) = advance_reference(
-        &params.admittance,
-        &params.limits,
-        params.tool.tip_offset,
-        &mut reference,
-        &felt,
-        dt,
+    let RcmAdvance {
+        mut status,
+        mut reference,
+        felt,
+        z,
+    } = advance_rcm(
+        params,
+        (&fk, &shaft),
+        input,
+        &state.bias,
+        &state.reference,
+        (&state.alpha, state.depth_accel),
     );
-    if relieved {
-        flags |= FLAG_RELIEVING;
-    }
-    let alpha_ref = (reference.omega - omega_prev) / dt;
-    let depth_acc_ref = (reference.depth_rate - rate_prev) / dt;
 
     // The RCM hold and the task in its null space; one pass over the links serves the port
     // inertia there and the inverse dynamics below.
     let links = dynamics::FkDynamics::new(&params.chain, &fk);
-    let mut a_t = task_acceleration(g, &rk, &reference, &alpha_ref, depth_acc_ref);
-    let terms = ServoTerms::new(params, input, &rk, &links, &a_t)?;
-    let mut xi = terms.xi;
-    let mut condition = terms.condition;
-
-    // Where the reference's motion leads somewhere the arm must not go fast, it slows.
-    let qd_next = input.qd + (terms.qdd_c + xi) * dt;
-    let (bounded, f) = bound_reference(
+    let (terms, xi, f) = hold_and_task(
         params,
-        &terms,
-        &rk,
         input,
-        (&state.reference, &mut reference, &qd_next),
-    );
-    flags |= f;
-    if bounded {
-        let alpha_ref = (reference.omega - omega_prev) / dt;
-        let depth_acc_ref = (reference.depth_rate - rate_prev) / dt;
-        a_t = task_acceleration(g, &rk, &reference, &alpha_ref, depth_acc_ref);
-        xi = terms.xi_for(&a_t);
-    }
-
-    // The joints' acceleration bounds scale the task term, not the RCM hold; only what the hold
-    // alone cannot fit is clamped.
-    let base = terms.qdd_c - terms.self_damping;
-    let (lo, hi, f) = acceleration_bounds(params, input);
-    flags |= f;
-    let s = task_scale(&base, &xi, &lo, &hi);
-    if s < 1.0 {
-        xi *= s;
-        flags |= FLAG_TASK_SCALED;
-    }
-    let mut base_bounded = base;
-    if clamp_joints(&mut base_bounded, &lo, &hi) {
-        xi = SVector::zeros();
-        flags |= FLAG_JOINT_STEP_LIMITED;
-    }
+        (&rk, &links),
+        (&state.reference, &mut reference),
+    )?;
+    status.flags |= f;
+    let (base, xi, f) = fit_acceleration_bounds(params, input, &terms, xi);
+    status.flags |= f;
 
     // Torques: inverse dynamics of the commanded acceleration less the observed disturbance,
     // less the feed-forward of the felt wrench (the admittance's deadbands), ramped in after a
@@ -318,7 +329,7 @@ pub fn servo_step<const N: usize>(
     let ramp = next_feedforward_scale(state.feedforward_scale, dt, g.feedforward_ramp);
     let feedforward = Feedforward {
         felt: &felt,
-        z: &z_ref,
+        z: &z,
         about: &trocar.point,
         gain: g.external_feedforward * ramp,
     };
@@ -326,11 +337,11 @@ pub fn servo_step<const N: usize>(
         params,
         &links,
         &input.qd,
-        (&base_bounded, &xi, &disturbance),
+        (&base, &xi, &disturbance),
         &feedforward,
     );
-    flags |= f;
-    condition = condition.max(1.0);
+    status.flags |= f;
+    status.condition = terms.condition.max(1.0);
     *state = ServoState {
         reference,
         bias: state.bias,
@@ -342,10 +353,6 @@ pub fn servo_step<const N: usize>(
         alpha: (reference.omega - state.reference.omega) / dt,
         depth_accel: (reference.depth_rate - state.reference.depth_rate) / dt,
     };
-    status.condition = condition;
-    status.tool_speed = v_origin;
-    status.tip_speed = v_tip;
-    status.flags = flags;
     Ok(Output {
         mode: CommandMode::Torque,
         q: input.q,
