@@ -36,7 +36,8 @@
 //! ## The payload's inertia, counted once
 //! The load cell sits between the arm and the payload (bracket, scope, camera): it reads the
 //! hand and the body wall less the force and moment that accelerate the payload. Both RCM laws
-//! add that inertial wrench back ([`wrench::external_wrench_inertial`](crate::wrench::external_wrench_inertial), scaled by
+//! add that inertial wrench back
+//! ([`wrench::external_wrench_inertial`](crate::wrench::external_wrench_inertial), scaled by
 //! [`Params::payload_inertia_compensation`]) before the reading is used, so the admittance, the
 //! feed-forward, the status and the port-force bounds see the external wrench alone.
 //! - Servo level: the model's last link already carries the payload, so the inverse dynamics
@@ -91,11 +92,11 @@
 //! `h` in `[Limits::hand_min_height, h_sensor]` (`h_sensor`: the sensor origin's height above
 //! the trocar along the shaft, from the pose at each step: the hand can hold nothing above the
 //! sensor and still be measured) gives a wall force `W(h) = F_lat - (z x M_p) / h` consistent
-//! with the reading ([`wrench::wall_force_bounds`](crate::wrench::wall_force_bounds)). [`Status::trocar_force`] is the least of
-//! them: the force the wall exerts at least, whatever the hand's height, which is what a
-//! port-force guard may fault on without false alarms from a hand off the grasp point. The
-//! estimate that assumes the hand at [`Limits::grasp_point`] is reported beside it
-//! ([`Status::trocar_force_at_grasp`]), and so is the largest consistent force
+//! with the reading ([`wrench::wall_force_bounds`](crate::wrench::wall_force_bounds)).
+//! [`Status::trocar_force`] is the least of them: the force the wall exerts at least, whatever the
+//! hand's height, which is what a port-force guard may fault on without false alarms from a hand
+//! off the grasp point. The estimate that assumes the hand at [`Limits::grasp_point`] is reported
+//! beside it ([`Status::trocar_force_at_grasp`]), and so is the largest consistent force
 //! ([`Status::trocar_force_upper`]). Trocar force relief ([`Relief`]) moves the RCM only for the
 //! least wall force consistent with the low-passed reading, so a misread hand can never drive it.
 //!
@@ -109,8 +110,9 @@
 //! units of the scope's length (the tool's tip offset), so that radians compare with radians.
 //! Near a singularity the RCM laws neither refuse nor let the arm run into it:
 //! - from [`Limits::cond_slow`] the task's inverse (the servo law's `J_t N_c`, the command
-//!   level's differential IK) is damped on a schedule ([`linalg::condition_damping`](crate::linalg::condition_damping): the damped
-//!   system conditioned about `cond_slow`, bounded at the rank loss itself);
+//!   level's differential IK) is damped on a schedule
+//!   ([`linalg::condition_damping`](crate::linalg::condition_damping): the damped system
+//!   conditioned about `cond_slow`, bounded at the rank loss itself);
 //! - the reference's motion is scaled so that the inverse condition approaches `1 / cond_stop`
 //!   no faster than [`LIMIT_APPROACH_RATE`] times the room left (the servo law judges it at the
 //!   reference's own joint positions, ahead of the arm by its tracking lag); motion that lowers

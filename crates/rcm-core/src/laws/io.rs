@@ -36,8 +36,8 @@ pub const FLAG_JOINT_SPEED: u32 = 1 << 7;
 pub const FLAG_RELIEVING: u32 = 1 << 9;
 
 /// Status flag: near a singularity: the (length-scaled) condition number of the Jacobian the law
-/// inverts is above [`Limits::cond_slow`](super::Limits::cond_slow), so that the RCM laws damp that inverse and slow motion
-/// that raises the condition (the translation law only flags it).
+/// inverts is above [`Limits::cond_slow`](super::Limits::cond_slow), so that the RCM laws damp that
+/// inverse and slow motion that raises the condition (the translation law only flags it).
 pub const FLAG_NEAR_SINGULAR: u32 = 1 << 8;
 
 /// Status flag: a joint approaching its position limit (minus margin) slowed the whole motion.
@@ -105,8 +105,9 @@ pub struct Status {
     /// in its height range, N (see the module docs): the wall pushes at least this hard. The
     /// figure a port-force guard faults on. Zero in translate.
     pub trocar_force: f64,
-    /// The body-wall force at the trocar if the hand is at [`Limits::grasp_point`](super::Limits::grasp_point), N (the
-    /// single estimate of [`trocar_force_estimate`](super::trocar_force_estimate); wrong when the hand is elsewhere).
+    /// The body-wall force at the trocar if the hand is at
+    /// [`Limits::grasp_point`](super::Limits::grasp_point), N (the single estimate of
+    /// [`trocar_force_estimate`](super::trocar_force_estimate); wrong when the hand is elsewhere).
     pub trocar_force_at_grasp: f64,
     /// The largest body-wall force consistent with the reading, N (the upper bound matching
     /// `trocar_force`).

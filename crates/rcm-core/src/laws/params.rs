@@ -19,7 +19,8 @@ pub struct Limits {
     pub grasp_speed: f64,
     /// Where the surgeon holds the holder, in the tool frame, m (default: on the shaft 0.12 m
     /// past the tool origin, above the port). It names the point of the grasp speed limit, and
-    /// the hand's assumed height in [`Status::trocar_force_at_grasp`](super::Status::trocar_force_at_grasp) (the guard's figure,
+    /// the hand's assumed height in
+    /// [`Status::trocar_force_at_grasp`](super::Status::trocar_force_at_grasp) (the guard's figure,
     /// [`Status::trocar_force`](super::Status::trocar_force), does not assume it).
     pub grasp_point: Vector3<f64>,
     /// The lowest height above the trocar, along the shaft, at which the surgeon's hand may push
@@ -53,10 +54,11 @@ pub struct Limits {
     /// level (the whole tool Jacobian) about 29.
     pub cond_slow: f64,
     /// Condition number that motion raising it approaches ever more slowly: its inverse, the
-    /// distance from the singularity, falls no faster than [`LIMIT_APPROACH_RATE`](super::LIMIT_APPROACH_RATE) times the
-    /// room left above `1 / cond_stop`, so the holder stops short of it and can always be
-    /// pushed back out. At 100, about 4 degrees from the RA605-710's wrist singularity at the
-    /// servo level and 7 at the command level (`tests/laws.rs` measures both).
+    /// distance from the singularity, falls no faster than
+    /// [`LIMIT_APPROACH_RATE`](super::LIMIT_APPROACH_RATE) times the room left above
+    /// `1 / cond_stop`, so the holder stops short of it and can always be pushed back out. At
+    /// 100, about 4 degrees from the RA605-710's wrist singularity at the servo level and 7 at
+    /// the command level (`tests/laws.rs` measures both).
     pub cond_stop: f64,
 }
 
@@ -85,11 +87,11 @@ impl Default for Limits {
 /// shaft, so a misregistered or shifting port does not keep loading the patient's tissue.
 ///
 /// The wall pushes the shaft toward its rest point with a force `F`; with a wall stiffness `k`,
-/// the rest point is `F / k` away. `F` is the least wall force consistent with the low-passed reading for
-/// any hand height ([`trocar_force_bounds`](super::trocar_force_bounds)): relief moves the RCM only as far as the wall is
-/// sure to push, so a hand anywhere on the shaft, alone, moves it not at all. The
-/// RCM moves toward it at `rate` (1/s) times that offset, at most `speed` (m/s), and never more
-/// than `max_offset` (m) from where it was registered.
+/// the rest point is `F / k` away. `F` is the least wall force consistent with the low-passed
+/// reading for any hand height ([`trocar_force_bounds`](super::trocar_force_bounds)): relief moves
+/// the RCM only as far as the wall is sure to push, so a hand anywhere on the shaft, alone, moves
+/// it not at all. The RCM moves toward it at `rate` (1/s) times that offset, at most `speed` (m/s),
+/// and never more than `max_offset` (m) from where it was registered.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Relief {
     /// First-order rate toward the wall's rest point, 1/s (0 switches relief off).
@@ -211,8 +213,9 @@ pub struct ServoGains {
     /// lateral force at the trocar in full; see the module docs).
     pub external_feedforward: f64,
     /// Time over which the external-wrench feed-forward ramps in linearly from zero after
-    /// [`ServoState::start`](super::ServoState::start) or [`ServoState::restart_feedforward`](super::ServoState::restart_feedforward), s (default 0.2; 0 = no
-    /// ramp, full at once). Finite and >= 0.
+    /// [`ServoState::start`](super::ServoState::start) or
+    /// [`ServoState::restart_feedforward`](super::ServoState::restart_feedforward), s (default 0.2;
+    /// 0 = no ramp, full at once). Finite and >= 0.
     pub feedforward_ramp: f64,
     /// Time constant `T` of the joint-space disturbance observer, s (default 0.02; 0 = off).
     ///
@@ -224,9 +227,9 @@ pub struct ServoGains {
     /// an external load not fed forward) leaves no steady RCM or tracking error. `d` is clamped
     /// per joint to `+-max_joint_accel` (anti-windup), and the inverse dynamics is fed
     /// `q_ddot - d`. Its state lives in [`ServoState`](super::ServoState); the first step after
-    /// [`ServoState::start`](super::ServoState::start) has no measured acceleration yet and leaves `d` at zero.
-    /// Below the bandwidth `1/T` the observer holds the RCM against any such load, so the
-    /// [`ServoGains::rcm_stiffness`] is the port's stiffness above it. It assumes the
+    /// [`ServoState::start`](super::ServoState::start) has no measured acceleration yet and leaves
+    /// `d` at zero. Below the bandwidth `1/T` the observer holds the RCM against any such load, so
+    /// the [`ServoGains::rcm_stiffness`] is the port's stiffness above it. It assumes the
     /// acceleration measured over a step is the one the inverse dynamics was asked for at the
     /// step before: with a torque delay of `D` cycles it reads the change of the command over
     /// `D` steps as a disturbance too, which costs phase in the RCM loop (on the test plant it
@@ -263,7 +266,8 @@ impl ServoGains {
     /// The RCM loop's acceleration gains along a principal direction of the port inertia
     /// `lambda` (kg): `(K / lambda, 2 zeta sqrt(K / lambda))` in 1/s^2 and 1/s (derived from
     /// [`ServoGains::rcm_stiffness`] and [`ServoGains::rcm_damping_ratio`], for display; see
-    /// [`rcm_port_inertia`](super::rcm_port_inertia) for `lambda`). Non-positive `lambda` gives infinite gains.
+    /// [`rcm_port_inertia`](super::rcm_port_inertia) for `lambda`). Non-positive `lambda` gives
+    /// infinite gains.
     pub fn rcm_acceleration_gains(&self, lambda: f64) -> (f64, f64) {
         let kp = if lambda > 0.0 {
             self.rcm_stiffness / lambda
@@ -319,8 +323,9 @@ impl<const N: usize> Params<N> {
 
     /// The largest bound on the payload's inertia about the trocar over the insertion depth
     /// range (the bound the laws compare the rotational virtual mass with, see
-    /// [`payload_inertia_about_trocar`](super::payload_inertia_about_trocar)), kg m^2: the trocar on the tool's axis `depth` short of
-    /// the tip, at either end of the range (the bound is convex in the depth).
+    /// [`payload_inertia_about_trocar`](super::payload_inertia_about_trocar)), kg m^2: the trocar
+    /// on the tool's axis `depth` short of the tip, at either end of the range (the bound is convex
+    /// in the depth).
     pub fn payload_inertia_floor(&self) -> f64 {
         let t = &self.tool;
         let com = t.sensor * nalgebra::Point3::from(t.payload.com);

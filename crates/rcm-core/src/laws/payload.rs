@@ -94,9 +94,10 @@ fn payload_reading<const N: usize>(
 /// bias plus the payload's weight. Feeding it to a law holds the reference still (the holding
 /// state: stiff, RCM locked) through the very code path that co-working uses, so switching
 /// between them is bumpless. The RCM laws count the payload's inertia too (see the module
-/// docs): for them, [`CommandState::quiet_reading`](super::CommandState::quiet_reading) and [`ServoState::quiet_reading`](super::ServoState::quiet_reading) give the
-/// reading that means no external wrench while the payload moves (this one would read the
-/// payload's inertial wrench as an external one); at rest all three agree.
+/// docs): for them, [`CommandState::quiet_reading`](super::CommandState::quiet_reading) and
+/// [`ServoState::quiet_reading`](super::ServoState::quiet_reading) give the reading that means no
+/// external wrench while the payload moves (this one would read the payload's inertial wrench as an
+/// external one); at rest all three agree.
 pub fn quiet_reading<const N: usize>(
     params: &Params<N>,
     q: &SVector<f64, N>,

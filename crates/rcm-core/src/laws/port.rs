@@ -47,8 +47,8 @@ pub(super) fn rcm_status<const N: usize>(
     (status, ext, parts)
 }
 
-/// Move the registered RCM toward the body wall's rest point (see [`Relief`](super::Relief)), for the reading
-/// `parts` at the reference's trocar. Returns whether it moved.
+/// Move the registered RCM toward the body wall's rest point (see [`Relief`](super::Relief)), for
+/// the reading `parts` at the reference's trocar. Returns whether it moved.
 ///
 /// The reading is low-passed before the least wall force is taken from it, not after: the
 /// tool's vibration and the sensor's noise are zero-mean in the wrench and average out there,
@@ -99,9 +99,9 @@ pub(super) fn relieve<const N: usize>(
 }
 
 /// The range of heights above the trocar, along the shaft, at which the surgeon's hand may push
-/// the tool and be measured, m: from [`Limits::hand_min_height`](super::Limits::hand_min_height) to the sensor origin's height
-/// (from the pose `fk`; it falls as the scope goes in). The range is empty (`lo >= hi`) when the
-/// sensor is that close to the trocar or below it.
+/// the tool and be measured, m: from [`Limits::hand_min_height`](super::Limits::hand_min_height) to
+/// the sensor origin's height (from the pose `fk`; it falls as the scope goes in). The range is
+/// empty (`lo >= hi`) when the sensor is that close to the trocar or below it.
 pub fn hand_height_range<const N: usize>(
     params: &Params<N>,
     fk: &Fk<N>,

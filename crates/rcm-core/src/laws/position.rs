@@ -18,8 +18,9 @@ pub(super) fn tool_pose<const N: usize>(fk: &Fk<N>, tool: &ToolFrames) -> Isomet
 }
 
 /// How a differential IK step meets a singularity: [`Singularity::Damp`] (the RCM laws) damps
-/// its inverse on the schedule of [`Limits::cond_slow`](super::Limits::cond_slow) and never refuses;
-/// [`Singularity::Refuse`] (the translation law) refuses above [`Limits::cond_max`](super::Limits::cond_max).
+/// its inverse on the schedule of [`Limits::cond_slow`](super::Limits::cond_slow) and never
+/// refuses; [`Singularity::Refuse`] (the translation law) refuses above
+/// [`Limits::cond_max`](super::Limits::cond_max).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(super) enum Singularity {
     Damp,

@@ -35,8 +35,8 @@ pub struct RcmReference {
     pub hold_depth: f64,
     /// The trocar point as registered, world, m (relief stays within its bound of it).
     pub registered: Vector3<f64>,
-    /// Relief's low-passed reading at the trocar ([`Relief::filter`](super::Relief::filter)): the lateral force, world,
-    /// N (zero at start and while relief is off) ...
+    /// Relief's low-passed reading at the trocar ([`Relief::filter`](super::Relief::filter)): the
+    /// lateral force, world, N (zero at start and while relief is off) ...
     pub wall: Vector3<f64>,
     /// ... and the pivot moment about the trocar, world, N m.
     pub wall_moment: Vector3<f64>,

@@ -23,8 +23,9 @@ const REFERENCE_SPEED_SHARE: f64 = 0.5;
 /// How far ahead, s, the servo law's singularity schedule looks along the reference's motion.
 const SINGULARITY_LOOKAHEAD: f64 = 0.02;
 
-/// The fraction of [`Limits::cond_slow`](crate::laws::Limits::cond_slow) from which the servo law watches where its reference
-/// leads (the reference may be nearer the singularity than the arm, by the tracking lag).
+/// The fraction of [`Limits::cond_slow`](crate::laws::Limits::cond_slow) from which the servo law
+/// watches where its reference leads (the reference may be nearer the singularity than the arm, by
+/// the tracking lag).
 const SINGULARITY_WATCH: f64 = 0.6;
 
 /// Whether the joint speeds the reference asks for, at most `speed` in any joint, could slow
@@ -50,9 +51,9 @@ fn reference_speeds_could_bind<const N: usize>(
     })
 }
 
-/// The servo law's reference `next` (from `previous`) bounded, in place, where its motion leads somewhere
-/// the arm must not go fast ([`reference_share`]) and, near a singularity, where it leads the
-/// arm by more than `max_deviation` in some joint (the command level's bound on
+/// The servo law's reference `next` (from `previous`) bounded, in place, where its motion leads
+/// somewhere the arm must not go fast ([`reference_share`]) and, near a singularity, where it leads
+/// the arm by more than `max_deviation` in some joint (the command level's bound on
 /// `|q_cmd - q_meas|`): where the damped task cannot follow, that lead would wind up and be
 /// made good at speed as the arm turns round the singularity, so it is pulled back toward the
 /// arm, with the reference's rates ([`FLAG_TASK_SCALED`]). Whether `next` changed, and the
