@@ -170,7 +170,7 @@ fn next_feedforward_scale(previous: f64, dt: f64, ramp: f64) -> f64 {
     }
 }
 
-/// The servo law's external-wrench feed-forward: the felt wrench ([`felt_wrench`], split along
+/// The servo law's external-wrench feed-forward: the felt wrench ([`RcmAdvance::felt`], split along
 /// the unit `z`, moments about the world point `about`) times `gain` (`k_ext` times the ramp).
 struct Feedforward<'a> {
     felt: &'a wrench::RcmWrench,
