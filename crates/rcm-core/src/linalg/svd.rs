@@ -170,13 +170,26 @@ pub fn svd<const M: usize, const N: usize>(a: &SMatrix<f64, M, N>) -> Svd<M, N> 
     for (i, row) in g.iter_mut().enumerate() {
         row[i] = 1.0;
     }
+    orthogonalise_rows(&mut b, &mut g);
+    factors(&b, &g)
+}
+
+/// The sweeps of [`svd`]: the rows of `b` (M x N) rotated in pairs, in round-robin order, until
+/// every pair is orthogonal to [`ORTHO_EPS`] (at most [`MAX_SWEEPS`] sweeps), each rotation
+/// applied to the rows of `g` (M x M) too, so that `b = g a` keeps holding for the matrix `a`
+/// they started from (`b = a`, `g = I`).
+#[inline(always)]
+fn orthogonalise_rows<const M: usize, const N: usize>(
+    b: &mut [[f64; N]; M],
+    g: &mut [[f64; M]; M],
+) {
     // An odd number of rows plays with a bye: pairs with the phantom row M are skipped.
     let players = M + (M & 1);
     let mut norm2 = [0.0; M];
     for _ in 0..MAX_SWEEPS {
         // Squared row norms, fresh each sweep and carried through each rotation below.
         for (i, n) in norm2.iter_mut().enumerate() {
-            *n = row_norm2(&b, i);
+            *n = row_norm2(b, i);
         }
         let mut rotated = false;
         for r in 0..players.saturating_sub(1) {
@@ -188,7 +201,7 @@ pub fn svd<const M: usize, const N: usize>(a: &SMatrix<f64, M, N>) -> Svd<M, N> 
                 let (p, q) = tournament_pair(players, r, k);
                 if p < M && q < M {
                     let (i, j) = (p.min(q), p.max(q));
-                    *turn = Turn::of(&b, i, j, norm2[i], norm2[j]);
+                    *turn = Turn::of(b, i, j, norm2[i], norm2[j]);
                 }
             }
             for turn in turns.iter().take(players / 2) {
@@ -221,10 +234,17 @@ pub fn svd<const M: usize, const N: usize>(a: &SMatrix<f64, M, N>) -> Svd<M, N> 
             break;
         }
     }
+}
+
+/// The factors of [`svd`] from `b = g a` with orthogonal rows (see
+/// [`orthogonalise_rows`]): `a = g^T b`, row `k` of `b` is `s_k v_k^T`, and the singular values
+/// are sorted in descending order with their vectors.
+#[inline(always)]
+fn factors<const M: usize, const N: usize>(b: &[[f64; N]; M], g: &[[f64; M]; M]) -> Svd<M, N> {
     // Now b = G a has orthogonal rows: row k = s_k v_k^T, and a = G^T b.
     let mut norms = [0.0; M];
     for (i, n) in norms.iter_mut().enumerate() {
-        *n = ComplexField::sqrt(row_norm2(&b, i));
+        *n = ComplexField::sqrt(row_norm2(b, i));
     }
     // Sort indices by descending singular value (insertion sort: M is tiny).
     let mut order = [0usize; M];
