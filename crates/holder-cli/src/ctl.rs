@@ -13,8 +13,10 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use holder_msgs::{
-    ControllerStatus, Ipc, IpcConfig, OperatorAction, OperatorReply, OperatorRequest, status_flags,
+    ControlLevel, ControllerStatus, IdentifyStep, Ipc, IpcConfig, OperatorAction, OperatorReply,
+    OperatorRequest, PivotStep, status_flags,
 };
+use holderd::controller::{Level, State};
 
 /// Where the daemon is.
 #[derive(Clone, Debug)]
@@ -89,26 +91,6 @@ pub enum Command {
     Shutdown,
 }
 
-/// The steps of a pivot calibration.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum PivotStep {
-    /// Start collecting poses.
-    Start,
-    /// Fit the pivot point and register it.
-    Finish,
-}
-
-/// The steps of a tool identification.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum IdentifyStep {
-    /// Add the current still reading and orientation.
-    Add,
-    /// Solve for the payload and bias.
-    Solve,
-    /// Forget the samples.
-    Clear,
-}
-
 impl Command {
     /// The operator request this command sends, with its arguments (`None` for the status and
     /// the pedal, which are not requests).
@@ -119,12 +101,12 @@ impl Command {
             Command::Status | Command::Deadman { .. } => return None,
             Command::Translate => (A::Translate, one(0.0)),
             Command::Register { depth_m } => (A::Register, one(depth_m.unwrap_or(0.0))),
-            Command::RegisterPivot { step } => (A::RegisterPivot, one(*step as u8 as f64)),
+            Command::RegisterPivot { step } => (A::RegisterPivot, one(step.arg())),
             Command::Enable => (A::Enable, one(0.0)),
             Command::Disable => (A::Disable, one(0.0)),
             Command::Hold => (A::Hold, one(0.0)),
             Command::Tare => (A::Tare, one(0.0)),
-            Command::IdentifyTool { step } => (A::IdentifyTool, one(*step as u8 as f64)),
+            Command::IdentifyTool { step } => (A::IdentifyTool, one(step.arg())),
             Command::Reset => (A::Reset, one(0.0)),
             Command::Estop => (A::EStop, one(0.0)),
             Command::Shutdown => (A::Shutdown, one(0.0)),
@@ -199,15 +181,8 @@ pub fn status(target: &Target, timeout: Duration) -> Result<ControllerStatus> {
 
 /// The status as lines a person reads.
 pub fn render_status(s: &ControllerStatus) -> String {
-    let state = match s.state {
-        1 => "idle",
-        2 => "translate",
-        3 => "holding",
-        4 => "co-working",
-        5 => "fault",
-        _ => "unknown",
-    };
-    let level = if s.level == 2 { "servo" } else { "command" };
+    let state = State::from_code(s.state).map_or("unknown", State::name);
+    let level = ControlLevel::try_from(s.level).map_or("unknown", |l| Level::from(l).word());
     let flag = |f: u32| if s.flags & f != 0 { "yes" } else { "no" };
     format!(
         "state: {state} ({level} level), fault code {}\ncycle {}: RCM error {:.3} mm, trocar force {:.2} N, insertion {:.1} mm\nregistered {}, deadman {}, tared {}, logging {}\nsample-to-command p50 {:.1} us, p99 {:.1} us; compute p99 {:.1} us; overruns {}, log drops {}\n",
@@ -264,5 +239,55 @@ mod tests {
         assert_eq!(action("estop").unwrap(), OperatorAction::EStop);
         assert!(action("status").is_err(), "the status is not a request");
         assert!(action("nonsense").is_err());
+    }
+
+    #[test]
+    fn every_request_has_its_word_as_a_ctl_command() {
+        // The status and the pedal are ctl commands but not requests.
+        for &a in OperatorAction::ALL {
+            match a {
+                OperatorAction::Status | OperatorAction::Deadman => {
+                    assert!(action(a.word()).is_err(), "{a}")
+                }
+                _ => assert_eq!(action(a.word()).unwrap(), a, "{a}"),
+            }
+        }
+    }
+
+    #[test]
+    fn the_steps_reach_the_daemon_as_it_reads_them() {
+        use holderd::controller::Request;
+        for (step, want) in [
+            (PivotStep::Start, PivotStep::Start),
+            (PivotStep::Finish, PivotStep::Finish),
+        ] {
+            let (a, arg) = Command::RegisterPivot { step }.request().unwrap();
+            assert_eq!(Request::decode(a, arg), Request::RegisterPivot(want));
+        }
+        for step in [IdentifyStep::Add, IdentifyStep::Solve, IdentifyStep::Clear] {
+            let (a, arg) = Command::IdentifyTool { step }.request().unwrap();
+            assert_eq!(Request::decode(a, arg), Request::IdentifyTool(step));
+        }
+        let (a, arg) = Command::Register {
+            depth_m: Some(0.07),
+        }
+        .request()
+        .unwrap();
+        assert_eq!(
+            Request::decode(a, arg),
+            Request::Register { depth: Some(0.07) }
+        );
+        let (a, arg) = Command::Register { depth_m: None }.request().unwrap();
+        assert_eq!(Request::decode(a, arg), Request::Register { depth: None });
+    }
+
+    #[test]
+    fn the_status_names_every_state_and_level_it_can_carry() {
+        let mut s =
+            ControllerStatus::new(holder_msgs::ControllerState::CoWorking, ControlLevel::Servo);
+        assert!(render_status(&s).starts_with("state: co-working (servo level)"));
+        s.state = 9;
+        s.level = 7;
+        assert!(render_status(&s).starts_with("state: unknown (unknown level)"));
     }
 }

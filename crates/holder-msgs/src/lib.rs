@@ -46,7 +46,10 @@ pub use ipc::{
 };
 pub use joint::{JointCommand, JointCommandMode, JointState, joint_state_flags};
 pub use names::ServiceNames;
-pub use operator::{OPERATOR_MESSAGE_LEN, OperatorAction, OperatorReply, OperatorRequest};
+pub use operator::{
+    IdentifyStep, OPERATOR_MESSAGE_LEN, OperatorAction, OperatorReply, OperatorRequest, PivotStep,
+    UnknownAction,
+};
 pub use peers::PeerWatch;
 pub use sim::SimTruth;
 pub use status::{

@@ -40,6 +40,147 @@ code_enum! {
     }
 }
 
+impl OperatorAction {
+    /// The action a wire code stands for (`None` for a code no action has).
+    pub fn from_code(code: u32) -> Option<Self> {
+        Self::try_from(code).ok()
+    }
+
+    /// Its bit in a set of requests, `1 << code` (holderd's `CycleInput::requests`).
+    pub const fn bit(self) -> u32 {
+        1 << (self as u32)
+    }
+
+    /// Its name as the logs and the run summary write it (`"Tare"`, `"RegisterPivot"`).
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Status => "Status",
+            Self::Translate => "Translate",
+            Self::Register => "Register",
+            Self::RegisterPivot => "RegisterPivot",
+            Self::Enable => "Enable",
+            Self::Disable => "Disable",
+            Self::Hold => "Hold",
+            Self::Tare => "Tare",
+            Self::IdentifyTool => "IdentifyTool",
+            Self::Reset => "Reset",
+            Self::EStop => "EStop",
+            Self::Deadman => "Deadman",
+            Self::Shutdown => "Shutdown",
+        }
+    }
+
+    /// Its word on the command line (`holder ctl`) and in scenarios (`"tare"`,
+    /// `"register-pivot"`, `"estop"`): [`Display`](core::fmt::Display) writes it and
+    /// [`FromStr`](core::str::FromStr) reads it.
+    pub const fn word(self) -> &'static str {
+        match self {
+            Self::Status => "status",
+            Self::Translate => "translate",
+            Self::Register => "register",
+            Self::RegisterPivot => "register-pivot",
+            Self::Enable => "enable",
+            Self::Disable => "disable",
+            Self::Hold => "hold",
+            Self::Tare => "tare",
+            Self::IdentifyTool => "identify-tool",
+            Self::Reset => "reset",
+            Self::EStop => "estop",
+            Self::Deadman => "deadman",
+            Self::Shutdown => "shutdown",
+        }
+    }
+}
+
+impl core::fmt::Display for OperatorAction {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.word())
+    }
+}
+
+/// A word that names no operator action (see [`OperatorAction::word`]).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0:?} is not an operator action (one of: {words})", words = action_words())]
+pub struct UnknownAction(pub String);
+
+fn action_words() -> String {
+    let words: Vec<&str> = OperatorAction::ALL.iter().map(|a| a.word()).collect();
+    words.join(", ")
+}
+
+impl core::str::FromStr for OperatorAction {
+    type Err = UnknownAction;
+
+    fn from_str(word: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .iter()
+            .copied()
+            .find(|a| a.word() == word)
+            .ok_or_else(|| UnknownAction(word.to_string()))
+    }
+}
+
+/// The steps of a pivot calibration, in [`OperatorAction::RegisterPivot`]'s `arg[0]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum PivotStep {
+    /// Start collecting the shaft's axes (0).
+    Start,
+    /// Fit the pivot point and register it (any other value).
+    Finish,
+}
+
+impl PivotStep {
+    /// The step `arg` asks for: 0 starts, anything else finishes.
+    pub fn from_arg(arg: f64) -> Self {
+        if arg == 0.0 {
+            Self::Start
+        } else {
+            Self::Finish
+        }
+    }
+
+    /// The argument that asks for this step.
+    pub const fn arg(self) -> f64 {
+        match self {
+            Self::Start => 0.0,
+            Self::Finish => 1.0,
+        }
+    }
+}
+
+/// The steps of a tool identification, in [`OperatorAction::IdentifyTool`]'s `arg[0]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum IdentifyStep {
+    /// Add the current still reading and orientation as a sample (0).
+    Add,
+    /// Solve for the payload and the bias from the samples (1).
+    Solve,
+    /// Forget the samples (any other value).
+    Clear,
+}
+
+impl IdentifyStep {
+    /// The step `arg` asks for, by its integer part: 0 adds, 1 solves, anything else clears.
+    pub fn from_arg(arg: f64) -> Self {
+        match arg as i64 {
+            0 => Self::Add,
+            1 => Self::Solve,
+            _ => Self::Clear,
+        }
+    }
+
+    /// The argument that asks for this step.
+    pub const fn arg(self) -> f64 {
+        match self {
+            Self::Add => 0.0,
+            Self::Solve => 1.0,
+            Self::Clear => 2.0,
+        }
+    }
+}
+
 /// A request from an operator client (`holder ctl`, a script, a foot pedal). 72 bytes.
 ///
 /// The deadman service carries the same type with [`OperatorAction::Deadman`].
@@ -254,5 +395,42 @@ mod tests {
         let mut bad = OperatorRequest::new(OperatorAction::Shutdown, 1);
         bad.action = 14;
         assert!(bad.validate().is_err());
+    }
+
+    #[test]
+    fn every_action_reads_back_from_its_word_and_its_code() {
+        for &a in OperatorAction::ALL {
+            assert_eq!(a.word().parse::<OperatorAction>(), Ok(a));
+            assert_eq!(a.to_string(), a.word());
+            assert_eq!(OperatorAction::from_code(a.code()), Some(a));
+            assert_eq!(a.bit(), 1 << a.code());
+        }
+        let words: std::collections::HashSet<_> =
+            OperatorAction::ALL.iter().map(|a| a.word()).collect();
+        assert_eq!(
+            words.len(),
+            OperatorAction::ALL.len(),
+            "one word per action"
+        );
+        let err = "tar".parse::<OperatorAction>().unwrap_err();
+        assert!(err.to_string().contains("tare"), "{err}");
+        assert_eq!(OperatorAction::from_code(0), None);
+        assert_eq!(OperatorAction::from_code(14), None);
+    }
+
+    #[test]
+    fn each_step_reads_back_from_its_argument() {
+        for step in [PivotStep::Start, PivotStep::Finish] {
+            assert_eq!(PivotStep::from_arg(step.arg()), step);
+        }
+        for step in [IdentifyStep::Add, IdentifyStep::Solve, IdentifyStep::Clear] {
+            assert_eq!(IdentifyStep::from_arg(step.arg()), step);
+        }
+        // What older clients send: any non-zero pivot argument finishes, the identification
+        // steps go by the integer part, and a NaN counts as 0 there.
+        assert_eq!(PivotStep::from_arg(-3.0), PivotStep::Finish);
+        assert_eq!(IdentifyStep::from_arg(1.9), IdentifyStep::Solve);
+        assert_eq!(IdentifyStep::from_arg(f64::NAN), IdentifyStep::Add);
+        assert_eq!(IdentifyStep::from_arg(7.0), IdentifyStep::Clear);
     }
 }

@@ -62,19 +62,12 @@ impl OperatorStep {
     /// The IPC action code of `action`, if it names one.
     pub fn action_code(&self) -> Option<holder_msgs::OperatorAction> {
         use holder_msgs::OperatorAction as A;
-        Some(match self.action.as_str() {
-            "translate" => A::Translate,
-            "register" => A::Register,
-            "register-pivot" => A::RegisterPivot,
-            "enable" => A::Enable,
-            "disable" => A::Disable,
-            "hold" => A::Hold,
-            "tare" => A::Tare,
-            "identify-tool" => A::IdentifyTool,
-            "reset" => A::Reset,
-            "estop" => A::EStop,
-            _ => return None,
-        })
+        // The operator's words (holder-msgs' own); the status, the pedal and a shutdown are no
+        // step of a scenario's script.
+        match self.action.parse::<A>() {
+            Ok(A::Status | A::Deadman | A::Shutdown) | Err(_) => None,
+            Ok(a) => Some(a),
+        }
     }
 }
 

@@ -657,24 +657,39 @@ impl Loaded {
         )
     }
 
+    /// Every value in its range, section by section in the file's order: the first that is not
+    /// is the error.
     fn check(&self) -> Result<(), ConfigError> {
+        self.check_robot_and_controller()?;
+        self.check_admittance()?;
+        self.check_limits()?;
+        self.check_relief_and_procedure()?;
+        self.check_ipc_log_and_realtime()
+    }
+
+    /// `x` must be a finite number above zero.
+    fn positive(&self, field: &str, x: f64) -> Result<(), ConfigError> {
+        if x.is_finite() && x > 0.0 {
+            Ok(())
+        } else {
+            Err(self.invalid(field, format!("must be a positive number, is {x}")))
+        }
+    }
+
+    /// `x` must be a finite number, zero or above.
+    fn non_negative(&self, field: &str, x: f64) -> Result<(), ConfigError> {
+        if x.is_finite() && x >= 0.0 {
+            Ok(())
+        } else {
+            Err(self.invalid(field, format!("must be zero or positive, is {x}")))
+        }
+    }
+
+    /// `[robot]` and `[controller]`.
+    fn check_robot_and_controller(&self) -> Result<(), ConfigError> {
         let c = &self.config;
-        let positive = |field: &str, x: f64| {
-            if x.is_finite() && x > 0.0 {
-                Ok(())
-            } else {
-                Err(self.invalid(field, format!("must be a positive number, is {x}")))
-            }
-        };
-        let non_negative = |field: &str, x: f64| {
-            if x.is_finite() && x >= 0.0 {
-                Ok(())
-            } else {
-                Err(self.invalid(field, format!("must be zero or positive, is {x}")))
-            }
-        };
-        positive("robot.rate_hz", c.robot.rate_hz)?;
-        positive(
+        self.positive("robot.rate_hz", c.robot.rate_hz)?;
+        self.positive(
             "robot.encoder_resolution_rad",
             c.robot.encoder_resolution_rad,
         )?;
@@ -695,7 +710,7 @@ impl Loaded {
         if !(c.controller.ik_gain > 0.0 && c.controller.ik_gain <= 1.0) {
             return Err(self.invalid("controller.ik_gain", "must be in (0, 1]"));
         }
-        non_negative("controller.ik_damping", c.controller.ik_damping)?;
+        self.non_negative("controller.ik_damping", c.controller.ik_damping)?;
         for (f, v) in [
             (
                 "controller.rcm_damping_ratio",
@@ -707,19 +722,25 @@ impl Loaded {
             ("controller.kd_depth", c.controller.kd_depth),
             ("controller.null_damping", c.controller.null_damping),
         ] {
-            non_negative(f, v)?;
+            self.non_negative(f, v)?;
         }
         if !(0.0..=1.0).contains(&c.controller.external_feedforward) {
             return Err(self.invalid("controller.external_feedforward", "must be in [0, 1]"));
         }
-        positive("controller.max_joint_accel", c.controller.max_joint_accel)?;
+        self.positive("controller.max_joint_accel", c.controller.max_joint_accel)?;
+        Ok(())
+    }
+
+    /// `[admittance]`.
+    fn check_admittance(&self) -> Result<(), ConfigError> {
+        let c = &self.config;
         let a = &c.admittance;
-        non_negative("admittance.mass", a.mass)?;
-        positive("admittance.damping", a.damping)?;
-        positive("admittance.max_speed", a.max_speed)?;
-        non_negative("admittance.rot_mass", a.rot_mass)?;
-        positive("admittance.rot_damping", a.rot_damping)?;
-        positive("admittance.max_rate", a.max_rate)?;
+        self.non_negative("admittance.mass", a.mass)?;
+        self.positive("admittance.damping", a.damping)?;
+        self.positive("admittance.max_speed", a.max_speed)?;
+        self.non_negative("admittance.rot_mass", a.rot_mass)?;
+        self.positive("admittance.rot_damping", a.rot_damping)?;
+        self.positive("admittance.max_rate", a.max_rate)?;
         for (f, v) in [
             ("admittance.force_deadband", a.force_deadband),
             ("admittance.force_ramp", a.force_ramp),
@@ -728,26 +749,32 @@ impl Loaded {
             ("admittance.hold_stiffness", a.hold_stiffness),
             ("admittance.hold_stiffness_rot", a.hold_stiffness_rot),
         ] {
-            non_negative(f, v)?;
+            self.non_negative(f, v)?;
         }
+        Ok(())
+    }
+
+    /// `[limits]`, with the servo level's ramp, observer and RCM stiffness.
+    fn check_limits(&self) -> Result<(), ConfigError> {
+        let c = &self.config;
         let l = &c.limits;
-        positive("limits.tool_speed", l.tool_speed)?;
-        positive("limits.tip_speed", l.tip_speed)?;
-        positive("limits.grasp_speed", l.grasp_speed)?;
-        positive("limits.hand_min_height", l.hand_min_height)?;
-        non_negative(
+        self.positive("limits.tool_speed", l.tool_speed)?;
+        self.positive("limits.tip_speed", l.tip_speed)?;
+        self.positive("limits.grasp_speed", l.grasp_speed)?;
+        self.positive("limits.hand_min_height", l.hand_min_height)?;
+        self.non_negative(
             "controller.feedforward_ramp_s",
             c.controller.feedforward_ramp_s,
         )?;
-        non_negative(
+        self.non_negative(
             "controller.disturbance_filter_s",
             c.controller.disturbance_filter_s,
         )?;
-        positive("controller.rcm_stiffness", c.controller.rcm_stiffness)?;
+        self.positive("controller.rcm_stiffness", c.controller.rcm_stiffness)?;
         if l.grasp_point.iter().any(|x| !x.is_finite()) {
             return Err(self.invalid("limits.grasp_point", "must be three finite numbers (m)"));
         }
-        positive("limits.depth_min", l.depth_min)?;
+        self.positive("limits.depth_min", l.depth_min)?;
         if !(l.depth_max.is_finite() && l.depth_max > l.depth_min) {
             return Err(self.invalid(
                 "limits.depth_max",
@@ -760,52 +787,64 @@ impl Loaded {
         if !(l.joint_speed_scale > 0.0 && l.joint_speed_scale <= 1.0) {
             return Err(self.invalid("limits.joint_speed_scale", "must be in (0, 1]"));
         }
-        positive("limits.max_deviation", l.max_deviation)?;
-        non_negative("limits.joint_margin", l.joint_margin)?;
-        positive("limits.cond_max", l.cond_max)?;
+        self.positive("limits.max_deviation", l.max_deviation)?;
+        self.non_negative("limits.joint_margin", l.joint_margin)?;
+        self.positive("limits.cond_max", l.cond_max)?;
         if !(l.cond_slow >= 1.0 && l.cond_slow < l.cond_stop && l.cond_stop.is_finite()) {
             return Err(self.invalid(
                 "limits.cond_slow",
                 "must be at least 1 and below limits.cond_stop (finite)",
             ));
         }
-        positive("limits.rcm_error_max", l.rcm_error_max)?;
-        positive("limits.trocar_force_max", l.trocar_force_max)?;
-        positive("limits.enable_force_max", l.enable_force_max)?;
-        positive("limits.enable_moment_max", l.enable_moment_max)?;
+        self.positive("limits.rcm_error_max", l.rcm_error_max)?;
+        self.positive("limits.trocar_force_max", l.trocar_force_max)?;
+        self.positive("limits.enable_force_max", l.enable_force_max)?;
+        self.positive("limits.enable_moment_max", l.enable_moment_max)?;
         if !(l.jump_factor.is_finite() && l.jump_factor >= 1.0) {
             return Err(self.invalid("limits.jump_factor", "must be at least 1"));
         }
-        non_negative("relief.rate", c.relief.rate)?;
-        positive("relief.speed", c.relief.speed)?;
-        positive("relief.max_offset", c.relief.max_offset)?;
-        positive("relief.wall_stiffness", c.relief.wall_stiffness)?;
-        positive("relief.filter_s", c.relief.filter_s)?;
-        non_negative("relief.deadband", c.relief.deadband)?;
+        Ok(())
+    }
+
+    /// `[relief]` and `[procedure]`.
+    fn check_relief_and_procedure(&self) -> Result<(), ConfigError> {
+        let c = &self.config;
+        self.non_negative("relief.rate", c.relief.rate)?;
+        self.positive("relief.speed", c.relief.speed)?;
+        self.positive("relief.max_offset", c.relief.max_offset)?;
+        self.positive("relief.wall_stiffness", c.relief.wall_stiffness)?;
+        self.positive("relief.filter_s", c.relief.filter_s)?;
+        self.non_negative("relief.deadband", c.relief.deadband)?;
         let p = &c.procedure;
         if p.wrench_timeout_cycles == 0 {
             return Err(self.invalid("procedure.wrench_timeout_cycles", "must be at least 1"));
         }
-        positive("procedure.wrench_spike_force", p.wrench_spike_force)?;
-        positive("procedure.wrench_spike_moment", p.wrench_spike_moment)?;
-        positive("procedure.deadman_timeout_ms", p.deadman_timeout_ms)?;
-        positive("procedure.joint_state_timeout_ms", p.joint_state_timeout_ms)?;
-        positive("procedure.registration_depth", p.registration_depth)?;
-        positive("procedure.pivot_min_spread_deg", p.pivot_min_spread_deg)?;
-        positive("procedure.still_band_counts", p.still_band_counts)?;
+        self.positive("procedure.wrench_spike_force", p.wrench_spike_force)?;
+        self.positive("procedure.wrench_spike_moment", p.wrench_spike_moment)?;
+        self.positive("procedure.deadman_timeout_ms", p.deadman_timeout_ms)?;
+        self.positive("procedure.joint_state_timeout_ms", p.joint_state_timeout_ms)?;
+        self.positive("procedure.registration_depth", p.registration_depth)?;
+        self.positive("procedure.pivot_min_spread_deg", p.pivot_min_spread_deg)?;
+        self.positive("procedure.still_band_counts", p.still_band_counts)?;
         if let Some(v) = p.still_speed {
-            positive("procedure.still_speed", v)?;
+            self.positive("procedure.still_speed", v)?;
         }
-        positive("procedure.still_filter_s", p.still_filter_s)?;
+        self.positive("procedure.still_filter_s", p.still_filter_s)?;
         if p.tare_samples < 100 {
             return Err(self.invalid("procedure.tare_samples", "must be at least 100"));
         }
-        positive("procedure.tare_spread_force", p.tare_spread_force)?;
-        positive("procedure.tare_spread_moment", p.tare_spread_moment)?;
+        self.positive("procedure.tare_spread_force", p.tare_spread_force)?;
+        self.positive("procedure.tare_spread_moment", p.tare_spread_moment)?;
         if !matches!(p.pairing.as_str(), "latest" | "lockstep") {
             return Err(self.invalid("procedure.pairing", "must be \"latest\" or \"lockstep\""));
         }
-        positive("procedure.pairing_wait_ms", p.pairing_wait_ms)?;
+        self.positive("procedure.pairing_wait_ms", p.pairing_wait_ms)?;
+        Ok(())
+    }
+
+    /// `[ipc]`, `[log]` and `[realtime]`.
+    fn check_ipc_log_and_realtime(&self) -> Result<(), ConfigError> {
+        let c = &self.config;
         if holder_msgs::ServiceNames::new(&c.ipc.prefix).is_err() {
             return Err(self.invalid(
                 "ipc.prefix",
@@ -828,8 +867,8 @@ impl Loaded {
                 "must be in (0, 1000]: a crash may lose at most about a second",
             ));
         }
-        non_negative("log.rotate_mb", g.rotate_mb)?;
-        non_negative("log.rotate_s", g.rotate_s)?;
+        self.non_negative("log.rotate_mb", g.rotate_mb)?;
+        self.non_negative("log.rotate_s", g.rotate_s)?;
         if g.queue < 1024 {
             return Err(self.invalid("log.queue", "must be at least 1024 entries"));
         }

@@ -40,6 +40,7 @@ mod request;
 mod snapshot;
 mod types;
 
+pub use request::Request;
 pub use snapshot::{NoSnapshot, SNAPSHOT_VERSION, SnapshotError, snapshot_max_len};
 pub use types::*;
 
@@ -249,26 +250,66 @@ impl<const N: usize> Controller<N> {
         self.deadman_seen && self.deadman_age <= self.settings.deadman_timeout_cycles
     }
 
-    /// One control cycle.
+    /// One control cycle: the robot's and the sensor's checks, the still test, the enabling
+    /// signal, the operator's request, the state's law and the guards on what it measured, and
+    /// the command the robot interface allows.
     pub fn step(&mut self, input: &CycleInput<N>) -> CycleOutput<N> {
         let mut transition = None;
-        let note = |t: Option<Transition>, slot: &mut Option<Transition>| {
-            if slot.is_none() {
-                *slot = t;
-            }
-        };
         if let Some(fault) = Fault::from_code(input.raised)
             && fault != Fault::None
         {
-            note(self.enter_fault(fault), &mut transition);
+            note(&mut transition, self.enter_fault(fault));
         }
+        let (dt, q_ok) = self.check_robot(input, &mut transition);
+        let raw = self.check_wrench(&input.wrench, &mut transition);
+        let fk = forward(&self.params.chain, &input.q);
+        self.update_still(input, &fk, &raw, q_ok, dt);
+        self.update_enabling(input, &fk, q_ok);
+        let reply = self.operator(input, &raw, &fk, q_ok, &mut transition);
+        if self.state == State::CoWorking
+            && !(self.deadman_alive() || self.settings.deadman_latched)
+        {
+            // The surgeon let go of the pedal: the arm stops now rather than coasting out the
+            // mass-damper's velocity.
+            self.stop_reference();
+            let t = self.go(State::Holding, "enabling signal lost");
+            note(&mut transition, t);
+        }
+        let result = self.run_law(input, raw, dt);
+        let (command, status) = self.command_from(result, &mut transition);
+        let command = self.through_hold(command);
+        CycleOutput {
+            tick: input.tick,
+            mode: command.mode,
+            values: command.values,
+            velocity: command.velocity,
+            state: self.state,
+            fault: self.fault,
+            status,
+            admittance_velocity: self.admittance_velocity(),
+            tool_pose: fk.frame(&self.params.tool.tool),
+            reply,
+            transition,
+            registered: self.trocar.is_some(),
+            deadman_alive: self.deadman_alive() || self.settings.deadman_latched,
+            tared: self.tared,
+        }
+    }
 
-        // The robot's time and order.
+    /// The robot's time and order: the step's `dt` (s, from the robot's stamps when they are
+    /// plausible) and whether the joint state is finite. Faults on a tick out of order, a
+    /// joint's jump beyond its speed limit, a non-finite state, and a braked or timed-out robot
+    /// while we command it to move.
+    fn check_robot(
+        &mut self,
+        input: &CycleInput<N>,
+        transition: &mut Option<Transition>,
+    ) -> (f64, bool) {
         let mut dt = self.settings.period;
         let q_ok = input.q.iter().chain(input.qd.iter()).all(|x| x.is_finite());
         if let Some((tick, time, q_prev)) = self.last {
             if input.tick <= tick {
-                note(self.enter_fault(Fault::JointStateOrder), &mut transition);
+                note(transition, self.enter_fault(Fault::JointStateOrder));
             } else {
                 let elapsed = input.robot_time_ns.saturating_sub(time) as f64 * 1e-9;
                 if elapsed > 0.0 && elapsed < 10.0 * self.settings.period {
@@ -281,7 +322,7 @@ impl<const N: usize> Controller<N> {
                         let allowed =
                             self.settings.jump_factor * vmax * self.settings.period * cycles + 1e-6;
                         if (input.q[i] - q_prev[i]).abs() > allowed {
-                            note(self.enter_fault(Fault::JointJump), &mut transition);
+                            note(transition, self.enter_fault(Fault::JointJump));
                         }
                     }
                 }
@@ -293,7 +334,7 @@ impl<const N: usize> Controller<N> {
             self.last = Some((input.tick, input.robot_time_ns, input.q));
         }
         if !q_ok {
-            note(self.enter_fault(Fault::JointJump), &mut transition);
+            note(transition, self.enter_fault(Fault::JointJump));
         }
         use holder_msgs::joint_state_flags as jf;
         // A braked or timed-out robot is a fault only while we command it to move; after our own
@@ -306,11 +347,14 @@ impl<const N: usize> Controller<N> {
             && self.state != State::Fault
             && commanding
         {
-            note(self.enter_fault(Fault::RobotFault), &mut transition);
+            note(transition, self.enter_fault(Fault::RobotFault));
         }
+        (dt, q_ok)
+    }
 
-        // The wrench sample and its freshness in cycles.
-        let w = &input.wrench;
+    /// The wrench sample's freshness in cycles and its reading, despiked; while the sensor is
+    /// in use, faults on a non-finite, saturated, badly flagged or stale sample.
+    fn check_wrench(&mut self, w: &WrenchIn, transition: &mut Option<Transition>) -> Wrench {
         if w.seq > self.last_wrench_seq {
             self.last_wrench_seq = w.seq;
             self.wrench_age = 0;
@@ -321,25 +365,37 @@ impl<const N: usize> Controller<N> {
         use holder_msgs::wrench_flags as wf;
         if self.sensor_in_use() {
             if !raw.is_finite() {
-                note(self.enter_fault(Fault::SensorNonFinite), &mut transition);
+                note(transition, self.enter_fault(Fault::SensorNonFinite));
             } else if w.flags & wf::SATURATED != 0 {
-                note(self.enter_fault(Fault::SensorSaturated), &mut transition);
+                note(transition, self.enter_fault(Fault::SensorSaturated));
             } else if w.flags & wf::BAD_STATUS != 0 {
-                note(self.enter_fault(Fault::SensorStatus), &mut transition);
+                note(transition, self.enter_fault(Fault::SensorStatus));
             } else if self.wrench_age > self.settings.wrench_timeout_cycles || w.seq == 0 {
-                note(self.enter_fault(Fault::SensorStale), &mut transition);
+                note(transition, self.enter_fault(Fault::SensorStale));
             }
         }
+        raw
+    }
 
-        // The still test and the tare's running average, every cycle.
-        let fk = forward(&self.params.chain, &input.q);
+    /// The still test and the tare's running average, every cycle: the bias the reading `raw`
+    /// gives at the pose `fk` when the sample is usable.
+    fn update_still(
+        &mut self,
+        input: &CycleInput<N>,
+        fk: &rcm_core::kinematics::Fk<N>,
+        raw: &Wrench,
+        q_ok: bool,
+        dt: f64,
+    ) {
+        use holder_msgs::wrench_flags as wf;
+        let w = &input.wrench;
         let usable = w.seq != 0
             && self.wrench_age <= self.settings.wrench_timeout_cycles
             && w.flags & (wf::SATURATED | wf::BAD_STATUS) == 0;
         let bias_sample = (q_ok && usable && raw.is_finite()).then(|| {
             let sensor = fk.frame(&self.params.tool.sensor);
             rcm_core::wrench::tare(
-                &raw,
+                raw,
                 &self.params.tool.payload,
                 &sensor.rotation,
                 &self.params.chain.gravity,
@@ -347,139 +403,136 @@ impl<const N: usize> Controller<N> {
         });
         self.still
             .update(&self.settings.still, &input.qd, dt, bias_sample);
+    }
 
-        // The enabling signal.
+    /// The enabling signal's age, and the pivot calibration's axes: it collects the shaft's
+    /// axes while the scope is pivoted in the port by any means (jogged while idle, or moved by
+    /// hand in translate).
+    fn update_enabling(
+        &mut self,
+        input: &CycleInput<N>,
+        fk: &rcm_core::kinematics::Fk<N>,
+        q_ok: bool,
+    ) {
         if input.requests & Action::Deadman.bit() != 0 {
             self.deadman_age = 0;
             self.deadman_seen = true;
         } else {
             self.deadman_age = self.deadman_age.saturating_add(1);
         }
-        // Pivot calibration collects the shaft axes while the scope is pivoted in the port by
-        // any means: jogged while idle, or moved by hand in translate.
         if let Some(cal) = &mut self.pivot
             && matches!(self.state, State::Idle | State::Translate)
             && q_ok
         {
-            cal.add(&Shaft::new(
-                &forward(&self.params.chain, &input.q),
-                &self.params.tool,
-            ));
+            cal.add(&Shaft::new(fk, &self.params.tool));
         }
+    }
 
-        // The operator's request.
-        let mut reply = None;
+    /// The operator's request of this cycle, decoded and handled (refused on an unusable joint
+    /// state), or a pending tare's late answer.
+    fn operator(
+        &mut self,
+        input: &CycleInput<N>,
+        raw: &Wrench,
+        fk: &rcm_core::kinematics::Fk<N>,
+        q_ok: bool,
+        transition: &mut Option<Transition>,
+    ) -> Option<Reply> {
         let others = input.requests & !Action::Deadman.bit();
-        if others != 0 {
-            let code = others.trailing_zeros();
-            if let Some(action) = Action::from_code(code) {
-                let raw_ok = if raw.is_finite() { raw } else { Wrench::zero() };
-                if q_ok {
-                    let (r, t) = self.request(
-                        action,
-                        input.request_seq,
-                        input.request_arg,
-                        input,
-                        &raw_ok,
-                        &fk,
-                    );
-                    reply = Some(r);
-                    note(t, &mut transition);
-                } else {
-                    reply = Some(Reply {
-                        seq: input.request_seq,
-                        action,
-                        ok: false,
-                        text: "joint state unusable",
-                        warning: None,
-                    });
-                }
-            }
-        } else if let Some(seq) = self.tare_pending {
-            reply = self.complete_tare(seq);
+        if others == 0 {
+            return self.tare_pending.and_then(|seq| self.complete_tare(seq));
         }
-        if self.state == State::CoWorking
-            && !(self.deadman_alive() || self.settings.deadman_latched)
-        {
-            // The surgeon let go of the pedal: the arm stops now rather than coasting out the
-            // mass-damper's velocity.
-            self.stop_reference();
-            let t = self.go(State::Holding, "enabling signal lost");
-            note(t, &mut transition);
+        let action = Action::from_code(others.trailing_zeros())?;
+        if !q_ok {
+            return Some(Reply {
+                seq: input.request_seq,
+                action,
+                ok: false,
+                text: "joint state unusable",
+                warning: None,
+            });
         }
+        let raw_ok = if raw.is_finite() {
+            *raw
+        } else {
+            Wrench::zero()
+        };
+        let request = Request::decode(action, input.request_arg);
+        let (reply, t) = self.request(request, input.request_seq, input, &raw_ok, fk);
+        note(transition, t);
+        Some(reply)
+    }
 
-        // The state's action.
-        let result: Option<Result<Output<N>, CoreError>> = match (self.state, &mut self.law) {
+    /// The state's law for this cycle (`None` in idle and fault). Holding runs the law on the
+    /// reading that means "no external wrench" for the law's own payload-inertia model, so a
+    /// decelerating reference is no load; co-working on the real reading `raw`.
+    fn run_law(
+        &mut self,
+        input: &CycleInput<N>,
+        raw: Wrench,
+        dt: f64,
+    ) -> Option<Result<Output<N>, CoreError>> {
+        let with = |wrench: Wrench| Input {
+            q: input.q,
+            qd: input.qd,
+            wrench,
+            dt,
+        };
+        match (self.state, &mut self.law) {
             (State::Fault, _) | (State::Idle, _) => None,
-            (State::Translate, LawState::Translate(s)) => Some(laws::translate_step(
-                &self.params,
-                s,
-                &Input {
-                    q: input.q,
-                    qd: input.qd,
-                    wrench: raw,
-                    dt,
-                },
-            )),
+            (State::Translate, LawState::Translate(s)) => {
+                Some(laws::translate_step(&self.params, s, &with(raw)))
+            }
             (State::Holding | State::CoWorking, law) => {
-                // Holding runs the law on the reading that means "no external wrench" for the
-                // law's own payload-inertia model, so a decelerating reference is no load.
                 let reading = match (self.state, &*law) {
                     (State::CoWorking, _) => raw,
                     (_, LawState::Command(s)) => s.quiet_reading(&self.params, &input.q),
                     (_, LawState::Servo(s)) => s.quiet_reading(&self.params, &input.q),
                     _ => laws::quiet_reading(&self.params, &input.q, &self.bias),
                 };
-                let i = Input {
-                    q: input.q,
-                    qd: input.qd,
-                    wrench: reading,
-                    dt,
-                };
                 match law {
-                    LawState::Command(s) => Some(laws::command_step(&self.params, s, &i)),
-                    LawState::Servo(s) => Some(laws::servo_step(&self.params, s, &i)),
+                    LawState::Command(s) => {
+                        Some(laws::command_step(&self.params, s, &with(reading)))
+                    }
+                    LawState::Servo(s) => Some(laws::servo_step(&self.params, s, &with(reading))),
                     _ => None,
                 }
             }
             _ => None,
-        };
+        }
+    }
+
+    /// The command from the law's result and the status it measured, after the guards on that
+    /// status (the RCM error, a lasting port force, a joint limit) and on a refusal; in fault a
+    /// hold, or a brake after an emergency stop.
+    fn command_from(
+        &mut self,
+        result: Option<Result<Output<N>, CoreError>>,
+        transition: &mut Option<Transition>,
+    ) -> (Command<N>, Status) {
         let mut status = empty_status();
-        let mut out_mode = CommandMode::Position;
-        let mut values = self.hold_q;
-        let mut velocity = SVector::<f64, N>::zeros();
+        let mut command = Command {
+            mode: CommandMode::Position,
+            values: self.hold_q,
+            velocity: SVector::zeros(),
+        };
         match result {
             Some(Ok(o)) => {
                 status = o.status;
-                // Guards on what the law measured.
-                if matches!(self.state, State::Holding | State::CoWorking) {
-                    if status.rcm_error_norm() > self.settings.rcm_error_max {
-                        note(self.enter_fault(Fault::RcmError), &mut transition);
-                    } else if status.trocar_force > self.settings.trocar_force_max {
-                        // A port force that lasts, not one sample's spike (an impact, a late
-                        // robot cycle): the wall's load on tissue is what the guard is for.
-                        self.trocar_over = self.trocar_over.saturating_add(1);
-                        if self.trocar_over >= self.settings.trocar_force_cycles {
-                            note(self.enter_fault(Fault::TrocarForce), &mut transition);
-                        }
-                    } else {
-                        self.trocar_over = 0;
-                    }
-                }
-                if status.flags & FLAG_JOINT_LIMITED != 0 {
-                    note(self.enter_fault(Fault::JointLimit), &mut transition);
-                }
+                self.guard(&status, transition);
                 if self.state != State::Fault {
                     match o.mode {
                         laws::CommandMode::Position => {
-                            out_mode = CommandMode::Position;
-                            values = o.q;
-                            velocity = o.qd;
+                            command = Command {
+                                mode: CommandMode::Position,
+                                values: o.q,
+                                velocity: o.qd,
+                            };
                             self.last_command = Some(o.q);
                         }
                         laws::CommandMode::Torque => {
-                            out_mode = CommandMode::Torque;
-                            values = o.tau;
+                            command.mode = CommandMode::Torque;
+                            command.values = o.tau;
                             self.last_command = None;
                         }
                     }
@@ -492,7 +545,7 @@ impl<const N: usize> Controller<N> {
                     CoreError::NonFinite("wrench") => Fault::SensorNonFinite,
                     _ => Fault::LawRefused,
                 };
-                note(self.enter_fault(fault), &mut transition);
+                note(transition, self.enter_fault(fault));
             }
             None => {
                 if self.state == State::Idle {
@@ -501,48 +554,59 @@ impl<const N: usize> Controller<N> {
             }
         }
         if self.state == State::Fault {
-            out_mode = if self.fault == Fault::EStop {
-                CommandMode::Brake
-            } else {
-                CommandMode::Hold
+            command = Command {
+                mode: if self.fault == Fault::EStop {
+                    CommandMode::Brake
+                } else {
+                    CommandMode::Hold
+                },
+                values: SVector::zeros(),
+                velocity: SVector::zeros(),
             };
-            values = SVector::zeros();
-            velocity = SVector::zeros();
             self.last_command = None;
         }
-        // The robot interface: the first command is Hold, and position and torque mode are
-        // switched only through one cycle of Hold, so every switch starts from rest.
+        (command, status)
+    }
+
+    /// The guards on what the law measured while an RCM is held: the RCM error at once, the
+    /// port force once it has lasted (not one sample's spike: an impact, a late robot cycle;
+    /// the wall's load on tissue is what the guard is for); a joint limit in any state.
+    fn guard(&mut self, status: &Status, transition: &mut Option<Transition>) {
+        if matches!(self.state, State::Holding | State::CoWorking) {
+            if status.rcm_error_norm() > self.settings.rcm_error_max {
+                note(transition, self.enter_fault(Fault::RcmError));
+            } else if status.trocar_force > self.settings.trocar_force_max {
+                self.trocar_over = self.trocar_over.saturating_add(1);
+                if self.trocar_over >= self.settings.trocar_force_cycles {
+                    note(transition, self.enter_fault(Fault::TrocarForce));
+                }
+            } else {
+                self.trocar_over = 0;
+            }
+        }
+        if status.flags & FLAG_JOINT_LIMITED != 0 {
+            note(transition, self.enter_fault(Fault::JointLimit));
+        }
+    }
+
+    /// The robot interface: the first command is Hold, and position and torque mode are
+    /// switched only through one cycle of Hold, so every switch starts from rest.
+    fn through_hold(&mut self, mut command: Command<N>) -> Command<N> {
         let through_hold = matches!(
-            (self.last_mode, out_mode),
+            (self.last_mode, command.mode),
             (None, _)
                 | (Some(CommandMode::Position), CommandMode::Torque)
                 | (Some(CommandMode::Torque), CommandMode::Position)
         );
-        if through_hold && matches!(out_mode, CommandMode::Position | CommandMode::Torque) {
-            out_mode = CommandMode::Hold;
-            values = SVector::zeros();
-            velocity = SVector::zeros();
+        if through_hold && matches!(command.mode, CommandMode::Position | CommandMode::Torque) {
+            command = Command {
+                mode: CommandMode::Hold,
+                values: SVector::zeros(),
+                velocity: SVector::zeros(),
+            };
         }
-        self.last_mode = Some(out_mode);
-
-        let tool_pose = fk.frame(&self.params.tool.tool);
-        let admittance_velocity = self.admittance_velocity();
-        CycleOutput {
-            tick: input.tick,
-            mode: out_mode,
-            values,
-            velocity,
-            state: self.state,
-            fault: self.fault,
-            status,
-            admittance_velocity,
-            tool_pose,
-            reply,
-            transition,
-            registered: self.trocar.is_some(),
-            deadman_alive: self.deadman_alive() || self.settings.deadman_latched,
-            tared: self.tared,
-        }
+        self.last_mode = Some(command.mode);
+        command
     }
 
     fn admittance_velocity(&self) -> [f64; 6] {
@@ -558,6 +622,22 @@ impl<const N: usize> Controller<N> {
             LawState::None => [0.0; 6],
         }
     }
+}
+
+/// Keeps the cycle's first transition in `slot`: a later one in the same cycle is not the
+/// reason the state changed.
+fn note(slot: &mut Option<Transition>, t: Option<Transition>) {
+    if slot.is_none() {
+        *slot = t;
+    }
+}
+
+/// A cycle's command: its mode, its values (joint positions, rad, or torques, N m) and the
+/// position command's joint velocities, rad/s.
+struct Command<const N: usize> {
+    mode: CommandMode,
+    values: SVector<f64, N>,
+    velocity: SVector<f64, N>,
 }
 
 fn empty_status() -> Status {
@@ -588,6 +668,41 @@ mod tests {
     use crate::config::Loaded;
 
     const SERVO: &str = "[controller]\nlevel = \"servo\"\n";
+
+    #[test]
+    fn states_levels_and_requests_convert_to_their_wire_codes_and_back() {
+        use holder_msgs::{ControlLevel, ControllerState};
+        let states = [
+            State::Idle,
+            State::Translate,
+            State::Holding,
+            State::CoWorking,
+            State::Fault,
+        ];
+        for (i, st) in states.into_iter().enumerate() {
+            assert_eq!(
+                st.code(),
+                i as u32 + 1,
+                "{st:?}: the status and the log carry 1..5"
+            );
+            assert_eq!(State::from_code(st.code()), Some(st));
+            assert_eq!(State::from(ControllerState::from(st)), st);
+        }
+        assert_eq!(State::from_code(0), None);
+        assert_eq!(State::from_code(6), None);
+        for (level, wire, log) in [
+            (Level::Command, ControlLevel::Command, 0),
+            (Level::Servo, ControlLevel::Servo, 1),
+        ] {
+            assert_eq!(ControlLevel::from(level), wire);
+            assert_eq!(Level::from(wire), level);
+            assert_eq!(level.log_code(), log);
+        }
+        for &a in Action::ALL {
+            assert_eq!(Request::decode(a, [0.0; 4]).action(), a);
+            assert_eq!(Request::decode(a, [1.0, 0.0, 0.0, 0.0]).action(), a);
+        }
+    }
 
     fn urdf(name: &str) -> String {
         let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -350,25 +350,15 @@ impl<const N: usize> Controller<N> {
     fn restore_into(&mut self, bytes: &[u8]) -> Result<(), SnapshotError> {
         let layout = SnapshotError::Layout(N);
         let mut r = Reader { buf: bytes, pos: 0 };
-        let quat = |c: [f64; 4]| {
-            nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
-                c[3], c[0], c[1], c[2],
-            ))
-        };
         (|| -> Option<Result<(), SnapshotError>> {
             let version = r.u8()?;
             if !(1..=SNAPSHOT_VERSION).contains(&version) || r.u8()? as usize != N {
                 return Some(Err(layout));
             }
-            let state = r.u8()?;
-            self.state = match state {
-                1 => State::Idle,
-                2 => State::Translate,
-                3 => State::Holding,
-                4 => State::CoWorking,
-                5 => State::Fault,
-                _ => return Some(Err(SnapshotError::Code("state"))),
+            let Some(state) = State::from_code(u32::from(r.u8()?)) else {
+                return Some(Err(SnapshotError::Code("state")));
             };
+            self.state = state;
             let Some(fault) = Fault::from_code(u32::from(r.u8()?)) else {
                 return Some(Err(SnapshotError::Code("fault")));
             };
@@ -414,63 +404,9 @@ impl<const N: usize> Controller<N> {
                 None
             };
             self.sample_count = 0;
-            self.law = match r.u8()? {
-                0 => LawState::None,
-                1 => {
-                    let t = Vector3::from(r.fs::<3>()?);
-                    let rot = quat(r.fs::<4>()?);
-                    let velocity = Vector3::from(r.fs::<3>()?);
-                    let q_cmd = r.vec::<N>()?;
-                    LawState::Translate(TranslateState {
-                        reference: Isometry3::from_parts(t.into(), rot),
-                        velocity,
-                        q_cmd,
-                        bias: self.bias,
-                    })
-                }
-                2 => {
-                    let reference = read_reference(&mut r, version)?;
-                    let q_cmd = r.vec::<N>()?;
-                    let (alpha, depth_accel) = if version >= 3 {
-                        (Vector3::from(r.fs::<3>()?), r.f()?)
-                    } else {
-                        (Vector3::zeros(), 0.0)
-                    };
-                    LawState::Command(CommandState {
-                        reference,
-                        q_cmd,
-                        bias: self.bias,
-                        alpha,
-                        depth_accel,
-                    })
-                }
-                3 => {
-                    let reference = read_reference(&mut r, version)?;
-                    // Before version 3 the feed-forward had no ramp (it was in full) and there
-                    // was no observer.
-                    let mut s = ServoState::<N> {
-                        reference,
-                        bias: self.bias,
-                        feedforward_scale: 1.0,
-                        qdd_cmd: SVector::zeros(),
-                        qd_prev: SVector::zeros(),
-                        disturbance: SVector::zeros(),
-                        observer_primed: false,
-                        alpha: Vector3::zeros(),
-                        depth_accel: 0.0,
-                    };
-                    if version >= 3 {
-                        s.feedforward_scale = r.f()?;
-                        s.qdd_cmd = r.vec::<N>()?;
-                        s.qd_prev = r.vec::<N>()?;
-                        s.disturbance = r.vec::<N>()?;
-                        s.observer_primed = r.u8()? != 0;
-                        s.alpha = Vector3::from(r.fs::<3>()?);
-                        s.depth_accel = r.f()?;
-                    }
-                    LawState::Servo(s)
-                }
-                _ => return Some(Err(SnapshotError::Code("law"))),
+            self.law = match read_law::<N>(&mut r, version, self.bias)? {
+                Ok(law) => law,
+                Err(e) => return Some(Err(e)),
             };
             // A version 1 snapshot has no spike filter state: the next sample is accepted.
             (self.accepted, self.spike_run) = if version >= 2 {
@@ -500,4 +436,77 @@ impl<const N: usize> Controller<N> {
         })()
         .unwrap_or(Err(layout))
     }
+}
+
+/// A unit quaternion from its snapshot order `[x, y, z, w]`.
+fn quat(c: [f64; 4]) -> nalgebra::UnitQuaternion<f64> {
+    nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(c[3], c[0], c[1], c[2]))
+}
+
+/// The running law's state from a snapshot of layout `version`, with the controller's `bias`
+/// (`None`: the bytes end early; an error for a law code no law has). Fields a version lacks
+/// take what a start gives them.
+fn read_law<const N: usize>(
+    r: &mut Reader<'_>,
+    version: u8,
+    bias: Wrench,
+) -> Option<Result<LawState<N>, SnapshotError>> {
+    Some(Ok(match r.u8()? {
+        0 => LawState::None,
+        1 => {
+            let t = Vector3::from(r.fs::<3>()?);
+            let rot = quat(r.fs::<4>()?);
+            let velocity = Vector3::from(r.fs::<3>()?);
+            let q_cmd = r.vec::<N>()?;
+            LawState::Translate(TranslateState {
+                reference: Isometry3::from_parts(t.into(), rot),
+                velocity,
+                q_cmd,
+                bias,
+            })
+        }
+        2 => {
+            let reference = read_reference(r, version)?;
+            let q_cmd = r.vec::<N>()?;
+            let (alpha, depth_accel) = if version >= 3 {
+                (Vector3::from(r.fs::<3>()?), r.f()?)
+            } else {
+                (Vector3::zeros(), 0.0)
+            };
+            LawState::Command(CommandState {
+                reference,
+                q_cmd,
+                bias,
+                alpha,
+                depth_accel,
+            })
+        }
+        3 => {
+            let reference = read_reference(r, version)?;
+            // Before version 3 the feed-forward had no ramp (it was in full) and there
+            // was no observer.
+            let mut s = ServoState::<N> {
+                reference,
+                bias,
+                feedforward_scale: 1.0,
+                qdd_cmd: SVector::zeros(),
+                qd_prev: SVector::zeros(),
+                disturbance: SVector::zeros(),
+                observer_primed: false,
+                alpha: Vector3::zeros(),
+                depth_accel: 0.0,
+            };
+            if version >= 3 {
+                s.feedforward_scale = r.f()?;
+                s.qdd_cmd = r.vec::<N>()?;
+                s.qd_prev = r.vec::<N>()?;
+                s.disturbance = r.vec::<N>()?;
+                s.observer_primed = r.u8()? != 0;
+                s.alpha = Vector3::from(r.fs::<3>()?);
+                s.depth_accel = r.f()?;
+            }
+            LawState::Servo(s)
+        }
+        _ => return Some(Err(SnapshotError::Code("law"))),
+    }))
 }

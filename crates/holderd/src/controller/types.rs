@@ -4,6 +4,8 @@
 use nalgebra::{Isometry3, SVector};
 use rcm_core::laws::{Params, Status};
 
+use holder_msgs::{ControlLevel, ControllerState};
+
 use crate::still::StillSettings;
 
 /// Which of the paper's two designs holds the RCM (`controller.level`; `holder up --level`).
@@ -13,6 +15,68 @@ pub enum Level {
     Command,
     /// Eq. 22: null-space acceleration law, joint torque commands.
     Servo,
+}
+
+impl Level {
+    /// Its word in the configuration and on the command line (`"command"`, `"servo"`).
+    pub fn word(self) -> &'static str {
+        match self {
+            Level::Command => "command",
+            Level::Servo => "servo",
+        }
+    }
+
+    /// Its code in the log's `/controller/state` records (`level`: 0 command, 1 servo).
+    pub fn log_code(self) -> u8 {
+        match self {
+            Level::Command => 0,
+            Level::Servo => 1,
+        }
+    }
+}
+
+/// The level as the status message carries it.
+impl From<Level> for ControlLevel {
+    fn from(level: Level) -> Self {
+        match level {
+            Level::Command => ControlLevel::Command,
+            Level::Servo => ControlLevel::Servo,
+        }
+    }
+}
+
+impl From<ControlLevel> for Level {
+    fn from(level: ControlLevel) -> Self {
+        match level {
+            ControlLevel::Command => Level::Command,
+            ControlLevel::Servo => Level::Servo,
+        }
+    }
+}
+
+/// The state as the status message carries it, whose codes the logs carry too.
+impl From<State> for ControllerState {
+    fn from(state: State) -> Self {
+        match state {
+            State::Idle => ControllerState::Idle,
+            State::Translate => ControllerState::Translate,
+            State::Holding => ControllerState::Holding,
+            State::CoWorking => ControllerState::CoWorking,
+            State::Fault => ControllerState::Fault,
+        }
+    }
+}
+
+impl From<ControllerState> for State {
+    fn from(state: ControllerState) -> Self {
+        match state {
+            ControllerState::Idle => State::Idle,
+            ControllerState::Translate => State::Translate,
+            ControllerState::Holding => State::Holding,
+            ControllerState::CoWorking => State::CoWorking,
+            ControllerState::Fault => State::Fault,
+        }
+    }
 }
 
 /// The procedure's state.
@@ -44,13 +108,12 @@ impl State {
 
     /// Numeric code shared with the IPC status and the log (1-based).
     pub fn code(self) -> u32 {
-        match self {
-            State::Idle => 1,
-            State::Translate => 2,
-            State::Holding => 3,
-            State::CoWorking => 4,
-            State::Fault => 5,
-        }
+        ControllerState::from(self).code()
+    }
+
+    /// The state a status or log code stands for (`None` for a code no state has).
+    pub fn from_code(code: u32) -> Option<State> {
+        ControllerState::try_from(code).ok().map(State::from)
     }
 }
 
@@ -149,84 +212,10 @@ impl Fault {
     }
 }
 
-/// Operator actions, with the same codes as the IPC `OperatorAction`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Action {
-    /// Report status (no transition).
-    Status = 1,
-    /// Idle -> translate.
-    Translate = 2,
-    /// Register the RCM at the current insertion point (`arg[0]`: depth in m, 0 = configured).
-    Register = 3,
-    /// Pivot calibration: `arg[0]` = 0 start collecting axes, 1 finish and register.
-    RegisterPivot = 4,
-    /// Holding -> co-working.
-    Enable = 5,
-    /// Co-working -> holding.
-    Disable = 6,
-    /// Anything but fault -> holding (or idle without an RCM).
-    Hold = 7,
-    /// Take the daemon-side bias at a still pose.
-    Tare = 8,
-    /// Tool load identification: `arg[0]` = 0 add a sample here, 1 solve, 2 clear.
-    IdentifyTool = 9,
-    /// Fault -> idle.
-    Reset = 10,
-    /// Brake at once.
-    EStop = 11,
-    /// Enabling-signal heartbeat.
-    Deadman = 12,
-    /// Handled by the daemon's loop (clean shutdown).
-    Shutdown = 13,
-}
-
-impl Action {
-    /// The action for an IPC code.
-    pub fn from_code(code: u32) -> Option<Action> {
-        use Action::*;
-        [
-            Status,
-            Translate,
-            Register,
-            RegisterPivot,
-            Enable,
-            Disable,
-            Hold,
-            Tare,
-            IdentifyTool,
-            Reset,
-            EStop,
-            Deadman,
-            Shutdown,
-        ]
-        .into_iter()
-        .find(|a| *a as u32 == code)
-    }
-
-    /// Its bit in [`CycleInput::requests`].
-    pub fn bit(self) -> u32 {
-        1 << (self as u32)
-    }
-
-    /// Its name, as the logs and the summary write it.
-    pub fn name(self) -> &'static str {
-        match self {
-            Action::Status => "Status",
-            Action::Translate => "Translate",
-            Action::Register => "Register",
-            Action::RegisterPivot => "RegisterPivot",
-            Action::Enable => "Enable",
-            Action::Disable => "Disable",
-            Action::Hold => "Hold",
-            Action::Tare => "Tare",
-            Action::IdentifyTool => "IdentifyTool",
-            Action::Reset => "Reset",
-            Action::EStop => "EStop",
-            Action::Deadman => "Deadman",
-            Action::Shutdown => "Shutdown",
-        }
-    }
-}
+/// Operator actions: holder-msgs' own, whose codes the requests carry (one definition, with
+/// their bits in [`CycleInput::requests`], names and command-line words).
+pub use holder_msgs::OperatorAction as Action;
+pub use holder_msgs::{IdentifyStep, PivotStep};
 
 /// The wrench sample paired with a joint state.
 #[derive(Clone, Copy, Debug, PartialEq)]

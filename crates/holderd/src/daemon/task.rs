@@ -9,9 +9,9 @@ use anyhow::{Context, Result};
 use holder_log::Record;
 use holder_model::Model;
 use holder_msgs::{
-    ControlLevel, ControllerState as MsgState, ControllerStatus, JointCommand, JointCommandMode,
-    JointState, OperatorReply, OperatorRequest, PeerWatch, WrenchSample, joint_state_flags,
-    monotonic_ns, status_flags,
+    ControllerState as MsgState, ControllerStatus, JointCommand, JointCommandMode, JointState,
+    OperatorReply, OperatorRequest, PeerWatch, WrenchSample, joint_state_flags, monotonic_ns,
+    status_flags,
 };
 use nalgebra::SVector;
 
@@ -137,14 +137,7 @@ impl<const N: usize> Task<N> {
             summary: RunSummary::default(),
             rcm_sq: 0.0,
             rcm_n: 0,
-            status: ControllerStatus::new(
-                MsgState::Idle,
-                if level == Level::Servo {
-                    ControlLevel::Servo
-                } else {
-                    ControlLevel::Command
-                },
-            ),
+            status: ControllerStatus::new(MsgState::Idle, level.into()),
             robot: RobotWatch {
                 seen: false,
                 last_tick: 0,
@@ -466,7 +459,7 @@ impl<const N: usize> Task<N> {
             input,
             out,
             t,
-            if self.level == Level::Servo { 1 } else { 0 },
+            self.level.log_code(),
             times,
             self.timing.overruns_wall,
             log.handle.health().dropped,
