@@ -82,151 +82,180 @@ pub fn encode_record(
     out: &mut Vec<u8>,
 ) -> Result<(), LogError> {
     match record {
-        Record::JointState(r) => encode_into(
-            &msg::JointState {
-                header: header(r.time_ns, ""),
-                name: names(joint_names, usize::from(r.position.count)),
-                position: r.position.as_slice().to_vec(),
-                velocity: r.velocity.as_slice().to_vec(),
-                effort: r.effort.as_slice().to_vec(),
+        Record::JointState(r) => encode_into(&joint_state_msg(r, joint_names), out),
+        Record::Wrench(r) => encode_into(&wrench_msg(r), out),
+        Record::ToolPose(r) => encode_into(&pose_msg(r), out),
+        Record::Transform(r) => encode_into(&tf_msg(r, frame_names), out),
+        Record::JointCommand(r) => encode_into(&joint_command_msg(r, joint_names), out),
+        Record::ControllerState(r) => encode_into(&controller_state_msg(r), out),
+        Record::ControllerInput(r) => encode_into(&controller_input_msg(r), out),
+        Record::SimTruth(r) => encode_into(&sim_truth_msg(r), out),
+        Record::Snapshot(r) => encode_into(&snapshot_msg(r), out),
+        Record::OperatorReply(r) => encode_into(&operator_reply_msg(r), out),
+    }
+}
+
+/// The `sensor_msgs/JointState` of a joint state: positions (rad), velocities (rad/s) and
+/// torques (N m), the joints named from `joint_names`.
+fn joint_state_msg(r: &JointStateRecord, joint_names: &[String]) -> msg::JointState {
+    msg::JointState {
+        header: header(r.time_ns, ""),
+        name: names(joint_names, usize::from(r.position.count)),
+        position: r.position.as_slice().to_vec(),
+        velocity: r.velocity.as_slice().to_vec(),
+        effort: r.effort.as_slice().to_vec(),
+    }
+}
+
+/// The `geometry_msgs/WrenchStamped` of a wrench: force (N) and moment (N m), in the frame
+/// named `sensor` or `world`.
+fn wrench_msg(r: &WrenchRecord) -> msg::WrenchStamped {
+    msg::WrenchStamped {
+        header: header(
+            r.time_ns,
+            match r.frame {
+                WrenchFrame::Sensor => msg::frame::SENSOR,
+                WrenchFrame::World => msg::frame::WORLD,
             },
-            out,
         ),
-        Record::Wrench(r) => encode_into(
-            &msg::WrenchStamped {
-                header: header(
-                    r.time_ns,
-                    match r.frame {
-                        WrenchFrame::Sensor => msg::frame::SENSOR,
-                        WrenchFrame::World => msg::frame::WORLD,
-                    },
-                ),
-                wrench: msg::Wrench {
-                    force: r.force.into(),
-                    torque: r.torque.into(),
-                },
+        wrench: msg::Wrench {
+            force: r.force.into(),
+            torque: r.torque.into(),
+        },
+    }
+}
+
+/// The `geometry_msgs/PoseStamped` of the tool's pose in the world frame: position (m) and
+/// unit quaternion.
+fn pose_msg(r: &PoseRecord) -> msg::PoseStamped {
+    msg::PoseStamped {
+        header: header(r.time_ns, msg::frame::WORLD),
+        pose: msg::Pose {
+            position: r.position.into(),
+            orientation: r.orientation.into(),
+        },
+    }
+}
+
+/// The `tf2_msgs/TFMessage` of one transform: translation (m) and rotation of the child in
+/// the parent, both frames named from `frame_names`.
+fn tf_msg(r: &TransformRecord, frame_names: &[String]) -> msg::TfMessage {
+    msg::TfMessage {
+        transforms: vec![msg::TransformStamped {
+            header: Header {
+                stamp: Time::from_ns(r.time_ns),
+                frame_id: frame_name(frame_names, r.parent),
             },
-            out,
-        ),
-        Record::ToolPose(r) => encode_into(
-            &msg::PoseStamped {
-                header: header(r.time_ns, msg::frame::WORLD),
-                pose: msg::Pose {
-                    position: r.position.into(),
-                    orientation: r.orientation.into(),
-                },
+            child_frame_id: frame_name(frame_names, r.child),
+            transform: msg::Transform {
+                translation: r.translation.into(),
+                rotation: r.rotation.into(),
             },
-            out,
-        ),
-        Record::Transform(r) => encode_into(
-            &msg::TfMessage {
-                transforms: vec![msg::TransformStamped {
-                    header: Header {
-                        stamp: Time::from_ns(r.time_ns),
-                        frame_id: frame_name(frame_names, r.parent),
-                    },
-                    child_frame_id: frame_name(frame_names, r.child),
-                    transform: msg::Transform {
-                        translation: r.translation.into(),
-                        rotation: r.rotation.into(),
-                    },
-                }],
-            },
-            out,
-        ),
-        Record::JointCommand(r) => encode_into(
-            &msg::JointCommand {
-                header: header(r.time_ns, ""),
-                tick: r.tick,
-                mode: match r.mode {
-                    CommandMode::Position => 0,
-                    CommandMode::Torque => 1,
-                },
-                name: names(joint_names, usize::from(r.values.count)),
-                value: r.values.as_slice().to_vec(),
-            },
-            out,
-        ),
-        Record::ControllerState(r) => encode_into(
-            &msg::ControllerState {
-                header: header(r.time_ns, ""),
-                tick: r.tick,
-                mode: r.mode,
-                level: r.level,
-                fault_code: r.fault_code,
-                fault_text: r.fault_text.as_str().to_string(),
-                rcm_error: r.rcm_error,
-                trocar_force: r.trocar_force,
-                insertion_depth: r.insertion_depth,
-                pivot_angle: r.pivot_angle,
-                admittance_velocity: r.admittance_velocity,
-                wakeup_latency_ns: r.wakeup_latency_ns,
-                sample_to_command_ns: r.sample_to_command_ns,
-                compute_time_ns: r.compute_time_ns,
-                overruns: r.overruns,
-                log_drops: r.log_drops,
-            },
-            out,
-        ),
-        Record::ControllerInput(r) => encode_into(
-            &msg::ControllerInput {
-                header: header(r.time_ns, ""),
-                tick: r.tick,
-                joint_state_sequence: r.joint_state_sequence,
-                joint_state_stamp_ns: r.joint_state_stamp_ns,
-                position: r.position.as_slice().to_vec(),
-                velocity: r.velocity.as_slice().to_vec(),
-                effort: r.effort.as_slice().to_vec(),
-                wrench_sequence: r.wrench_sequence,
-                wrench_stamp_ns: r.wrench_stamp_ns,
-                force: r.force,
-                torque: r.torque,
-                wrench_flags: r.wrench_flags,
-                operator_requests: r.operator_requests,
-                operator_sequence: r.operator_sequence,
-                operator_argument: r.operator_argument,
-                joint_flags: r.joint_flags,
-                raised_fault: r.raised_fault,
-            },
-            out,
-        ),
-        Record::SimTruth(r) => encode_into(
-            &msg::SimTruth {
-                header: header(r.time_ns, msg::frame::WORLD),
-                hand_wrench: msg::Wrench {
-                    force: r.hand_force.into(),
-                    torque: r.hand_torque.into(),
-                },
-                body_wall_force: r.body_wall_force.into(),
-                tool_pose: msg::Pose {
-                    position: r.tool_position.into(),
-                    orientation: r.tool_orientation.into(),
-                },
-                port_position: r.port_position.into(),
-            },
-            out,
-        ),
-        Record::Snapshot(r) => encode_into(
-            &msg::ControllerSnapshot {
-                header: header(r.time_ns, ""),
-                tick: r.tick,
-                data: r.data().to_vec(),
-            },
-            out,
-        ),
-        Record::OperatorReply(r) => encode_into(
-            &msg::OperatorReply {
-                header: header(r.time_ns, ""),
-                tick: r.tick,
-                request_seq: r.request_seq,
-                client_id: r.client_id,
-                action: r.action,
-                action_name: r.action_name.as_str().to_string(),
-                ok: r.ok,
-                text: r.text.as_str().to_string(),
-            },
-            out,
-        ),
+        }],
+    }
+}
+
+/// The `holder_msgs/JointCommand` of a joint command: mode 0 with positions (rad) or mode 1
+/// with torques (N m), the joints named from `joint_names`.
+fn joint_command_msg(r: &JointCommandRecord, joint_names: &[String]) -> msg::JointCommand {
+    msg::JointCommand {
+        header: header(r.time_ns, ""),
+        tick: r.tick,
+        mode: match r.mode {
+            CommandMode::Position => 0,
+            CommandMode::Torque => 1,
+        },
+        name: names(joint_names, usize::from(r.values.count)),
+        value: r.values.as_slice().to_vec(),
+    }
+}
+
+/// The `holder_msgs/ControllerState` of the controller's state and timing after one step,
+/// field for field (lengths in m, force in N, angle in rad, times in ns).
+fn controller_state_msg(r: &ControllerStateRecord) -> msg::ControllerState {
+    msg::ControllerState {
+        header: header(r.time_ns, ""),
+        tick: r.tick,
+        mode: r.mode,
+        level: r.level,
+        fault_code: r.fault_code,
+        fault_text: r.fault_text.as_str().to_string(),
+        rcm_error: r.rcm_error,
+        trocar_force: r.trocar_force,
+        insertion_depth: r.insertion_depth,
+        pivot_angle: r.pivot_angle,
+        admittance_velocity: r.admittance_velocity,
+        wakeup_latency_ns: r.wakeup_latency_ns,
+        sample_to_command_ns: r.sample_to_command_ns,
+        compute_time_ns: r.compute_time_ns,
+        overruns: r.overruns,
+        log_drops: r.log_drops,
+    }
+}
+
+/// The `holder_msgs/ControllerInput` of everything one step consumed, field for field (joint
+/// positions in rad, velocities in rad/s, torques in N m, the sensor-frame force in N and moment
+/// in N m, stamps in ns).
+fn controller_input_msg(r: &ControllerInputRecord) -> msg::ControllerInput {
+    msg::ControllerInput {
+        header: header(r.time_ns, ""),
+        tick: r.tick,
+        joint_state_sequence: r.joint_state_sequence,
+        joint_state_stamp_ns: r.joint_state_stamp_ns,
+        position: r.position.as_slice().to_vec(),
+        velocity: r.velocity.as_slice().to_vec(),
+        effort: r.effort.as_slice().to_vec(),
+        wrench_sequence: r.wrench_sequence,
+        wrench_stamp_ns: r.wrench_stamp_ns,
+        force: r.force,
+        torque: r.torque,
+        wrench_flags: r.wrench_flags,
+        operator_requests: r.operator_requests,
+        operator_sequence: r.operator_sequence,
+        operator_argument: r.operator_argument,
+        joint_flags: r.joint_flags,
+        raised_fault: r.raised_fault,
+    }
+}
+
+/// The `holder_msgs/SimTruth` of the simulator's ground truth in the world frame: the hand's
+/// wrench (N, N m), the body wall's force (N), the tool's pose (m) and the port's rest point (m).
+fn sim_truth_msg(r: &SimTruthRecord) -> msg::SimTruth {
+    msg::SimTruth {
+        header: header(r.time_ns, msg::frame::WORLD),
+        hand_wrench: msg::Wrench {
+            force: r.hand_force.into(),
+            torque: r.hand_torque.into(),
+        },
+        body_wall_force: r.body_wall_force.into(),
+        tool_pose: msg::Pose {
+            position: r.tool_position.into(),
+            orientation: r.tool_orientation.into(),
+        },
+        port_position: r.port_position.into(),
+    }
+}
+
+/// The `holder_msgs/ControllerSnapshot` of a snapshot: its tick and its opaque bytes.
+fn snapshot_msg(r: &SnapshotRecord) -> msg::ControllerSnapshot {
+    msg::ControllerSnapshot {
+        header: header(r.time_ns, ""),
+        tick: r.tick,
+        data: r.data().to_vec(),
+    }
+}
+
+/// The `holder_msgs/OperatorReply` of the controller's answer to one operator request.
+fn operator_reply_msg(r: &OperatorReplyRecord) -> msg::OperatorReply {
+    msg::OperatorReply {
+        header: header(r.time_ns, ""),
+        tick: r.tick,
+        request_seq: r.request_seq,
+        client_id: r.client_id,
+        action: r.action,
+        action_name: r.action_name.as_str().to_string(),
+        ok: r.ok,
+        text: r.text.as_str().to_string(),
     }
 }
 
