@@ -390,30 +390,62 @@ fn concat(main: &str, deps: &[&str]) -> String {
     text
 }
 
-/// The schema of each topic the logger writes, as `(topic, schema)`.
+/// The schema of each topic the logger writes, as `(topic, schema)`, in the order the writer
+/// adds them to every file.
 pub fn schemas() -> Vec<(&'static str, SchemaDef)> {
-    let joint_state = SchemaDef {
+    let wrench = wrench_schema();
+    vec![
+        (topic::JOINT_STATES, joint_state_schema()),
+        (topic::WRENCH_SENSOR, wrench.clone()),
+        (topic::WRENCH_WORLD, wrench),
+        (topic::TOOL_POSE, pose_schema()),
+        (topic::TF, tf_schema()),
+        (topic::JOINT_COMMAND, joint_command_schema()),
+        (topic::CONTROLLER_STATE, controller_state_schema()),
+        (topic::CONTROLLER_INPUT, controller_input_schema()),
+        (topic::CONTROLLER_SNAPSHOT, controller_snapshot_schema()),
+        (topic::SIM_TRUTH, sim_truth_schema()),
+        (topic::ROBOT_DESCRIPTION, string_schema()),
+        (topic::OPERATOR_REPLY, operator_reply_schema()),
+    ]
+}
+
+/// The schema of `sensor_msgs/msg/JointState`, on `/joint_states`.
+fn joint_state_schema() -> SchemaDef {
+    SchemaDef {
         name: "sensor_msgs/msg/JointState",
         text: concat(
             "std_msgs/Header header\n\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n",
             &[HEADER, TIME],
         ),
-    };
-    let wrench = SchemaDef {
+    }
+}
+
+/// The schema of `geometry_msgs/msg/WrenchStamped`, on `/wrench/sensor` and `/wrench/world`.
+fn wrench_schema() -> SchemaDef {
+    SchemaDef {
         name: "geometry_msgs/msg/WrenchStamped",
         text: concat(
             "std_msgs/Header header\nWrench wrench\n",
             &[HEADER, TIME, WRENCH, VECTOR3],
         ),
-    };
-    let pose = SchemaDef {
+    }
+}
+
+/// The schema of `geometry_msgs/msg/PoseStamped`, on `/tool_pose`.
+fn pose_schema() -> SchemaDef {
+    SchemaDef {
         name: "geometry_msgs/msg/PoseStamped",
         text: concat(
             "std_msgs/Header header\nPose pose\n",
             &[HEADER, TIME, POSE, POINT, QUATERNION],
         ),
-    };
-    let tf = SchemaDef {
+    }
+}
+
+/// The schema of `tf2_msgs/msg/TFMessage`, on `/tf`.
+fn tf_schema() -> SchemaDef {
+    SchemaDef {
         name: "tf2_msgs/msg/TFMessage",
         text: concat(
             "geometry_msgs/TransformStamped[] transforms\n",
@@ -426,16 +458,26 @@ pub fn schemas() -> Vec<(&'static str, SchemaDef)> {
                 QUATERNION,
             ],
         ),
-    };
-    let command = SchemaDef {
+    }
+}
+
+/// The schema of `holder_msgs/msg/JointCommand`, on `/joint_command`: positions (rad) or
+/// torques (N m).
+fn joint_command_schema() -> SchemaDef {
+    SchemaDef {
         name: "holder_msgs/msg/JointCommand",
         text: concat(
             "# A joint command sent to the robot.\nstd_msgs/Header header\nuint64 tick\n\
              # 0: position (rad), 1: torque (N m).\nuint8 mode\nstring[] name\nfloat64[] value\n",
             &[HEADER, TIME],
         ),
-    };
-    let state = SchemaDef {
+    }
+}
+
+/// The schema of `holder_msgs/msg/ControllerState`, on `/controller/state`: the state and
+/// timing after one step.
+fn controller_state_schema() -> SchemaDef {
+    SchemaDef {
         name: "holder_msgs/msg/ControllerState",
         text: concat(
             "# The controller's state and timing after one step.\nstd_msgs/Header header\n\
@@ -449,8 +491,13 @@ pub fn schemas() -> Vec<(&'static str, SchemaDef)> {
              uint64 sample_to_command_ns\nuint64 compute_time_ns\nuint64 overruns\nuint64 log_drops\n",
             &[HEADER, TIME],
         ),
-    };
-    let input = SchemaDef {
+    }
+}
+
+/// The schema of `holder_msgs/msg/ControllerInput`, on `/controller/input`: everything one step
+/// consumed.
+fn controller_input_schema() -> SchemaDef {
+    SchemaDef {
         name: "holder_msgs/msg/ControllerInput",
         text: concat(
             "# Everything the controller consumed in one step.\nstd_msgs/Header header\n\
@@ -463,8 +510,13 @@ pub fn schemas() -> Vec<(&'static str, SchemaDef)> {
              float64[4] operator_argument\nuint32 joint_flags\nuint32 raised_fault\n",
             &[HEADER, TIME],
         ),
-    };
-    let truth = SchemaDef {
+    }
+}
+
+/// The schema of `holder_msgs/msg/SimTruth`, on `/sim/truth`: the simulator's ground truth in
+/// the world frame.
+fn sim_truth_schema() -> SchemaDef {
+    SchemaDef {
         name: "holder_msgs/msg/SimTruth",
         text: concat(
             "# The simulator's ground truth, world frame.\nstd_msgs/Header header\n\
@@ -476,16 +528,25 @@ pub fn schemas() -> Vec<(&'static str, SchemaDef)> {
              geometry_msgs/Point port_position\n",
             &[HEADER, TIME, WRENCH, VECTOR3, POSE, POINT, QUATERNION],
         ),
-    };
-    let snapshot = SchemaDef {
+    }
+}
+
+/// The schema of `holder_msgs/msg/ControllerSnapshot`, on `/controller/snapshot`.
+fn controller_snapshot_schema() -> SchemaDef {
+    SchemaDef {
         name: "holder_msgs/msg/ControllerSnapshot",
         text: concat(
             "# The controller's serialised state, from which a replay can start.\n\
              std_msgs/Header header\nuint64 tick\nuint8[] data\n",
             &[HEADER, TIME],
         ),
-    };
-    let reply = SchemaDef {
+    }
+}
+
+/// The schema of `holder_msgs/msg/OperatorReply`, on `/operator/reply`: the answer to one
+/// operator request.
+fn operator_reply_schema() -> SchemaDef {
+    SchemaDef {
         name: "holder_msgs/msg/OperatorReply",
         text: concat(
             "# The controller's answer to one operator request.\nstd_msgs/Header header\n\
@@ -497,25 +558,15 @@ pub fn schemas() -> Vec<(&'static str, SchemaDef)> {
              # Why it was refused, or what happened.\nstring text\n",
             &[HEADER, TIME],
         ),
-    };
-    let string = SchemaDef {
+    }
+}
+
+/// The schema of `std_msgs/msg/String`, on `/robot_description` (the URDF).
+fn string_schema() -> SchemaDef {
+    SchemaDef {
         name: "std_msgs/msg/String",
         text: "string data\n".to_string(),
-    };
-    vec![
-        (topic::JOINT_STATES, joint_state),
-        (topic::WRENCH_SENSOR, wrench.clone()),
-        (topic::WRENCH_WORLD, wrench),
-        (topic::TOOL_POSE, pose),
-        (topic::TF, tf),
-        (topic::JOINT_COMMAND, command),
-        (topic::CONTROLLER_STATE, state),
-        (topic::CONTROLLER_INPUT, input),
-        (topic::CONTROLLER_SNAPSHOT, snapshot),
-        (topic::SIM_TRUTH, truth),
-        (topic::ROBOT_DESCRIPTION, string),
-        (topic::OPERATOR_REPLY, reply),
-    ]
+    }
 }
 
 /// A decoded message of any of the logged topics.
