@@ -222,6 +222,49 @@ fn fields_fit(opcode: u8, body: &[u8]) -> Result<(), String> {
     Ok(())
 }
 
+/// Where and why the scan of a file's records stopped.
+struct ScanEnd {
+    /// The byte offset: the file length for a complete file, else the start of the first record
+    /// that was cut off or unreadable (0 for a file cut inside its magic bytes).
+    offset: usize,
+    /// Whether the file ended with its footer and magic bytes.
+    complete: bool,
+    /// Why the scan stopped early, for an incomplete file.
+    reason: Option<String>,
+}
+
+impl ScanEnd {
+    /// A scan that stopped at byte `offset` of an incomplete file, for `reason`.
+    fn cut(offset: usize, reason: String) -> Self {
+        ScanEnd {
+            offset,
+            complete: false,
+            reason: Some(reason),
+        }
+    }
+}
+
+/// The buffer index messages outside chunks carry until [`Scan::append_loose`] gives them the
+/// loose buffer's real index.
+const LOOSE: usize = usize::MAX;
+
+/// The opcode and the end (byte offset past the body) of the record at byte `pos`, or why it
+/// cannot be framed: its header (opcode and 8-byte length) is cut off, or its body runs past the
+/// end of the file.
+fn frame(bytes: &[u8], pos: usize) -> Result<(u8, usize), String> {
+    let (Some(&opcode), Some(len)) = (bytes.get(pos), read_u64(bytes, pos + 1)) else {
+        return Err(format!("record header cut off at byte {pos}"));
+    };
+    let body_start = pos + 9;
+    let available = (bytes.len() - body_start) as u64;
+    if len > available {
+        return Err(format!(
+            "record (opcode {opcode:#04x}) at byte {pos} needs {len} bytes, {available} remain"
+        ));
+    }
+    Ok((opcode, body_start + len as usize))
+}
+
 #[derive(Default)]
 struct Scan {
     schemas: HashMap<u16, (String, String, String)>,
@@ -341,6 +384,103 @@ impl Scan {
         }
         self.buffers.push(buffer);
     }
+
+    /// Walks the file's records after the start magic bytes, each record's length stepping to
+    /// the next, and takes what they hold; messages outside chunks go into `loose`. Stops at
+    /// the footer or at the first record that is cut off or unreadable.
+    fn walk(&mut self, bytes: &[u8], loose: &mut Vec<u8>) -> ScanEnd {
+        let magic = mcap::MAGIC;
+        if bytes.len() < magic.len() {
+            return ScanEnd::cut(0, "file ends inside the magic bytes".to_string());
+        }
+        let mut pos = magic.len();
+        loop {
+            if pos == bytes.len() {
+                return ScanEnd::cut(pos, "file ends without a footer".to_string());
+            }
+            let (opcode, end) = match frame(bytes, pos) {
+                Ok(framed) => framed,
+                Err(reason) => return ScanEnd::cut(pos, reason),
+            };
+            let body = &bytes[pos + 9..end];
+            if !USED.contains(&opcode) {
+                // Summary, index and attachment records: the scan rebuilds what it needs.
+                pos = end;
+                continue;
+            }
+            match fields_fit(opcode, body)
+                .and_then(|()| mcap::parse_record(opcode, body).map_err(|e| e.to_string()))
+            {
+                Ok(McapRecord::Chunk { header, data }) => {
+                    self.take_chunk(pos as u64, header, &data, &bytes[pos..end]);
+                }
+                Ok(McapRecord::Footer(_)) => {
+                    return if bytes.get(end..) == Some(magic) {
+                        ScanEnd {
+                            offset: bytes.len(),
+                            complete: true,
+                            reason: None,
+                        }
+                    } else {
+                        ScanEnd::cut(
+                            end,
+                            "footer not followed by the end magic bytes".to_string(),
+                        )
+                    };
+                }
+                Ok(record) => self.take(record, loose, LOOSE),
+                Err(e) if opcode == op::CHUNK => {
+                    // A chunk whose header is damaged: its length still frames it, so skip it.
+                    self.warnings.push(ChunkWarning {
+                        offset: pos as u64,
+                        start_time_ns: 0,
+                        end_time_ns: 0,
+                        reason: e.to_string(),
+                    });
+                }
+                Err(e) => {
+                    return ScanEnd::cut(pos, format!("unreadable record at byte {pos}: {e}"));
+                }
+            }
+            pos = end;
+        }
+    }
+
+    /// Appends the buffer of the messages outside chunks after the chunks' buffers, and points
+    /// those messages at it.
+    fn append_loose(&mut self, loose: Vec<u8>) {
+        let loose_slot = self.buffers.len();
+        for m in &mut self.messages {
+            if m.buffer == LOOSE {
+                m.buffer = loose_slot;
+            }
+        }
+        self.buffers.push(loose);
+    }
+
+    /// The channels found, each with its topic, encoding and schema (empty when its schema was
+    /// never found).
+    fn channel_infos(&self) -> HashMap<u16, ChannelInfo> {
+        let mut channels = HashMap::new();
+        for (id, channel) in &self.channels {
+            let (schema_name, schema_encoding, schema_text) = self
+                .schemas
+                .get(&channel.schema_id)
+                .cloned()
+                .unwrap_or_default();
+            channels.insert(
+                *id,
+                ChannelInfo {
+                    topic: channel.topic.clone(),
+                    message_encoding: channel.message_encoding.clone(),
+                    schema_name,
+                    schema_encoding,
+                    schema_text,
+                },
+            );
+        }
+        channels
+    }
 }
 
 impl LogReader {
@@ -367,112 +507,18 @@ impl LogReader {
         }
         let mut scan = Scan::default();
         let mut loose = Vec::new();
-        let loose_index = usize::MAX;
-        let mut pos = magic.len();
-        let mut complete = false;
-        let mut reason = None;
-        if bytes.len() < magic.len() {
-            pos = 0;
-            reason = Some("file ends inside the magic bytes".to_string());
-        }
-        while reason.is_none() {
-            if pos == bytes.len() {
-                reason = Some("file ends without a footer".to_string());
-                break;
-            }
-            let (Some(&opcode), Some(len)) = (bytes.get(pos), read_u64(bytes, pos + 1)) else {
-                reason = Some(format!("record header cut off at byte {pos}"));
-                break;
-            };
-            let body_start = pos + 9;
-            let available = (bytes.len() - body_start) as u64;
-            if len > available {
-                reason = Some(format!(
-                    "record (opcode {opcode:#04x}) at byte {pos} needs {len} bytes, {available} remain"
-                ));
-                break;
-            }
-            let body = &bytes[body_start..body_start + len as usize];
-            if !USED.contains(&opcode) {
-                // Summary, index and attachment records: the scan rebuilds what it needs.
-                pos = body_start + len as usize;
-                continue;
-            }
-            match fields_fit(opcode, body)
-                .and_then(|()| mcap::parse_record(opcode, body).map_err(|e| e.to_string()))
-            {
-                Ok(McapRecord::Chunk { header, data }) => {
-                    let raw = &bytes[pos..body_start + len as usize];
-                    scan.take_chunk(pos as u64, header, &data, raw);
-                }
-                Ok(McapRecord::Footer(_)) => {
-                    let end = body_start + len as usize;
-                    if bytes.get(end..) == Some(magic) {
-                        complete = true;
-                        pos = bytes.len();
-                    } else {
-                        pos = end;
-                        reason = Some("footer not followed by the end magic bytes".to_string());
-                    }
-                    break;
-                }
-                Ok(record) => scan.take(record, &mut loose, loose_index),
-                Err(e) if opcode == op::CHUNK => {
-                    // A chunk whose header is damaged: its length still frames it, so skip it.
-                    scan.warnings.push(ChunkWarning {
-                        offset: pos as u64,
-                        start_time_ns: 0,
-                        end_time_ns: 0,
-                        reason: e.to_string(),
-                    });
-                }
-                Err(e) => {
-                    reason = Some(format!("unreadable record at byte {pos}: {e}"));
-                    break;
-                }
-            }
-            pos = body_start + len as usize;
-        }
-        // Messages outside chunks live in a buffer of their own, appended last.
-        let loose_slot = scan.buffers.len();
-        for m in &mut scan.messages {
-            if m.buffer == loose_index {
-                m.buffer = loose_slot;
-            }
-        }
-        scan.buffers.push(loose);
-
-        let mut channels = HashMap::new();
-        for (id, channel) in &scan.channels {
-            let (schema_name, schema_encoding, schema_text) = scan
-                .schemas
-                .get(&channel.schema_id)
-                .cloned()
-                .unwrap_or_default();
-            channels.insert(
-                *id,
-                ChannelInfo {
-                    topic: channel.topic.clone(),
-                    message_encoding: channel.message_encoding.clone(),
-                    schema_name,
-                    schema_encoding,
-                    schema_text,
-                },
-            );
-        }
+        let end = scan.walk(bytes, &mut loose);
+        scan.append_loose(loose);
+        let channels = scan.channel_infos();
         // Messages on a channel that was never defined (its chunk was lost) cannot be named.
         scan.messages
             .retain(|m| channels.contains_key(&m.channel_id));
         scan.messages.sort_by_key(|m| m.log_time);
         let recovery = Recovery {
             messages_recovered: scan.messages.len() as u64,
-            stopped_at_offset: if complete {
-                bytes.len() as u64
-            } else {
-                pos as u64
-            },
-            complete,
-            reason,
+            stopped_at_offset: end.offset as u64,
+            complete: end.complete,
+            reason: end.reason,
         };
         Ok(LogReader {
             path,
