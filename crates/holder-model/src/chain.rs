@@ -84,86 +84,206 @@ pub(crate) fn structure(text: &str, opts: &LoadOptions) -> Result<Structure, Mod
     let robot = urdf_rs::read_from_string(text).map_err(|e| ModelError::Urdf {
         message: e.to_string(),
     })?;
-    let link_index: HashMap<String, usize> = robot
-        .links
-        .iter()
-        .enumerate()
-        .map(|(i, l)| (l.name.clone(), i))
-        .collect();
-
-    // Parents and children; refuse unknown links and second parents.
-    let mut parent: Vec<Option<usize>> = vec![None; robot.links.len()];
-    let mut children: Vec<Vec<usize>> = vec![Vec::new(); robot.links.len()];
-    for (j, joint) in robot.joints.iter().enumerate() {
-        let line = raw.joint_line(&joint.name);
-        let find = |role: &'static str, link: &str| {
-            link_index
-                .get(link)
-                .copied()
-                .ok_or_else(|| ModelError::MissingLink {
-                    joint: joint.name.clone(),
-                    role,
-                    link: link.to_owned(),
-                    line,
-                })
-        };
-        let p = find("parent", &joint.parent.link)?;
-        let c = find("child", &joint.child.link)?;
-        if let Some(first) = parent[c] {
-            return Err(ModelError::TwoParents {
-                link: joint.child.link.clone(),
-                first: robot.joints[first].name.clone(),
-                second: joint.name.clone(),
-                line,
-            });
-        }
-        parent[c] = Some(j);
-        children[p].push(j);
-    }
-
+    let tree = Tree::build(&robot, &raw)?;
     for joint in &robot.joints {
         check_joint(joint, &raw)?;
     }
     for (i, link) in robot.links.iter().enumerate() {
-        let moved = parent[i].is_some_and(|j| is_moving(&robot.joints[j].joint_type));
+        let moved = tree.parent[i].is_some_and(|j| is_moving(&robot.joints[j].joint_type));
         check_link(link, moved, &raw)?;
     }
+    let (base, path) = tree.base_to_tool(&robot, &raw, opts)?;
+    refuse_mimic_on_path(&robot, &raw, &path)?;
+    let (attach, moving) = tree.attach(&robot, base, &path);
+    let mut attached = Vec::with_capacity(robot.links.len());
+    for (i, a) in attach.iter().enumerate() {
+        match a {
+            Some(a) => attached.push(*a),
+            None => return Err(unattached(&robot, &raw, &tree, i, &attach)),
+        }
+    }
+    Ok(Structure {
+        robot,
+        raw,
+        link_index: tree.link_index,
+        parent: tree.parent,
+        moving,
+        attach: attached,
+    })
+}
 
-    // The path: walk up from the tool to the base.
-    let find_frame = |role: &'static str, name: &str| {
-        link_index
-            .get(name)
-            .copied()
-            .ok_or_else(|| ModelError::MissingFrame {
-                role,
-                name: name.to_owned(),
-            })
-    };
-    let base = find_frame("base link", &opts.base_link)?;
-    let tool = find_frame("tool frame", &opts.tool_frame)?;
-    let mut path = Vec::new();
-    let mut at = tool;
-    let mut steps = 0;
-    while at != base {
-        let Some(j) = parent[at] else {
-            return Err(ModelError::ToolNotBelowBase {
-                tool: opts.tool_frame.clone(),
-                base: opts.base_link.clone(),
-            });
+/// Where each link is attached so far: (chain link, pose in that chain link's frame, translation
+/// in m), `None` for a link not attached (yet).
+type Attachments = Vec<Option<(usize, Isometry3<f64>)>>;
+
+/// The links and joints of the file as a tree: who hangs on whom.
+struct Tree {
+    /// Index into `robot.links` by name.
+    link_index: HashMap<String, usize>,
+    /// Index into `robot.joints` of each link's parent joint.
+    parent: Vec<Option<usize>>,
+    /// Indices into `robot.joints` of each link's child joints.
+    children: Vec<Vec<usize>>,
+}
+
+impl Tree {
+    /// Links every joint's parent and child; refuses a joint naming an unknown link and a link
+    /// with a second parent.
+    fn build(robot: &urdf_rs::Robot, raw: &RawDoc) -> Result<Tree, ModelError> {
+        let link_index: HashMap<String, usize> = robot
+            .links
+            .iter()
+            .enumerate()
+            .map(|(i, l)| (l.name.clone(), i))
+            .collect();
+        let mut parent: Vec<Option<usize>> = vec![None; robot.links.len()];
+        let mut children: Vec<Vec<usize>> = vec![Vec::new(); robot.links.len()];
+        for (j, joint) in robot.joints.iter().enumerate() {
+            let line = raw.joint_line(&joint.name);
+            let find = |role: &'static str, link: &str| {
+                link_index
+                    .get(link)
+                    .copied()
+                    .ok_or_else(|| ModelError::MissingLink {
+                        joint: joint.name.clone(),
+                        role,
+                        link: link.to_owned(),
+                        line,
+                    })
+            };
+            let p = find("parent", &joint.parent.link)?;
+            let c = find("child", &joint.child.link)?;
+            if let Some(first) = parent[c] {
+                return Err(ModelError::TwoParents {
+                    link: joint.child.link.clone(),
+                    first: robot.joints[first].name.clone(),
+                    second: joint.name.clone(),
+                    line,
+                });
+            }
+            parent[c] = Some(j);
+            children[p].push(j);
+        }
+        Ok(Tree {
+            link_index,
+            parent,
+            children,
+        })
+    }
+
+    /// The base link's index and the joints on the path from it down to the tool frame, base
+    /// first (found by walking up from the tool); refuses missing frames, a tool not below the
+    /// base and a cycle.
+    fn base_to_tool(
+        &self,
+        robot: &urdf_rs::Robot,
+        raw: &RawDoc,
+        opts: &LoadOptions,
+    ) -> Result<(usize, Vec<usize>), ModelError> {
+        let find_frame = |role: &'static str, name: &str| {
+            self.link_index
+                .get(name)
+                .copied()
+                .ok_or_else(|| ModelError::MissingFrame {
+                    role,
+                    name: name.to_owned(),
+                })
         };
-        steps += 1;
-        if steps > robot.links.len() {
-            let name = &robot.links[at].name;
-            return Err(ModelError::Cycle {
-                link: name.clone(),
-                line: raw.link_line(name),
+        let base = find_frame("base link", &opts.base_link)?;
+        let tool = find_frame("tool frame", &opts.tool_frame)?;
+        let mut path = Vec::new();
+        let mut at = tool;
+        let mut steps = 0;
+        while at != base {
+            let Some(j) = self.parent[at] else {
+                return Err(ModelError::ToolNotBelowBase {
+                    tool: opts.tool_frame.clone(),
+                    base: opts.base_link.clone(),
+                });
+            };
+            steps += 1;
+            if steps > robot.links.len() {
+                let name = &robot.links[at].name;
+                return Err(ModelError::Cycle {
+                    link: name.clone(),
+                    line: raw.link_line(name),
+                });
+            }
+            path.push(j);
+            at = self.link_index[&robot.joints[j].parent.link];
+        }
+        path.reverse();
+        Ok((base, path))
+    }
+
+    /// Attaches the links of `path` (from `base` down: a new chain link after each moving
+    /// joint, the pose carried over each fixed one), then everything reachable from them over
+    /// fixed joints. Returns the attachments and the moving joints on the path, base first.
+    fn attach(
+        &self,
+        robot: &urdf_rs::Robot,
+        base: usize,
+        path: &[usize],
+    ) -> (Attachments, Vec<usize>) {
+        let mut attach: Attachments = vec![None; robot.links.len()];
+        attach[base] = Some((0, Isometry3::identity()));
+        let mut moving = Vec::new();
+        for &j in path {
+            let joint = &robot.joints[j];
+            let child = self.link_index[&joint.child.link];
+            // The path runs from the base down, so each joint's parent was attached one step
+            // earlier (the base before the first).
+            let (k, parent_pose) = attach[self.link_index[&joint.parent.link]].expect("path order");
+            attach[child] = Some(if is_moving(&joint.joint_type) {
+                moving.push(j);
+                (moving.len(), Isometry3::identity())
+            } else {
+                (k, parent_pose * urdf_pose(&joint.origin))
             });
         }
-        path.push(j);
-        at = link_index[&robot.joints[j].parent.link];
+        self.spread_over_fixed_joints(robot, &mut attach);
+        (attach, moving)
     }
-    path.reverse();
-    for &j in &path {
+
+    /// Attaches every link reachable from an attached link over fixed joints, down to fixed
+    /// children or up to a fixed parent, to the same chain link.
+    fn spread_over_fixed_joints(&self, robot: &urdf_rs::Robot, attach: &mut Attachments) {
+        let mut queue: Vec<usize> = (0..robot.links.len())
+            .filter(|&i| attach[i].is_some())
+            .collect();
+        while let Some(link) = queue.pop() {
+            let Some((k, here)) = attach[link] else {
+                continue;
+            };
+            // Down to fixed children.
+            for &j in &self.children[link] {
+                let joint = &robot.joints[j];
+                let child = self.link_index[&joint.child.link];
+                if attach[child].is_none() && joint.joint_type == JointType::Fixed {
+                    attach[child] = Some((k, here * urdf_pose(&joint.origin)));
+                    queue.push(child);
+                }
+            }
+            // Up to a fixed parent (only above the base, where the path does not go).
+            if let Some(j) = self.parent[link] {
+                let joint = &robot.joints[j];
+                let up = self.link_index[&joint.parent.link];
+                if attach[up].is_none() && joint.joint_type == JointType::Fixed {
+                    attach[up] = Some((k, here * urdf_pose(&joint.origin).inverse()));
+                    queue.push(up);
+                }
+            }
+        }
+    }
+}
+
+/// Refuses a moving joint with `<mimic>` on the path: the chain moves each joint on its own.
+fn refuse_mimic_on_path(
+    robot: &urdf_rs::Robot,
+    raw: &RawDoc,
+    path: &[usize],
+) -> Result<(), ModelError> {
+    for &j in path {
         let joint = &robot.joints[j];
         if joint.mimic.is_some() && is_moving(&joint.joint_type) {
             return Err(ModelError::UnsupportedJointType {
@@ -173,76 +293,18 @@ pub(crate) fn structure(text: &str, opts: &LoadOptions) -> Result<Structure, Mod
             });
         }
     }
-
-    // Attach the path links, then everything reachable from them over fixed joints.
-    let mut attach: Vec<Option<(usize, Isometry3<f64>)>> = vec![None; robot.links.len()];
-    attach[base] = Some((0, Isometry3::identity()));
-    let mut moving = Vec::new();
-    for &j in &path {
-        let joint = &robot.joints[j];
-        let child = link_index[&joint.child.link];
-        // The path runs from the base down, so each joint's parent was attached one step
-        // earlier (the base before the first).
-        let (k, parent_pose) = attach[link_index[&joint.parent.link]].expect("path order");
-        attach[child] = Some(if is_moving(&joint.joint_type) {
-            moving.push(j);
-            (moving.len(), Isometry3::identity())
-        } else {
-            (k, parent_pose * urdf_pose(&joint.origin))
-        });
-    }
-    let mut queue: Vec<usize> = (0..robot.links.len())
-        .filter(|&i| attach[i].is_some())
-        .collect();
-    while let Some(link) = queue.pop() {
-        let Some((k, here)) = attach[link] else {
-            continue;
-        };
-        // Down to fixed children.
-        for &j in &children[link] {
-            let joint = &robot.joints[j];
-            let child = link_index[&joint.child.link];
-            if attach[child].is_none() && joint.joint_type == JointType::Fixed {
-                attach[child] = Some((k, here * urdf_pose(&joint.origin)));
-                queue.push(child);
-            }
-        }
-        // Up to a fixed parent (only above the base, where the path does not go).
-        if let Some(j) = parent[link] {
-            let joint = &robot.joints[j];
-            let up = link_index[&joint.parent.link];
-            if attach[up].is_none() && joint.joint_type == JointType::Fixed {
-                attach[up] = Some((k, here * urdf_pose(&joint.origin).inverse()));
-                queue.push(up);
-            }
-        }
-    }
-    let mut attached = Vec::with_capacity(robot.links.len());
-    for (i, a) in attach.iter().enumerate() {
-        match a {
-            Some(a) => attached.push(*a),
-            None => return Err(unattached(&robot, &raw, &parent, &link_index, i, &attach)),
-        }
-    }
-    Ok(Structure {
-        robot,
-        raw,
-        link_index,
-        parent,
-        moving,
-        attach: attached,
-    })
+    Ok(())
 }
 
 /// Why link `i` is not attached: a moving joint between it and the chain, or no connection.
 fn unattached(
     robot: &urdf_rs::Robot,
     raw: &RawDoc,
-    parent: &[Option<usize>],
-    link_index: &HashMap<String, usize>,
+    tree: &Tree,
     i: usize,
     attach: &[Option<(usize, Isometry3<f64>)>],
 ) -> ModelError {
+    let (parent, link_index) = (&tree.parent, &tree.link_index);
     let mut at = i;
     let mut culprit = None;
     for _ in 0..robot.links.len() {
