@@ -1,19 +1,13 @@
 //! The command line's shared vocabulary: the closed sets of words the commands take (with their
 //! possible values in `--help`, and a usage error, exit status 2, for any other word: the level
 //! is holderd's `controller::Level`, the time mode holder-sim's `process::TimeMode`, the wake-up
-//! [`Wake`] here) and the parsers of numbers that must be finite and positive, so that no
+//! holderd's `config::Wake`) and the parsers of numbers that must be finite and positive, so that no
 //! argument reaches a command it could make panic.
 
 use clap::ValueEnum;
 
-/// How holderd waits for the robot's joint state (its `[realtime] wake`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Wake {
-    /// iceoryx2 events.
-    Wait,
-    /// Busy-polling.
-    Spin,
-}
+/// How holderd waits for the robot's joint state: its configuration's own `realtime.wake`.
+pub use holderd::config::Wake;
 
 /// The word a value of a closed set is written as, on the command line and in the
 /// configuration.

@@ -288,7 +288,7 @@ fn reference(
     let period = Duration::from_secs_f64(1.0 / rate);
     let nominal_ns = period.as_nanos() as u64;
     let ticks = (seconds * rate).round().max(2.0) as u64;
-    let spin = realtime.wake == "spin";
+    let spin = realtime.wake == holderd::config::Wake::Spin;
     let (ready_tx, ready_rx) = std::sync::mpsc::channel::<()>();
 
     let waiter_root = root.clone();

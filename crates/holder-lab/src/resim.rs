@@ -389,7 +389,7 @@ pub fn resim(opts: &ResimOptions, stop: Arc<AtomicBool>) -> Result<ResimReport> 
     let new_log = dir.join("resim.mcap");
     let run = UpOptions {
         scenario: scenario_path.display().to_string(),
-        level: c.controller.level.clone(),
+        level: c.controller.level.to_string(),
         mode: "lockstep".into(),
         log: new_log.clone(),
         config: Some(config_path),

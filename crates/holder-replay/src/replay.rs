@@ -502,7 +502,7 @@ fn run<const N: usize>(
     let mut report = ReplayReport {
         path: log.path.clone(),
         joints: N,
-        level: log.loaded.config.controller.level.clone(),
+        level: log.loaded.config.controller.level.to_string(),
         config_origin: log.config_origin.clone(),
         urdf_origin: log.urdf_origin.clone(),
         ..ReplayReport::default()

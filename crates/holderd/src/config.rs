@@ -92,12 +92,102 @@ impl Default for RobotConfig {
     }
 }
 
+/// The dotted key (`section.key`) written on line `line` (1-based) of a TOML text, when that
+/// line is a `key = value` line: its section is the last `[table]` header above it.
+fn key_at(text: &str, line: usize) -> Option<String> {
+    let lines: Vec<&str> = text.lines().collect();
+    let here = lines.get(line.checked_sub(1)?)?.trim();
+    let (key, _) = here.split_once('=')?;
+    let key = key.trim();
+    if key.is_empty() || key.starts_with('[') || key.starts_with('#') {
+        return None;
+    }
+    let section = lines[..line - 1]
+        .iter()
+        .rev()
+        .map(|l| l.trim())
+        .find(|l| l.starts_with('[') && l.ends_with(']'))
+        .map(|l| l.trim_matches(|c| c == '[' || c == ']').trim());
+    Some(match section {
+        Some(t) if !t.is_empty() => format!("{t}.{key}"),
+        _ => key.to_string(),
+    })
+}
+
+/// How a joint state finds its wrench sample (`procedure.pairing`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Pairing {
+    /// The newest sample whose sequence is at most the joint state's tick (real time).
+    Latest,
+    /// The sample whose sequence reaches the tick, waited for up to `pairing_wait_ms`
+    /// (simulation only).
+    Lockstep,
+}
+
+/// How the loop waits for the robot's joint state (`realtime.wake`; `holder bench loop
+/// --wake`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Wake {
+    /// Block on iceoryx2 events.
+    Wait,
+    /// Busy-poll.
+    Spin,
+}
+
+/// The log's chunk compression (`log.compression`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LogCompression {
+    /// zstd (the default).
+    Zstd,
+    /// LZ4, faster and larger.
+    Lz4,
+    /// Uncompressed chunks.
+    None,
+}
+
+impl From<LogCompression> for holder_log::Compression {
+    fn from(c: LogCompression) -> Self {
+        match c {
+            LogCompression::Zstd => holder_log::Compression::Zstd,
+            LogCompression::Lz4 => holder_log::Compression::Lz4,
+            LogCompression::None => holder_log::Compression::None,
+        }
+    }
+}
+
+/// The word each closed set's value is written as in the configuration.
+macro_rules! words {
+    ($($ty:ty { $($variant:ident => $word:literal),+ $(,)? })+) => {$(
+        impl $ty {
+            /// Its word in the configuration.
+            pub fn word(self) -> &'static str {
+                match self { $(Self::$variant => $word),+ }
+            }
+        }
+
+        impl std::fmt::Display for $ty {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(self.word())
+            }
+        }
+    )+};
+}
+
+words! {
+    Pairing { Latest => "latest", Lockstep => "lockstep" }
+    Wake { Wait => "wait", Spin => "spin" }
+    LogCompression { Zstd => "zstd", Lz4 => "lz4", None => "none" }
+}
+
 /// The design that holds the RCM and its gains.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerConfig {
     /// "command" (eq. 21, position commands) or "servo" (eq. 22, torque commands).
-    pub level: String,
+    pub level: Level,
     /// Closed-loop IK: fraction of the residual corrected per step.
     pub ik_gain: f64,
     /// Closed-loop IK: pseudoinverse damping.
@@ -136,7 +226,7 @@ impl Default for ControllerConfig {
         let g = ServoGains::default();
         let ik = IkParams::default();
         Self {
-            level: "command".into(),
+            level: Level::Command,
             ik_gain: ik.gain,
             ik_damping: ik.damping,
             rcm_stiffness: g.rcm_stiffness,
@@ -357,7 +447,7 @@ pub struct ProcedureConfig {
     pub tare_spread_moment: f64,
     /// How a joint state finds its wrench sample: "latest" (realtime) or "lockstep" (wait, up to
     /// `pairing_wait_ms`, for the sample whose sequence reaches the joint state's tick).
-    pub pairing: String,
+    pub pairing: Pairing,
     /// Bound on the lockstep wait, ms.
     pub pairing_wait_ms: f64,
     /// The robot and the sensor are simulated (`holder up`, tests): lockstep pairing, a latched
@@ -385,7 +475,7 @@ impl Default for ProcedureConfig {
             tare_samples: s.still.samples,
             tare_spread_force: s.still.spread_force,
             tare_spread_moment: s.still.spread_moment,
-            pairing: "latest".into(),
+            pairing: Pairing::Latest,
             pairing_wait_ms: 200.0,
             simulation: false,
         }
@@ -433,7 +523,7 @@ pub struct LogConfig {
     /// File name stem.
     pub name: String,
     /// "zstd", "lz4" or "none".
-    pub compression: String,
+    pub compression: LogCompression,
     /// Longest time a chunk stays open, ms (at most 1000).
     pub chunk_ms: f64,
     /// Rotate after this many MB (0 = never).
@@ -457,7 +547,7 @@ impl Default for LogConfig {
             enabled: true,
             dir: PathBuf::from("logs"),
             name: "holder".into(),
-            compression: "zstd".into(),
+            compression: LogCompression::Zstd,
             chunk_ms: 500.0,
             rotate_mb: 0.0,
             rotate_s: 0.0,
@@ -473,7 +563,7 @@ impl Default for LogConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct RealtimeConfig {
     /// "wait" (block on iceoryx2 events) or "spin" (busy-poll).
-    pub wake: String,
+    pub wake: Wake,
     /// SCHED_FIFO priority 1-99 (0 = normal scheduling).
     pub priority: i32,
     /// CPU to pin the control thread to (absent = no pinning).
@@ -487,7 +577,7 @@ pub struct RealtimeConfig {
 impl Default for RealtimeConfig {
     fn default() -> Self {
         Self {
-            wake: "wait".into(),
+            wake: Wake::Wait,
             priority: 0,
             cpu: None,
             mlockall: false,
@@ -577,10 +667,16 @@ impl Loaded {
                 .span()
                 .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
                 .unwrap_or(0);
+            // The dotted key the error is at, when it is a key's line: serde's message (an
+            // unknown variant, a wrong type) names the value but not the field.
+            let message = match key_at(text, line) {
+                Some(key) => format!("`{key}`: {}", e.message()),
+                None => e.message().to_string(),
+            };
             ConfigError::Parse {
                 path: path.to_path_buf(),
                 line,
-                message: e.message().to_string(),
+                message,
             }
         })?;
         let loaded = Self {
@@ -612,7 +708,7 @@ impl Loaded {
             return Ok(());
         }
         let only = "for simulation only (procedure.simulation = true)";
-        if p.pairing == "lockstep" {
+        if p.pairing == Pairing::Lockstep {
             return Err(self.invalid(
                 "procedure.pairing",
                 format!("lockstep waits for the sensor's sample of each tick: {only}"),
@@ -697,15 +793,6 @@ impl Loaded {
             && !(a.is_finite() && a.abs() <= 90.0)
         {
             return Err(self.invalid("robot.view_angle_deg", "must be between -90 and 90"));
-        }
-        if !matches!(c.controller.level.as_str(), "command" | "servo") {
-            return Err(self.invalid(
-                "controller.level",
-                format!(
-                    "must be \"command\" or \"servo\", is \"{}\"",
-                    c.controller.level
-                ),
-            ));
         }
         if !(c.controller.ik_gain > 0.0 && c.controller.ik_gain <= 1.0) {
             return Err(self.invalid("controller.ik_gain", "must be in (0, 1]"));
@@ -835,9 +922,6 @@ impl Loaded {
         }
         self.positive("procedure.tare_spread_force", p.tare_spread_force)?;
         self.positive("procedure.tare_spread_moment", p.tare_spread_moment)?;
-        if !matches!(p.pairing.as_str(), "latest" | "lockstep") {
-            return Err(self.invalid("procedure.pairing", "must be \"latest\" or \"lockstep\""));
-        }
         self.positive("procedure.pairing_wait_ms", p.pairing_wait_ms)?;
         Ok(())
     }
@@ -858,9 +942,6 @@ impl Loaded {
             ));
         }
         let g = &c.log;
-        if !matches!(g.compression.as_str(), "zstd" | "lz4" | "none") {
-            return Err(self.invalid("log.compression", "must be \"zstd\", \"lz4\" or \"none\""));
-        }
         if !(g.chunk_ms > 0.0 && g.chunk_ms <= 1000.0) {
             return Err(self.invalid(
                 "log.chunk_ms",
@@ -873,16 +954,13 @@ impl Loaded {
             return Err(self.invalid("log.queue", "must be at least 1024 entries"));
         }
         let r = &c.realtime;
-        if !matches!(r.wake.as_str(), "wait" | "spin") {
-            return Err(self.invalid("realtime.wake", "must be \"wait\" or \"spin\""));
-        }
         if !(0..=99).contains(&r.priority) {
             return Err(self.invalid(
                 "realtime.priority",
                 "must be 0 (normal) or a SCHED_FIFO priority 1-99",
             ));
         }
-        if r.wake == "spin" && r.priority > 0 && !r.allow_spin_fifo {
+        if r.wake == Wake::Spin && r.priority > 0 && !r.allow_spin_fifo {
             return Err(self.invalid(
                 "realtime.wake",
                 "spin under SCHED_FIFO starves the kernel's network softirq thread on a shared core (the sensor's UDP) and trips real-time throttling; use \"wait\", or pin to an isolated core and set allow_spin_fifo = true",
@@ -1000,11 +1078,7 @@ impl Loaded {
         let p = &c.procedure;
         let period = 1.0 / c.robot.rate_hz;
         let settings = Settings {
-            level: if k.level == "servo" {
-                Level::Servo
-            } else {
-                Level::Command
-            },
+            level: k.level,
             period,
             rcm_error_max: l.rcm_error_max,
             trocar_force_max: l.trocar_force_max,

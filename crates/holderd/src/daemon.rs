@@ -268,7 +268,7 @@ pub fn log_header<const N: usize>(
 ) -> LogHeader {
     let c = &loaded.config;
     let mut meta = BTreeMap::new();
-    meta.insert("level".to_string(), c.controller.level.clone());
+    meta.insert("level".to_string(), c.controller.level.word().to_string());
     meta.insert("joints".to_string(), N.to_string());
     meta.insert(
         "urdf_path".to_string(),

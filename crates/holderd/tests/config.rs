@@ -92,7 +92,10 @@ fn overrides_use_the_files_keys() {
         ])
         .unwrap();
     assert_eq!(loaded.config.admittance.mass, 1.0);
-    assert_eq!(loaded.config.controller.level, "servo");
+    assert_eq!(
+        loaded.config.controller.level,
+        holderd::controller::Level::Servo
+    );
     assert!(
         Loaded::defaults()
             .with_overrides(&["admittance.mass=-1".into()])
@@ -199,4 +202,53 @@ fn a_deployment_refuses_what_only_a_simulation_may_do() {
         .unwrap();
     let err = holderd::daemon::check(&lockstep).unwrap_err();
     assert!(format!("{err:#}").contains("simulation"), "{err:#}");
+}
+
+#[test]
+fn every_closed_set_reads_back_its_words_and_refuses_others_by_name() {
+    use holderd::config::{LogCompression, Pairing, Wake};
+    use holderd::controller::Level;
+    let read = |text: String| Loaded::from_str(&text, Path::new("t.toml")).unwrap();
+    for level in [Level::Command, Level::Servo] {
+        let l = read(format!("[controller]\nlevel = \"{level}\"\n"));
+        assert_eq!(l.config.controller.level, level);
+        assert!(l.effective_toml().contains(&format!("level = \"{level}\"")));
+    }
+    for pairing in [Pairing::Latest, Pairing::Lockstep] {
+        let l = read(format!("[procedure]\npairing = \"{pairing}\"\n"));
+        assert_eq!(l.config.procedure.pairing, pairing);
+        assert!(
+            l.effective_toml()
+                .contains(&format!("pairing = \"{pairing}\""))
+        );
+    }
+    for wake in [Wake::Wait, Wake::Spin] {
+        let l = read(format!("[realtime]\nwake = \"{wake}\"\n"));
+        assert_eq!(l.config.realtime.wake, wake);
+    }
+    for c in [
+        LogCompression::Zstd,
+        LogCompression::Lz4,
+        LogCompression::None,
+    ] {
+        let l = read(format!("[log]\ncompression = \"{c}\"\n"));
+        assert_eq!(l.config.log.compression, c);
+        assert!(
+            l.effective_toml()
+                .contains(&format!("compression = \"{c}\""))
+        );
+    }
+    for (text, field, word) in [
+        (
+            "[procedure]\npairing = \"sometimes\"\n",
+            "procedure.pairing",
+            "sometimes",
+        ),
+        ("[realtime]\nwake = \"nap\"\n", "realtime.wake", "nap"),
+        ("[log]\ncompression = \"gzip\"\n", "log.compression", "gzip"),
+    ] {
+        let (line, msg) = refused(text);
+        assert_eq!(line, 2, "{msg}");
+        assert!(msg.contains(field) && msg.contains(word), "{msg}");
+    }
 }

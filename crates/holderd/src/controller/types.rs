@@ -9,7 +9,10 @@ use holder_msgs::{ControlLevel, ControllerState};
 use crate::still::StillSettings;
 
 /// Which of the paper's two designs holds the RCM (`controller.level`; `holder up --level`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
 pub enum Level {
     /// Eq. 21: projected admittance, joint position commands.
     Command,
@@ -32,6 +35,12 @@ impl Level {
             Level::Command => 0,
             Level::Servo => 1,
         }
+    }
+}
+
+impl core::fmt::Display for Level {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.word())
     }
 }
 

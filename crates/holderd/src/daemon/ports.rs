@@ -4,9 +4,7 @@
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use holder_log::{
-    Compression, CycleRecords, LogSummary, Logger, LoggerConfig, LoggerHandle, PushError, Record,
-};
+use holder_log::{CycleRecords, LogSummary, Logger, LoggerConfig, LoggerHandle, PushError, Record};
 use holder_model::Model;
 use holder_msgs::{
     ControllerStatus, Ipc, IpcConfig, JointCommand, JointState, OperatorReply, OperatorRequest,
@@ -14,7 +12,7 @@ use holder_msgs::{
 };
 
 use super::{NODE_NAME, log_header, refuse_other_controllers, snapshot_record};
-use crate::config::{Config, Loaded};
+use crate::config::{Config, Loaded, Pairing};
 use crate::controller::Controller;
 use crate::lock;
 
@@ -131,11 +129,7 @@ impl Log {
             &format!("the log {:?} in {}", c.log.name, dir.display()),
         )?;
         let mut lc = LoggerConfig::new(&dir, &c.log.name);
-        lc.compression = match c.log.compression.as_str() {
-            "lz4" => Compression::Lz4,
-            "none" => Compression::None,
-            _ => Compression::Zstd,
-        };
+        lc.compression = c.log.compression.into();
         lc.chunk_max_duration = Duration::from_secs_f64(c.log.chunk_ms * 1e-3);
         lc.rotate_bytes = (c.log.rotate_mb > 0.0).then_some((c.log.rotate_mb * 1e6) as u64);
         lc.rotate_duration =
@@ -150,7 +144,7 @@ impl Log {
         Ok(Some(Self {
             handle,
             logger,
-            lockstep: c.procedure.pairing == "lockstep",
+            lockstep: c.procedure.pairing == Pairing::Lockstep,
             _lock: log_lock,
         }))
     }

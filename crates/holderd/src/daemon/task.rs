@@ -20,7 +20,7 @@ use super::{
     PEER_CHECK, RunSummary, Timing, below_payload_inertia, final_hold, note_truth, snapshot_record,
     thread_cpu_ns, truth_record, wrench_in,
 };
-use crate::config::Loaded;
+use crate::config::{self, Loaded, Wake};
 use crate::controller::{
     Action, CommandMode, Controller, CycleInput, CycleOutput, Fault, Level, State, WrenchIn,
 };
@@ -123,8 +123,8 @@ impl<const N: usize> Task<N> {
         rt::apply(&c.realtime);
         let task = Self {
             level,
-            lockstep: c.procedure.pairing == "lockstep",
-            spin: c.realtime.wake == "spin",
+            lockstep: c.procedure.pairing == config::Pairing::Lockstep,
+            spin: c.realtime.wake == Wake::Spin,
             snapshot_every: (c.robot.rate_hz.round() as u64).max(1),
             joint_deadline: Duration::from_secs_f64(c.procedure.joint_state_timeout_ms * 1e-3),
             pairing_wait: Duration::from_secs_f64(c.procedure.pairing_wait_ms * 1e-3),
