@@ -11,46 +11,16 @@
 //!
 //! The measured reading adds a constant bias and seeded Gaussian noise, quantises to the sensor's
 //! resolution, converts to counts, and saturates each axis at its range.
+//!
+//! Wrenches are rcm-core's [`Wrench`] (force N, moment N m), the type the controller reads
+//! the load cell with.
 
 use nalgebra::{Isometry3, Matrix3, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
+use rcm_core::wrench::Wrench;
 use serde::Deserialize;
-
-/// A force and moment in one frame.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Wrench {
-    /// Force, N.
-    pub force: Vector3<f64>,
-    /// Moment, N m.
-    pub torque: Vector3<f64>,
-}
-
-impl Wrench {
-    /// `[Fx, Fy, Fz, Tx, Ty, Tz]`.
-    pub fn to_array(&self) -> [f64; 6] {
-        [
-            self.force.x,
-            self.force.y,
-            self.force.z,
-            self.torque.x,
-            self.torque.y,
-            self.torque.z,
-        ]
-    }
-
-    /// The same wrench expressed in `frame`, given in this wrench's frame: the force in its
-    /// axes, the moment about its origin (`T' = R^T (T - p x F)`).
-    pub fn in_frame(&self, frame: &Isometry3<f64>) -> Wrench {
-        let p = frame.translation.vector;
-        let r = frame.rotation.inverse();
-        Wrench {
-            force: r * self.force,
-            torque: r * (self.torque - p.cross(&self.force)),
-        }
-    }
-}
 
 /// Sensor characteristics.
 #[derive(Clone, Debug, Deserialize, PartialEq)]

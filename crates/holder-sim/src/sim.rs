@@ -56,13 +56,14 @@
 
 use nalgebra::{Isometry3, Matrix3, Matrix6, SVector, Translation3, UnitQuaternion, Vector3};
 use rcm_core::kinematics;
+use rcm_core::wrench::Wrench;
 use rcm_core::{Chain, ToolFrames};
 
 use crate::arm::{Arm, ArmOptions, BodyTwist, PointForce};
 use crate::error::SimError;
 use crate::hand::{Hand, HandWrench};
 use crate::interface::PositionInterface;
-use crate::loadcell::{LoadCell, LoadCellConfig, PayloadState, Reading, Wrench, ideal_reading};
+use crate::loadcell::{LoadCell, LoadCellConfig, PayloadState, Reading, ideal_reading};
 use crate::patient::{TrocarConfig, WallForce};
 use crate::plant::{DelayLine, PlantConfig};
 use crate::scenario::Scenario;
@@ -287,6 +288,15 @@ pub fn find_start_pose(
         )));
     }
     Ok(q.into())
+}
+
+/// `wrench` (the model's sensor frame, moment about its origin, N and N m) expressed in the load
+/// cell's own frame `mount`, given in the model's sensor frame (m): the force in the cell's
+/// axes, the moment about its origin, `T' = R^T (T - p x F)`.
+fn in_mount_frame(wrench: &Wrench, mount: &Isometry3<f64>) -> Wrench {
+    wrench
+        .moved(&Vector3::zeros(), &mount.translation.vector)
+        .rotated(&mount.rotation.inverse())
 }
 
 /// The simulated world.
@@ -558,7 +568,7 @@ impl Sim {
     /// the sensor's own frame when it is mounted off, then through its measuring chain.
     fn measure(&mut self, wrench: &Wrench) -> Reading {
         match &self.sensor_mount {
-            Some(mount) => self.loadcell.measure(&wrench.in_frame(mount)),
+            Some(mount) => self.loadcell.measure(&in_mount_frame(wrench, mount)),
             None => self.loadcell.measure(wrench),
         }
     }
