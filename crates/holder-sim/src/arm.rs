@@ -147,6 +147,193 @@ impl Default for ArmOptions {
     }
 }
 
+/// The link bodies of the chain in a rapier world, as [`insert_links`] builds them.
+struct LinkBodies<const N: usize> {
+    /// Rigid bodies of the base (index 0) and of links 1..=N.
+    links: Vec<RigidBodyHandle>,
+    /// The last link's pose at q = 0, world.
+    last_pose: Isometry3<f64>,
+    kinds: [JointKind; N],
+    /// Joint axis in the child link's frame.
+    axes: [Unit<Vector3<f64>>; N],
+}
+
+/// The payload body fixed to the last link at the sensor frame, as [`insert_payload`] builds it.
+struct PayloadBody {
+    body: RigidBodyHandle,
+    /// Multibody joint handle of the payload's fixed joint, used to reach the multibody.
+    handle: MultibodyJointHandle,
+    /// Multibody link id of the payload body.
+    link: usize,
+}
+
+/// A rapier world with `chain`'s gravity (m/s^2) and `options`' step (s) and substeps; fails
+/// when the step is not positive and finite.
+fn physics_world<const N: usize>(
+    chain: &Chain<N>,
+    options: &ArmOptions,
+) -> Result<PhysicsWorld, SimError> {
+    if !(options.dt.is_finite() && options.dt > 0.0) {
+        return Err(SimError::Config(format!(
+            "physics step {} s is not positive",
+            options.dt
+        )));
+    }
+    let mut world = PhysicsWorld::new();
+    world.gravity = to_rv(&chain.gravity);
+    world.integration_parameters.dt = options.dt;
+    world.integration_parameters.num_solver_iterations = options.substeps.max(1);
+    Ok(world)
+}
+
+/// The inertia link `i` (0-based joint index) gets as a body: the model's, except that the
+/// last link gives up the payload, which is a body of its own here (the model folds the URDF's
+/// tool links into the last link). Fails when the mass (kg) is not positive and finite or the
+/// inertia is not finite.
+fn link_inertia<const N: usize>(
+    chain: &Chain<N>,
+    tool: &ToolFrames,
+    i: usize,
+) -> Result<Inertia, SimError> {
+    let joint = &chain.joints[i];
+    let inertia = if i + 1 == N {
+        joint
+            .inertia
+            .without(&tool.payload.transformed(&tool.sensor))
+    } else {
+        joint.inertia
+    };
+    let finite = inertia.mass.is_finite()
+        && inertia.com.iter().all(|c| c.is_finite())
+        && inertia.inertia.iter().all(|c| c.is_finite());
+    if !(finite && inertia.mass > 0.0) {
+        return Err(SimError::Model(format!(
+            "link {} has mass {} kg: the multibody needs a positive finite mass",
+            i + 1,
+            inertia.mass
+        )));
+    }
+    Ok(inertia)
+}
+
+/// Inserts the fixed base and one dynamic body per moving link at q = 0, each joined to its
+/// parent by a multibody joint with one free axis (rapier's x, turned onto the model's axis).
+fn insert_links<const N: usize>(
+    world: &mut PhysicsWorld,
+    chain: &Chain<N>,
+    tool: &ToolFrames,
+) -> Result<LinkBodies<N>, SimError> {
+    let base = world.insert_body(RigidBodyBuilder::fixed().pose(to_pose(&chain.base)));
+    let mut links = vec![base];
+    let mut pose = chain.base;
+    let mut axes = [Vector3::x_axis(); N];
+    let mut kinds = [JointKind::Revolute; N];
+    for (i, joint) in chain.joints.iter().enumerate() {
+        let inertia = link_inertia(chain, tool, i)?;
+        pose *= joint.origin;
+        let body = world.insert_body(
+            RigidBodyBuilder::dynamic()
+                .pose(to_pose(&pose))
+                .can_sleep(false)
+                .additional_mass_properties(mass_properties(&inertia)),
+        );
+        let align = axis_alignment(&joint.axis);
+        let mask = match joint.kind {
+            JointKind::Revolute => JointAxesMask::LOCKED_REVOLUTE_AXES,
+            JointKind::Prismatic => JointAxesMask::LOCKED_PRISMATIC_AXES,
+        };
+        let frame1 = joint.origin * Isometry3::from_parts(Translation3::identity(), align);
+        let frame2 = Isometry3::from_parts(Translation3::identity(), align);
+        let data = GenericJointBuilder::new(mask)
+            .local_frame1(to_pose(&frame1))
+            .local_frame2(to_pose(&frame2))
+            .build();
+        let parent = links[i];
+        world
+            .multibody_joints
+            .insert(parent, body, data, true)
+            .ok_or_else(|| SimError::Model(format!("rapier refused joint {}", i + 1)))?;
+        links.push(body);
+        axes[i] = joint.axis;
+        kinds[i] = joint.kind;
+    }
+    Ok(LinkBodies {
+        links,
+        last_pose: pose,
+        kinds,
+        axes,
+    })
+}
+
+/// Inserts the payload (`tool.payload`, sensor frame) as a body fixed to the last link `last`
+/// at the sensor frame, the last link at `last_pose` (world). Fails when the payload's mass
+/// (kg) is not positive and finite: the load cell is Newton-Euler on this body.
+fn insert_payload(
+    world: &mut PhysicsWorld,
+    last: RigidBodyHandle,
+    last_pose: &Isometry3<f64>,
+    tool: &ToolFrames,
+) -> Result<PayloadBody, SimError> {
+    let payload = &tool.payload;
+    if !(payload.mass.is_finite() && payload.mass > 0.0) {
+        return Err(SimError::Model(format!(
+            "payload mass {} kg: the load cell needs a positive payload",
+            payload.mass
+        )));
+    }
+    let sensor_pose = last_pose * tool.sensor;
+    let body = world.insert_body(
+        RigidBodyBuilder::dynamic()
+            .pose(to_pose(&sensor_pose))
+            .can_sleep(false)
+            .additional_mass_properties(mass_properties(payload)),
+    );
+    let fixed = GenericJointBuilder::new(JointAxesMask::LOCKED_FIXED_AXES)
+        .local_frame1(to_pose(&tool.sensor))
+        .local_frame2(RPose::IDENTITY)
+        .build();
+    let handle = world
+        .multibody_joints
+        .insert(last, body, fixed, true)
+        .ok_or_else(|| SimError::Model("rapier refused the payload joint".into()))?;
+    let link = world
+        .multibody_joints
+        .rigid_body_link(body)
+        .map(|l| l.id)
+        .ok_or_else(|| SimError::Model("payload is not in the multibody".into()))?;
+    Ok(PayloadBody { body, handle, link })
+}
+
+/// Settles the multibody behind `handle` as a fixed-base chain of N degrees of freedom and
+/// sets each joint's damping to the viscous friction `viscous` (N m s/rad) and its armature
+/// to the model's (kg m^2). Fails when rapier counts another number of degrees of freedom.
+fn configure_multibody<const N: usize>(
+    world: &mut PhysicsWorld,
+    handle: MultibodyJointHandle,
+    chain: &Chain<N>,
+    viscous: &[f64],
+) -> Result<(), SimError> {
+    let (mb, _) = world
+        .multibody_joints
+        .get_mut(handle)
+        .ok_or_else(|| SimError::Model("multibody missing".into()))?;
+    // The root's type (fixed base, no degrees of freedom) is settled by the first forward
+    // kinematics; until then rapier counts it as a free 6-DOF root.
+    mb.forward_kinematics(&world.bodies, true);
+    mb.set_self_contacts_enabled(false);
+    let ndofs = mb.ndofs();
+    if ndofs != N {
+        return Err(SimError::Model(format!(
+            "multibody has {ndofs} degrees of freedom, model has {N}"
+        )));
+    }
+    for i in 0..N {
+        mb.damping_mut()[i] = viscous.get(i).copied().unwrap_or(0.0);
+        mb.armature_mut()[i] = chain.joints[i].armature;
+    }
+    Ok(())
+}
+
 impl<const N: usize> Arm<N> {
     /// Builds the multibody at q = 0, at rest.
     ///
@@ -157,138 +344,25 @@ impl<const N: usize> Arm<N> {
         tool: &ToolFrames,
         options: &ArmOptions,
     ) -> Result<Self, SimError> {
-        if !(options.dt.is_finite() && options.dt > 0.0) {
-            return Err(SimError::Config(format!(
-                "physics step {} s is not positive",
-                options.dt
-            )));
-        }
-        let mut world = PhysicsWorld::new();
-        world.gravity = to_rv(&chain.gravity);
-        world.integration_parameters.dt = options.dt;
-        world.integration_parameters.num_solver_iterations = options.substeps.max(1);
-
-        let base = world.insert_body(RigidBodyBuilder::fixed().pose(to_pose(&chain.base)));
-        let mut links = vec![base];
-        let mut pose = chain.base;
-        let mut axes = [Vector3::x_axis(); N];
-        let mut kinds = [JointKind::Revolute; N];
-        let mut handle = None;
-        for (i, joint) in chain.joints.iter().enumerate() {
-            // The model's last link carries the payload (the URDF's tool links are folded into
-            // it); here the payload is its own body, so the last link keeps only the rest.
-            let bare;
-            let inertia = if i + 1 == N {
-                bare = joint
-                    .inertia
-                    .without(&tool.payload.transformed(&tool.sensor));
-                &bare
-            } else {
-                &joint.inertia
-            };
-            let finite = inertia.mass.is_finite()
-                && inertia.com.iter().all(|c| c.is_finite())
-                && inertia.inertia.iter().all(|c| c.is_finite());
-            if !(finite && inertia.mass > 0.0) {
-                return Err(SimError::Model(format!(
-                    "link {} has mass {} kg: the multibody needs a positive finite mass",
-                    i + 1,
-                    inertia.mass
-                )));
-            }
-            pose *= joint.origin;
-            let body = world.insert_body(
-                RigidBodyBuilder::dynamic()
-                    .pose(to_pose(&pose))
-                    .can_sleep(false)
-                    .additional_mass_properties(mass_properties(inertia)),
-            );
-            let align = axis_alignment(&joint.axis);
-            let mask = match joint.kind {
-                JointKind::Revolute => JointAxesMask::LOCKED_REVOLUTE_AXES,
-                JointKind::Prismatic => JointAxesMask::LOCKED_PRISMATIC_AXES,
-            };
-            let frame1 = joint.origin * Isometry3::from_parts(Translation3::identity(), align);
-            let frame2 = Isometry3::from_parts(Translation3::identity(), align);
-            let data = GenericJointBuilder::new(mask)
-                .local_frame1(to_pose(&frame1))
-                .local_frame2(to_pose(&frame2))
-                .build();
-            let parent = links[i];
-            world
-                .multibody_joints
-                .insert(parent, body, data, true)
-                .ok_or_else(|| SimError::Model(format!("rapier refused joint {}", i + 1)))?;
-            links.push(body);
-            axes[i] = joint.axis;
-            kinds[i] = joint.kind;
-        }
-
-        let payload = &tool.payload;
-        if !(payload.mass.is_finite() && payload.mass > 0.0) {
-            return Err(SimError::Model(format!(
-                "payload mass {} kg: the load cell needs a positive payload",
-                payload.mass
-            )));
-        }
-        let sensor_pose = pose * tool.sensor;
-        let payload_body = world.insert_body(
-            RigidBodyBuilder::dynamic()
-                .pose(to_pose(&sensor_pose))
-                .can_sleep(false)
-                .additional_mass_properties(mass_properties(payload)),
-        );
-        let fixed = GenericJointBuilder::new(JointAxesMask::LOCKED_FIXED_AXES)
-            .local_frame1(to_pose(&tool.sensor))
-            .local_frame2(RPose::IDENTITY)
-            .build();
-        let last = *links.last().unwrap_or(&base);
-        handle = handle.or(world
-            .multibody_joints
-            .insert(last, payload_body, fixed, true));
-        let handle =
-            handle.ok_or_else(|| SimError::Model("rapier refused the payload joint".into()))?;
-        let payload_link = world
-            .multibody_joints
-            .rigid_body_link(payload_body)
-            .map(|l| l.id)
-            .ok_or_else(|| SimError::Model("payload is not in the multibody".into()))?;
-
+        let mut world = physics_world(chain, options)?;
+        let bodies = insert_links(&mut world, chain, tool)?;
+        let last = *bodies.links.last().unwrap_or(&bodies.links[0]);
+        let payload = insert_payload(&mut world, last, &bodies.last_pose, tool)?;
+        configure_multibody(&mut world, payload.handle, chain, &options.viscous)?;
         let mut arm = Self {
             world,
-            links,
-            payload: payload_body,
-            handle,
-            payload_link,
-            kinds,
-            axes,
-            payload_mass: payload.mass,
-            payload_com: payload.com,
-            payload_inertia: payload.inertia,
+            links: bodies.links,
+            payload: payload.body,
+            handle: payload.handle,
+            payload_link: payload.link,
+            kinds: bodies.kinds,
+            axes: bodies.axes,
+            payload_mass: tool.payload.mass,
+            payload_com: tool.payload.com,
+            payload_inertia: tool.payload.inertia,
             viscous: core::array::from_fn(|i| options.viscous.get(i).copied().unwrap_or(0.0)),
             dt: options.dt,
         };
-        {
-            let world = &mut arm.world;
-            let (mb, _) = world
-                .multibody_joints
-                .get_mut(handle)
-                .ok_or_else(|| SimError::Model("multibody missing".into()))?;
-            // The root's type (fixed base, no degrees of freedom) is settled by the first
-            // forward kinematics; until then rapier counts it as a free 6-DOF root.
-            mb.forward_kinematics(&world.bodies, true);
-            mb.set_self_contacts_enabled(false);
-            let ndofs = mb.ndofs();
-            if ndofs != N {
-                return Err(SimError::Model(format!(
-                    "multibody has {ndofs} degrees of freedom, model has {N}"
-                )));
-            }
-            for i in 0..N {
-                mb.damping_mut()[i] = options.viscous.get(i).copied().unwrap_or(0.0);
-                mb.armature_mut()[i] = chain.joints[i].armature;
-            }
-        }
         arm.set_state(&[0.0; N], &[0.0; N]);
         Ok(arm)
     }

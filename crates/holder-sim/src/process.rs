@@ -34,7 +34,7 @@ use holder_ft::rdt::RdtRecord;
 use holder_ft::server::{RdtServer, ServerEvent};
 use holder_msgs::{
     Ipc, IpcConfig, JointCommand, JointCommandMode, JointState as JointStateMsg, OperatorRequest,
-    SimTruth, joint_state_flags,
+    Publisher, SimTruth, Subscriber, joint_state_flags,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -280,6 +280,37 @@ struct RdtDevice {
 }
 
 impl RdtDevice {
+    /// Binds the device on `config.rdt_bind` for `sim`'s load cell (its range in counts is what
+    /// the saturated-sensor fault reports), the fault draws seeded by `config.faults.seed`.
+    fn bind(sim: &Sim, config: &ProcessConfig) -> Result<Self> {
+        let server = RdtServer::bind(config.rdt_bind.as_str())
+            .with_context(|| format!("binding RDT on {}", config.rdt_bind))?;
+        let cell = sim.loadcell_config();
+        let range_counts = core::array::from_fn(|i| {
+            let per = if i < 3 {
+                cell.counts_per_force
+            } else {
+                cell.counts_per_torque
+            };
+            (cell.range[i] * per)
+                .round()
+                .clamp(i32::MIN as f64, i32::MAX as f64) as i32
+        });
+        Ok(Self {
+            server,
+            rng: ChaCha8Rng::seed_from_u64(config.faults.seed),
+            faults: config.faults.clone(),
+            held_back: None,
+            frozen: None,
+            bias: [0; 6],
+            range_counts,
+            counts_per_force: cell.counts_per_force,
+            dt: sim.dt(),
+        })
+    }
+
+    /// Sends the record of `tick` at `time` (s) with the load cell's `counts`, after a bias
+    /// request's software bias and the configured faults.
     fn publish(&mut self, time: f64, tick: u64, counts: [i32; 6]) -> Result<()> {
         for event in self.server.poll().context("RDT socket")? {
             if let ServerEvent::Bias { .. } = event {
@@ -327,78 +358,28 @@ impl RdtDevice {
 
 /// Runs the world as the robot process until `duration` or until `stop` is raised. `ready` is
 /// called once with the bound RDT address, when the services exist.
+///
+/// The run's lifecycle: start (the iceoryx2 ports and the RDT device open), one cycle per tick
+/// (paced by the wall clock in real time), finish (the pacing log written, the summary).
 pub fn run(
-    mut sim: Sim,
+    sim: Sim,
     config: &ProcessConfig,
     stop: Arc<AtomicBool>,
     ready: impl FnOnce(std::net::SocketAddr),
 ) -> Result<RunSummary> {
-    let mut ipc_config = IpcConfig::new(&config.prefix, "holder-sim");
-    ipc_config.root.clone_from(&config.iceoryx_root);
-    let ipc = Ipc::open(ipc_config).context("opening iceoryx2")?;
-    let names = ipc.names().clone();
-    let mut states = ipc.publisher::<JointStateMsg>(&names.joint_state())?;
-    let mut truths = ipc.publisher::<SimTruth>(&names.sim_truth())?;
-    let mut commands = ipc.subscriber::<JointCommand>(&names.joint_command())?;
-    let mut requests = ipc.publisher::<OperatorRequest>(&names.request())?;
-    let mut pedal = ipc.publisher::<OperatorRequest>(&names.deadman())?;
-    let script: Vec<(u64, OperatorRequest)> = if config.operator {
-        sim.scenario()
-            .operator
-            .iter()
-            .filter_map(|step| {
-                let mut req = OperatorRequest::new(step.action_code()?, 0x5115);
-                req.arg = step.arg;
-                if step.action == "register" && req.arg[0] == 0.0 {
-                    req.arg[0] = sim.scenario().insertion_depth;
-                }
-                Some(((step.at / sim.dt()).round() as u64, req))
-            })
-            .collect()
-    } else {
-        Vec::new()
-    };
-    let deadman = config.operator && sim.scenario().deadman;
-    let mut next_step = 0;
-    let server = RdtServer::bind(config.rdt_bind.as_str())
-        .with_context(|| format!("binding RDT on {}", config.rdt_bind))?;
-    let range = sim.loadcell_config().clone();
-    let range_counts = core::array::from_fn(|i| {
-        let per = if i < 3 {
-            range.counts_per_force
-        } else {
-            range.counts_per_torque
-        };
-        (range.range[i] * per)
-            .round()
-            .clamp(i32::MIN as f64, i32::MAX as f64) as i32
-    });
-    let mut device = RdtDevice {
-        server,
-        rng: ChaCha8Rng::seed_from_u64(config.faults.seed),
-        faults: config.faults.clone(),
-        held_back: None,
-        frozen: None,
-        bias: [0; 6],
-        range_counts,
-        counts_per_force: range.counts_per_force,
-        dt: sim.dt(),
-    };
-    ready(device.server.local_addr()?);
+    let mut robot = Robot::start(sim, config)?;
+    ready(robot.device.server.local_addr()?);
 
-    let period = Duration::from_secs_f64(sim.dt());
-    let steps = (config.duration / sim.dt()).round() as u64;
+    let period = Duration::from_secs_f64(robot.sim.dt());
+    let steps = (config.duration / robot.sim.dt()).round() as u64;
     let started = Instant::now();
     let mut next = started;
-    let mut summary = RunSummary::default();
-    let mut out = sim.step_zero();
+    // Allocated before the first tick: the loop records its start times without allocating.
     let mut tick_starts: Vec<u64> = Vec::with_capacity(if config.pacing_log.is_some() {
         steps as usize
     } else {
         0
     });
-    let mut previous_state: Option<JointStateMsg> = None;
-    let realtime = config.mode == TimeMode::Realtime;
     for _ in 0..steps {
         if stop.load(Ordering::Relaxed) {
             break;
@@ -406,46 +387,201 @@ pub fn run(
         if config.pacing_log.is_some() {
             tick_starts.push(holder_msgs::monotonic_ns());
         }
-        let tick = out.state.tick;
-        // The operator acts before this tick's joint state, one request per tick.
-        if next_step < script.len() && script[next_step].0 <= tick {
-            requests.send(&script[next_step].1)?;
-            next_step += 1;
+        robot.cycle(steps, &stop)?;
+        if config.mode == TimeMode::Realtime {
+            pace(&mut next, period);
+        }
+    }
+    robot.finish(started, &tick_starts)
+}
+
+/// The process's iceoryx2 side: the joint states and the ground truth out, the commands in,
+/// and the scenario operator's requests and enabling pedal out. The fields drop in order, the
+/// node (`_ipc`) last.
+struct Ports {
+    pedal: Publisher<OperatorRequest>,
+    requests: Publisher<OperatorRequest>,
+    commands: Subscriber<JointCommand>,
+    truths: Publisher<SimTruth>,
+    states: Publisher<JointStateMsg>,
+    /// The node the ports belong to, kept for their lifetime.
+    _ipc: Ipc,
+}
+
+impl Ports {
+    /// Opens the iceoryx2 node named `holder-sim` under `config`'s prefix and root, and its
+    /// ports.
+    fn open(config: &ProcessConfig) -> Result<Self> {
+        let mut ipc_config = IpcConfig::new(&config.prefix, "holder-sim");
+        ipc_config.root.clone_from(&config.iceoryx_root);
+        let ipc = Ipc::open(ipc_config).context("opening iceoryx2")?;
+        let names = ipc.names().clone();
+        let states = ipc.publisher::<JointStateMsg>(&names.joint_state())?;
+        let truths = ipc.publisher::<SimTruth>(&names.sim_truth())?;
+        let commands = ipc.subscriber::<JointCommand>(&names.joint_command())?;
+        let requests = ipc.publisher::<OperatorRequest>(&names.request())?;
+        let pedal = ipc.publisher::<OperatorRequest>(&names.deadman())?;
+        Ok(Self {
+            pedal,
+            requests,
+            commands,
+            truths,
+            states,
+            _ipc: ipc,
+        })
+    }
+}
+
+/// The client identifier on every request the simulated operator sends.
+const OPERATOR_CLIENT: u64 = 0x5115;
+
+/// The scenario's operator: its requests, each at its tick, the enabling pedal's heartbeat
+/// every 10 ticks while it is held, and the shutdown at the run's last tick.
+struct Operator {
+    /// The requests and the tick each is due at, in order.
+    script: Vec<(u64, OperatorRequest)>,
+    /// The next request of `script` to send.
+    next: usize,
+    /// The operator plays at all (off when a person drives the daemon with `holder ctl`).
+    playing: bool,
+    /// The operator holds the pedal (the scenario's `deadman`).
+    deadman: bool,
+    /// The pedal's release by fault injection, s.
+    deadman_stop_at: Option<f64>,
+}
+
+impl Operator {
+    /// The operator of `sim`'s scenario; a `register` request without a depth registers at the
+    /// scenario's insertion depth, m.
+    fn new(sim: &Sim, config: &ProcessConfig) -> Self {
+        let script = if config.operator {
+            sim.scenario()
+                .operator
+                .iter()
+                .filter_map(|step| {
+                    let mut req = OperatorRequest::new(step.action_code()?, OPERATOR_CLIENT);
+                    req.arg = step.arg;
+                    if step.action == "register" && req.arg[0] == 0.0 {
+                        req.arg[0] = sim.scenario().insertion_depth;
+                    }
+                    Some(((step.at / sim.dt()).round() as u64, req))
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        Self {
+            script,
+            next: 0,
+            playing: config.operator,
+            deadman: config.operator && sim.scenario().deadman,
+            deadman_stop_at: config.robot.deadman_stop_at,
+        }
+    }
+
+    /// Acts before the joint state of `tick` at `time` (s, a step of `dt` s): at most one
+    /// request per tick, the shutdown if this is the run's `last` tick, the pedal's heartbeat.
+    fn act(&mut self, ports: &mut Ports, tick: u64, time: f64, dt: f64, last: bool) -> Result<()> {
+        if let Some((due, request)) = self.script.get(self.next)
+            && *due <= tick
+        {
+            ports.requests.send(request)?;
+            self.next += 1;
         }
         // At the scenario's end the operator shuts the daemon down (it holds and closes its log)
         // before the robot stops, so the end of a run is not a silent robot.
-        if config.operator && summary.steps + 1 == steps {
-            requests.send(&OperatorRequest::new(
+        if self.playing && last {
+            ports.requests.send(&OperatorRequest::new(
                 holder_msgs::OperatorAction::Shutdown,
-                0x5115,
+                OPERATOR_CLIENT,
             ))?;
         }
-        let time = out.state.time;
-        let dt = sim.dt();
-        let pedal_down = !config
-            .robot
-            .deadman_stop_at
-            .is_some_and(|t0| time >= t0 - 0.5 * dt);
-        if deadman && pedal_down && tick.is_multiple_of(10) {
-            pedal.send(&OperatorRequest::new(
+        let pedal_down = !self.deadman_stop_at.is_some_and(|t0| time >= t0 - 0.5 * dt);
+        if self.deadman && pedal_down && tick.is_multiple_of(10) {
+            ports.pedal.send(&OperatorRequest::new(
                 holder_msgs::OperatorAction::Deadman,
-                0x5115,
+                OPERATOR_CLIENT,
             ))?;
         }
+        Ok(())
+    }
+}
+
+/// One run of the robot process: the world, its ports and what is carried from tick to tick.
+/// The fields drop in order: the RDT socket, the iceoryx2 ports, then the world.
+struct Robot<'a> {
+    device: RdtDevice,
+    ports: Ports,
+    operator: Operator,
+    sim: Sim,
+    config: &'a ProcessConfig,
+    /// The current tick's joint state, load-cell reading and ground truth.
+    out: StepOutput,
+    /// The joint state sent before the current tick's (the out-of-order fault sends it again).
+    previous_state: Option<JointStateMsg>,
+    summary: RunSummary,
+}
+
+impl<'a> Robot<'a> {
+    /// Opens the iceoryx2 ports, binds the RDT device and takes tick 0's output.
+    fn start(mut sim: Sim, config: &'a ProcessConfig) -> Result<Self> {
+        let ports = Ports::open(config)?;
+        let operator = Operator::new(&sim, config);
+        let device = RdtDevice::bind(&sim, config)?;
+        let out = sim.step_zero();
+        Ok(Self {
+            device,
+            ports,
+            operator,
+            sim,
+            config,
+            out,
+            previous_state: None,
+            summary: RunSummary::default(),
+        })
+    }
+
+    /// Tick k of a run of `steps`: the operator acts, the joint state, the load cell's record
+    /// and the ground truth of tick k go out, the command answering tick k reaches the world,
+    /// and the world steps to tick k + 1.
+    fn cycle(&mut self, steps: u64, stop: &AtomicBool) -> Result<()> {
+        let state = &self.out.state;
+        let last = self.summary.steps + 1 == steps;
+        self.operator
+            .act(&mut self.ports, state.tick, state.time, self.sim.dt(), last)?;
+        let published = self.publish()?;
+        let answer = self.answer(published, stop);
+        self.deliver(answer);
+        self.out = self.sim.step();
+        // Counted from the joint state: with a command delay the servo's verdict comes with the
+        // step the command reaches it in.
+        self.summary.refused_commands += u64::from(self.out.state.command_refused);
+        self.summary.steps += 1;
+        Ok(())
+    }
+
+    /// Sends the current tick's joint state with the robot's faults (a pause before it, a jump
+    /// in it, a repeat or an older state after it), the load cell's record (before the joint
+    /// state in lockstep, after it in real time) and the ground truth. Returns when the joint
+    /// state went out.
+    fn publish(&mut self) -> Result<Instant> {
+        let out = &self.out;
+        let (tick, time, dt) = (out.state.tick, out.state.time, self.sim.dt());
+        let realtime = self.config.mode == TimeMode::Realtime;
         // In lockstep the load cell's record goes out first: the daemon waits for the record of
         // its tick before it answers.
         if !realtime {
-            device.publish(out.state.time, tick, out.reading.counts)?;
+            self.device.publish(time, tick, out.reading.counts)?;
         }
-        let faults = &config.robot;
+        let faults = &self.config.robot;
         if RobotFaults::hits(faults.pause_at, time, dt) {
             std::thread::sleep(Duration::from_secs_f64(faults.pause_ms.max(0.0) * 1e-3));
         }
-        let mut state = state_message(&out);
+        let mut state = state_message(out);
         if RobotFaults::hits(faults.jump_at, time, dt) {
             state.position[0] += faults.jump_rad;
         }
-        states.send(&state)?;
+        self.ports.states.send(&state)?;
         let published = Instant::now();
         if realtime {
             // Give the core up at once, as a robot controller's cycle does once its state is out:
@@ -458,105 +594,137 @@ pub fn run(
             // us before, 9.4 and 8.8 us after). In real time the daemon pairs the newest record
             // it holds, so it now mostly takes the previous tick's, 1 ms older, as it would
             // from a load cell streaming on its own clock.
-            device.publish(out.state.time, tick, out.reading.counts)?;
+            self.device.publish(time, tick, out.reading.counts)?;
         }
         if RobotFaults::hits(faults.repeat_at, time, dt) {
-            states.send(&state)?;
+            self.ports.states.send(&state)?;
         }
         if RobotFaults::hits(faults.reorder_at, time, dt)
-            && let Some(previous) = &previous_state
+            && let Some(previous) = &self.previous_state
         {
-            states.send(previous)?;
+            self.ports.states.send(previous)?;
         }
-        previous_state = Some(state);
-        truths.send(&truth_message(&out))?;
+        self.previous_state = Some(state);
+        self.ports.truths.send(&truth_message(out))?;
+        Ok(published)
+    }
 
-        let answer = match config.mode {
+    /// The command answering the current tick, if one came in time: in lockstep waited for up
+    /// to `lockstep_wait` (s), in real time polled until half a step after the joint state's
+    /// publication at `published`. Under the late-command fault an answer counts as late and
+    /// is dropped.
+    fn answer(&mut self, published: Instant, stop: &AtomicBool) -> Option<JointCommand> {
+        let (tick, time, dt) = (self.out.state.tick, self.out.state.time, self.sim.dt());
+        let answer = match self.config.mode {
             TimeMode::Lockstep => {
-                let deadline = Instant::now() + Duration::from_secs_f64(config.lockstep_wait);
-                let mut found = None;
-                while found.is_none() && !stop.load(Ordering::Relaxed) {
-                    let left = deadline.saturating_duration_since(Instant::now());
-                    if left.is_zero() {
-                        break;
-                    }
-                    match commands.wait(left.min(Duration::from_millis(50))) {
-                        Ok(Some(c)) if c.tick == tick => found = Some(c),
-                        // Answers to other ticks are stale; invalid samples are counted by
-                        // the subscriber.
-                        Ok(_) | Err(_) => {}
-                    }
-                }
-                found
+                let wait = Duration::from_secs_f64(self.config.lockstep_wait);
+                wait_for_answer(&mut self.ports.commands, tick, wait, stop)
             }
             TimeMode::Realtime => {
-                // Poll for this tick's answer until half a period after the joint state's
-                // publication, as a drive checks for its setpoint in its own cycle. Polling, not
-                // blocking on the command service's event: a notify that wakes a blocked process
-                // costs the daemon several microseconds inside its send, between its sample and
-                // its command. The half period counts from the publication, not from the tick's
-                // schedule: ticks that catch up with the schedule after this process was held up
-                // (it has no real-time priority) each still give the daemon its time to answer.
-                let deadline = published + period / 2;
-                let mut found = None;
-                while found.is_none() {
-                    match commands.recv() {
-                        Ok(Some(c)) if c.tick == tick => found = Some(c),
-                        Ok(Some(c)) if c.tick < tick => {
-                            // The answer to an earlier tick came after its deadline.
-                            summary.late_commands += 1;
-                            sim.note_late();
-                        }
-                        Ok(Some(_)) | Err(_) => {}
-                        Ok(None) => {
-                            if Instant::now() >= deadline {
-                                break;
-                            }
-                            std::thread::sleep(Duration::from_micros(50));
-                        }
-                    }
+                let deadline = published + Duration::from_secs_f64(dt) / 2;
+                let (found, late) = poll_for_answer(&mut self.ports.commands, tick, deadline);
+                if late > 0 {
+                    self.summary.late_commands += late;
+                    self.sim.note_late();
                 }
                 found
             }
         };
-        let answer = if RobotFaults::within(faults.late_at, faults.late_cycles, time, dt) {
+        let faults = &self.config.robot;
+        if RobotFaults::within(faults.late_at, faults.late_cycles, time, dt) {
             // Came after the deadline: the next joint state says so, and the servo keeps its
             // last target.
             if answer.is_some() {
-                summary.late_commands += 1;
-                sim.note_late();
+                self.summary.late_commands += 1;
+                self.sim.note_late();
             }
-            None
-        } else {
-            answer
-        };
+            return None;
+        }
+        answer
+    }
+
+    /// Hands `answer` to the world: a valid command to the drives; a malformed one is noted as
+    /// refused, no answer at all counts as a missed command.
+    fn deliver(&mut self, answer: Option<JointCommand>) {
         match answer.as_ref().and_then(command_of) {
             Some(cmd) => {
-                sim.command(cmd);
+                self.sim.command(cmd);
             }
             None => {
                 if answer.is_some() {
-                    sim.note_refused();
+                    self.sim.note_refused();
                 } else {
-                    summary.missed_commands += 1;
+                    self.summary.missed_commands += 1;
                 }
             }
         }
-        out = sim.step();
-        // Counted from the joint state: with a command delay the servo's verdict comes with the
-        // step the command reaches it in.
-        summary.refused_commands += u64::from(out.state.command_refused);
-        summary.steps += 1;
-        if realtime {
-            pace(&mut next, period);
+    }
+
+    /// Ends the run that started at `started`: the records sent, the wall-clock time (s), and
+    /// the pacing log of `tick_starts` (monotonic ns) written where the configuration asks.
+    fn finish(self, started: Instant, tick_starts: &[u64]) -> Result<RunSummary> {
+        let mut summary = self.summary;
+        summary.records_sent = self.device.server.records_sent();
+        summary.wall_seconds = started.elapsed().as_secs_f64();
+        if let Some(path) = &self.config.pacing_log {
+            write_pacing_log(path, tick_starts)?;
+        }
+        Ok(summary)
+    }
+}
+
+/// Lockstep: waits up to `wait` for the command answering `tick`, or until `stop` is raised.
+/// Answers to other ticks are stale and skipped.
+fn wait_for_answer(
+    commands: &mut Subscriber<JointCommand>,
+    tick: u64,
+    wait: Duration,
+    stop: &AtomicBool,
+) -> Option<JointCommand> {
+    let deadline = Instant::now() + wait;
+    while !stop.load(Ordering::Relaxed) {
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            break;
+        }
+        match commands.wait(left.min(Duration::from_millis(50))) {
+            Ok(Some(c)) if c.tick == tick => return Some(c),
+            // Answers to other ticks are stale; invalid samples are counted by the subscriber.
+            Ok(_) | Err(_) => {}
         }
     }
-    summary.records_sent = device.server.records_sent();
-    summary.wall_seconds = started.elapsed().as_secs_f64();
-    if let Some(path) = &config.pacing_log {
-        write_pacing_log(path, &tick_starts)?;
+    None
+}
+
+/// Real time: polls for the command answering `tick` until `deadline`, as a drive checks for
+/// its setpoint in its own cycle. Returns the answer, if any, and how many answers to earlier
+/// ticks arrived meanwhile (after their deadline).
+///
+/// Polling, not blocking on the command service's event: a notify that wakes a blocked process
+/// costs the daemon several microseconds inside its send, between its sample and its command.
+/// The deadline counts from the joint state's publication, not from the tick's schedule: ticks
+/// that catch up with the schedule after this process was held up (it has no real-time
+/// priority) each still give the daemon its time to answer.
+fn poll_for_answer(
+    commands: &mut Subscriber<JointCommand>,
+    tick: u64,
+    deadline: Instant,
+) -> (Option<JointCommand>, u64) {
+    let mut late = 0;
+    loop {
+        match commands.recv() {
+            Ok(Some(c)) if c.tick == tick => return (Some(c), late),
+            // The answer to an earlier tick came after its deadline.
+            Ok(Some(c)) if c.tick < tick => late += 1,
+            Ok(Some(_)) | Err(_) => {}
+            Ok(None) => {
+                if Instant::now() >= deadline {
+                    return (None, late);
+                }
+                std::thread::sleep(Duration::from_micros(50));
+            }
+        }
     }
-    Ok(summary)
 }
 
 #[cfg(test)]
