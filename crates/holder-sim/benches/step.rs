@@ -8,7 +8,7 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use holder_sim::hand::{Axes, HandAction};
-use holder_sim::reference::{endoscope_tool, ra605_chain};
+use holder_sim::reference::ra605_710;
 use holder_sim::scenario::Scenario;
 use holder_sim::sim::{Sim, SimConfig};
 
@@ -24,13 +24,9 @@ fn bench_step(c: &mut Criterion) {
         damping: 5.0,
         max_force: 10.0,
     });
-    let mut sim = Sim::new(
-        &ra605_chain(),
-        &endoscope_tool(),
-        &SimConfig::default(),
-        scenario,
-    )
-    .expect("the reference world builds");
+    let robot = ra605_710().expect("the built-in model loads");
+    let mut sim = Sim::new(&robot.chain, &robot.tool, &SimConfig::default(), scenario)
+        .expect("the built-in world builds");
     c.bench_function("sim_step_1khz_arm_trocar_hand", |b| {
         b.iter(|| std::hint::black_box(sim.step()))
     });

@@ -12,7 +12,7 @@ use std::sync::atomic::AtomicBool;
 
 use crate::plant::PlantConfig;
 use crate::process::{ProcessConfig, RdtFaults, RobotFaults, TimeMode, run};
-use crate::reference::{endoscope_tool, ra605_chain};
+use crate::reference;
 use crate::scenario::Scenario;
 use crate::sim::{Sim, SimConfig};
 use anyhow::{Context, Result, bail};
@@ -53,7 +53,8 @@ struct Cli {
     /// Simulated seconds to run (default: the scenario's duration).
     #[arg(long)]
     duration: Option<f64>,
-    /// Robot model URDF (default: models/ra605_710.urdf if present, else the built-in model).
+    /// Robot model URDF (default: the built-in RA605-710, models/ra605_710.urdf as this binary
+    /// was built with).
     #[arg(long)]
     urdf: Option<PathBuf>,
     /// Do not play the scenario's operator requests and deadman pedal (drive the daemon with
@@ -135,20 +136,21 @@ fn plant(cli: &Cli) -> Result<PlantConfig> {
     Ok(PlantConfig::from_file(&path)?)
 }
 
+/// The robot model and its name for the start line: the `--urdf` file, else the built-in
+/// RA605-710 ([`crate::reference`]).
 fn model(cli: &Cli) -> Result<(rcm_core::Chain<6>, rcm_core::ToolFrames, String)> {
-    let default = PathBuf::from("models/ra605_710.urdf");
-    let path = match &cli.urdf {
-        Some(p) => Some(p.clone()),
-        None => default.is_file().then_some(default),
-    };
-    match path {
+    let (model, name) = match &cli.urdf {
         Some(p) => {
-            let m = holder_model::load_file::<6>(&p, &holder_model::LoadOptions::default())
+            let m = holder_model::load_file::<6>(p, &holder_model::LoadOptions::default())
                 .with_context(|| format!("loading {}", p.display()))?;
-            Ok((m.chain, m.tool, p.display().to_string()))
+            (m, p.display().to_string())
         }
-        None => Ok((ra605_chain(), endoscope_tool(), "built-in RA605-710".into())),
-    }
+        None => (
+            reference::ra605_710().context("loading the built-in model")?,
+            reference::RA605_710_NAME.to_owned(),
+        ),
+    };
+    Ok((model.chain, model.tool, name))
 }
 
 fn setup(cli: &Cli) -> Result<(Sim, ProcessConfig, String)> {

@@ -21,6 +21,8 @@
 //!   saturation.
 //! - [`sim`]: the fixed-step world that ties them together, and the start pose found from the
 //!   model.
+//! - [`reference`](mod@reference): the built-in robot, `models/ra605_710.urdf` embedded at compile time and
+//!   loaded through holder-model, and the gear ratios a URDF does not carry.
 //! - [`process`]: the simulator as a process: joint states and commands over iceoryx2
 //!   (holder-msgs), the load cell over RDT/UDP (holder-ft's server), real-time or lockstep.
 //!

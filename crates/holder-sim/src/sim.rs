@@ -49,10 +49,12 @@
 //! the tool frame at the pose where the scope points straight down (tool z = -world z, tool x =
 //! world x) with the trocar on the shaft at `insertion_depth` above the tip. The default seed
 //! `[0, 0.5, 0.5, 0, -1.0, 0]` rad with the default trocar at (0, 0.45, 0.25) m and 0.08 m
-//! insertion converges to about `[0, -0.254, -0.047, 0, -1.270, 0]` rad: upper arm leaning back,
-//! forearm near horizontal, wrist bent 73 degrees down, every joint at least 0.7 rad from its
-//! limits and the wrist well away from its singularity (q5 = 0). The result is checked against
-//! the joint limits and a minimum singular value of the tool Jacobian.
+//! insertion converges, on the built-in model (`models/ra605_710.urdf`, the shaft 70 mm beside
+//! the flange's axis), to about `[0.154, -0.289, -0.093, -3.142, 1.189, 3.296]` rad: upper arm
+//! leaning back, forearm near horizontal and turned a half turn (J4), wrist bent 68 degrees,
+//! every joint at least 0.17 rad from its limits (J4 the nearest) and the wrist well away from
+//! its singularity (q5 = 0; the tool Jacobian's smallest singular value 0.19). The result is
+//! checked against the joint limits and a minimum singular value of the tool Jacobian.
 
 use nalgebra::{Isometry3, Matrix3, Matrix6, SVector, Translation3, UnitQuaternion, Vector3};
 use rcm_core::kinematics;

@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use holder_sim::reference::{endoscope_tool, ra605_chain};
+use holder_sim::reference::ra605_710;
 use holder_sim::scenario::Scenario;
 use holder_sim::servo::Command;
 use holder_sim::sim::{Sim, SimConfig};
@@ -19,13 +19,8 @@ fn a_breathing_wall_loads_a_stiff_holder_at_each_breath() {
     let b = scenario.trocar.breathing;
     let k = scenario.trocar.stiffness;
     let period = 1.0 / scenario.trocar.breathing_hz;
-    let mut sim = Sim::new(
-        &ra605_chain(),
-        &endoscope_tool(),
-        &SimConfig::default(),
-        scenario,
-    )
-    .unwrap();
+    let robot = ra605_710().unwrap();
+    let mut sim = Sim::new(&robot.chain, &robot.tool, &SimConfig::default(), scenario).unwrap();
     let q0 = sim.start_pose();
     let dt = sim.dt();
     // The scope stands vertical: the part of the excursion across it (world x, y) is what the

@@ -5,12 +5,18 @@
 //! Bounds found on this model: at `qd = 0` the relative error is at round-off level (asserted
 //! below 1e-6); at joint speeds up to 1 rad/s rapier's semi-implicit Coriolis treatment (the
 //! derivative of the Coriolis and gyroscopic forces times dt is added to the mass matrix) leaves
-//! a relative error of order `dt |qd|`, asserted below 2 %. Energy drift over 5 s at 1 kHz from
-//! a large free swing (peak kinetic energy about 55 J) is 0.45 % of the peak kinetic energy with
-//! two rapier substeps per step (asserted below 1 %) and 1.6 % with one substep.
+//! a relative error of order `dt |qd|`, asserted below 2 %.
+//!
+//! Energy over 5 s at 1 kHz of a large free swing (peak kinetic energy about 53 J): the
+//! integrator's error grows with the joint speeds, and is mostly a loss (numerical damping).
+//! The payload's centre of mass is 58 mm off the wrist's last axis, so after about 2 s the free
+//! wrist is flung up to about 40 rad/s (three times its speed limit, which the simulator
+//! otherwise enforces). The largest energy error is then 13 % of the peak kinetic energy with
+//! one rapier substep per step, 4.0 % with two, and falls as one over the substeps from 20 on
+//! (0.69 % with 20, 0.42 % with 32, 0.19 % with 64). Asserted below 1 % with 32.
 
 use holder_sim::arm::{Arm, ArmOptions};
-use holder_sim::reference::{endoscope_tool, ra605_chain};
+use holder_sim::reference::ra605_710;
 use nalgebra::SVector;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -27,8 +33,8 @@ fn random_config(rng: &mut ChaCha8Rng, chain: &rcm_core::Chain<6>) -> V6 {
 }
 
 fn agreement(speed: f64, seed: u64) -> f64 {
-    let chain = ra605_chain();
-    let tool = endoscope_tool();
+    let robot = ra605_710().unwrap();
+    let (chain, tool) = (robot.chain, robot.tool);
     let model = chain;
     let mut arm = Arm::<6>::new(&chain, &tool, &ArmOptions::default()).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -63,13 +69,13 @@ fn rnea_torques_give_back_the_accelerations_at_speed() {
 
 #[test]
 fn free_swinging_arm_keeps_its_energy() {
-    let chain = ra605_chain();
-    let tool = endoscope_tool();
+    let robot = ra605_710().unwrap();
+    let (chain, tool) = (robot.chain, robot.tool);
     let model = chain;
-    // Two rapier substeps per 1 ms step; with one substep the semi-implicit integrator loses
-    // about 1.6 % of the peak kinetic energy over these 5 s (numerical damping, not gain).
+    // 32 rapier substeps per 1 ms step; with one substep the semi-implicit integrator loses
+    // about 13 % of the peak kinetic energy over these 5 s, with two 4 % (see the module docs).
     let options = ArmOptions {
-        substeps: 2,
+        substeps: 32,
         ..ArmOptions::default()
     };
     let mut arm = Arm::<6>::new(&chain, &tool, &options).unwrap();

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use holder_sim::loadcell::LoadCellConfig;
 use holder_sim::plant::PlantConfig;
-use holder_sim::reference::{endoscope_tool, ra605_chain};
+use holder_sim::reference::ra605_710;
 use holder_sim::scenario::Scenario;
 use holder_sim::servo::Command;
 use holder_sim::sim::{Sim, SimConfig};
@@ -37,9 +37,10 @@ fn world_with(plant: PlantConfig, loadcell: LoadCellConfig, free: bool) -> Sim {
         loadcell,
         ..SimConfig::default()
     };
+    let robot = ra605_710().unwrap();
     let mut sim = Sim::new(
-        &ra605_chain(),
-        &endoscope_tool(),
+        &robot.chain,
+        &robot.tool,
         &config,
         Scenario::hands_off(10.0),
     )
@@ -94,7 +95,7 @@ fn an_elastic_joint_deflects_by_its_load_over_its_stiffness_unseen_by_the_encode
         // The encoder reads the motor, not the link.
         assert_eq!(measured[i], motor, "joint {}", i + 1);
     }
-    // J2 carries 17 N m at the start pose: 1.7e-4 rad of deflection (J3: 1.9e-4 rad); at rest
+    // J2 carries 19 N m at the start pose: 1.9e-4 rad of deflection (J3: 2.0e-4 rad); at rest
     // the link is off the motor by load / K to 1e-7 rad.
     assert!(
         (load[1] / plant.joint_stiffness[1]).abs() > 1e-4,
@@ -137,8 +138,8 @@ fn backlash_loses_its_width_of_motion_on_reversal() {
             plant,
             ..SimConfig::default()
         };
-        let mut sim =
-            Sim::new(&ra605_chain(), &endoscope_tool(), &config, scenario.clone()).unwrap();
+        let robot = ra605_710().unwrap();
+        let mut sim = Sim::new(&robot.chain, &robot.tool, &config, scenario.clone()).unwrap();
         let mut far = sim.scenario().trocar.clone();
         far.position = [5.0, 5.0, 5.0];
         sim.set_trocar(far);
@@ -262,8 +263,8 @@ fn the_interface_ramps_a_step_over_one_period_after_the_next_take() {
 
 #[test]
 fn the_kinematic_error_puts_the_true_tool_a_fraction_of_a_mm_off_the_models_fk() {
-    let chain = ra605_chain();
-    let tool = endoscope_tool();
+    let robot = ra605_710().unwrap();
+    let (chain, tool) = (robot.chain, robot.tool);
     let tool_error = |plant: PlantConfig| {
         let mut sim = world(plant, false);
         let out = sim.step_zero();
@@ -340,7 +341,7 @@ fn a_rotated_load_cell_reads_the_wrench_turned_by_its_mount() {
     );
     assert!((turned - angle_deg).abs() < 1e-3, "turned by {turned} deg");
     assert!((read.norm() - truth.force.norm()).abs() < 1e-6);
-    // About the shifted origin the moment gains -p x F (F of 3.4 N, p of 1 mm: 3.4 mN m).
+    // About the shifted origin the moment gains -p x F (F of 4.9 N, p of 1 mm: 4.9 mN m).
     let r = UnitQuaternion::from_scaled_axis(Vector3::x() * angle_deg.to_radians());
     let p = Vector3::from(offset_mm) * 1e-3;
     let expected = r.inverse() * (truth.torque - p.cross(&truth.force));
@@ -406,13 +407,9 @@ fn the_industrial_plant_holds_still_at_every_supported_rate() {
             plant: plant.clone(),
             ..SimConfig::default()
         };
-        let mut sim = Sim::new(
-            &ra605_chain(),
-            &endoscope_tool(),
-            &config,
-            Scenario::hands_off(1.0),
-        )
-        .unwrap();
+        let robot = ra605_710().unwrap();
+        let mut sim =
+            Sim::new(&robot.chain, &robot.tool, &config, Scenario::hands_off(1.0)).unwrap();
         let q0 = sim.arm().q();
         let steps = (0.4 * rate_hz) as usize;
         let mut fastest = 0.0f64;

@@ -1,11 +1,11 @@
-//! The nominal and realistic plants run bit for bit as they did before the industrial plant's
-//! effects existed: a SHA-256 digest of every joint state, load-cell record and true tool pose
-//! of a fixed run is pinned for each.
+//! The nominal and realistic plants on the built-in model run bit for bit as pinned (the
+//! industrial plant's effects, off in both, leave them unchanged): a SHA-256 digest of every
+//! joint state, load-cell record and true tool pose of a fixed run is pinned for each.
 
 use std::path::PathBuf;
 
 use holder_sim::plant::PlantConfig;
-use holder_sim::reference::{endoscope_tool, ra605_chain};
+use holder_sim::reference::ra605_710;
 use holder_sim::scenario::Scenario;
 use holder_sim::servo::Command;
 use holder_sim::sim::{Sim, SimConfig};
@@ -25,7 +25,8 @@ fn digest(name: &str) -> String {
         plant,
         ..SimConfig::default()
     };
-    let mut sim = Sim::new(&ra605_chain(), &endoscope_tool(), &config, scenario).unwrap();
+    let robot = ra605_710().unwrap();
+    let mut sim = Sim::new(&robot.chain, &robot.tool, &config, scenario).unwrap();
     let q0 = sim.start_pose();
     let mut hash = Sha256::new();
     for k in 0..600 {
@@ -64,9 +65,14 @@ fn digest(name: &str) -> String {
 fn nominal_and_realistic_plants_run_as_pinned() {
     let got = [digest("nominal"), digest("realistic")];
     println!("digests: {got:?}");
+    // On the built-in model, models/ra605_710.urdf. Until the URDF became the one model these
+    // runs used a hand-written copy that disagreed with it (a 0.35 kg payload on the sensor
+    // axis, the shaft on it too; the URDF: 0.5 kg, the shaft 70 mm off the axis), pinned as
+    // a18d82d9... (nominal) and 8b67716d... (realistic). The same code on that copy still gives
+    // those digests: only the model changed them.
     let expected = [
-        "a18d82d93f2978db8f86008a1844f52a4da01ae075ba3d6a1d56eefa600a5a5f",
-        "8b67716d7af977fa117b1704f9bbad7674afb6ecc4f575513d8413affd6d7307",
+        "8f2a625d4c13a6a2298b9bed597ded00d031abe75f59640c26417574b3bb54f9",
+        "8e492d18cdf86cb15e0588666e8100097cb9fc0ce47998d32652ec699ded8d29",
     ];
     assert_eq!(got.each_ref().map(|s| s.as_str()), expected);
 }

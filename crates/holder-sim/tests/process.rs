@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use holder_msgs::{Ipc, IpcConfig, JointCommand, JointState};
 use holder_sim::process::{ProcessConfig, RdtFaults, TimeMode, run};
-use holder_sim::reference::{endoscope_tool, ra605_chain};
+use holder_sim::reference::ra605_710;
 use holder_sim::scenario::Scenario;
 use holder_sim::sim::{Sim, SimConfig};
 use sha2::{Digest, Sha256};
@@ -47,13 +47,8 @@ fn lockstep_run(tag: &str, faults: RdtFaults) -> ([u8; 32], Vec<u32>) {
         )),
     )
     .unwrap();
-    let sim = Sim::new(
-        &ra605_chain(),
-        &endoscope_tool(),
-        &SimConfig::default(),
-        scenario,
-    )
-    .unwrap();
+    let robot = ra605_710().unwrap();
+    let sim = Sim::new(&robot.chain, &robot.tool, &SimConfig::default(), scenario).unwrap();
     let config = ProcessConfig {
         mode: TimeMode::Lockstep,
         prefix: prefix.clone(),

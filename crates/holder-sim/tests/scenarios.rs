@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use holder_sim::plant::PlantConfig;
-use holder_sim::reference::{endoscope_tool, ra605_chain};
+use holder_sim::reference::ra605_710;
 use holder_sim::scenario::Scenario;
 use holder_sim::servo::Command;
 use holder_sim::sim::{Sim, SimConfig};
@@ -19,7 +19,8 @@ fn digest_run(scenario: &Scenario, plant: &PlantConfig, seconds: f64) -> ([u8; 3
         plant: plant.clone(),
         ..SimConfig::default()
     };
-    let mut sim = Sim::new(&ra605_chain(), &endoscope_tool(), &config, scenario.clone()).unwrap();
+    let robot = ra605_710().unwrap();
+    let mut sim = Sim::new(&robot.chain, &robot.tool, &config, scenario.clone()).unwrap();
     let q0 = sim.start_pose();
     let mut hash = Sha256::new();
     let steps = (seconds / sim.dt()).round() as usize;
@@ -123,13 +124,8 @@ fn hands_off_on_the_realistic_plant_does_not_drift() {
 fn push_x_pushes_the_shaft_into_the_wall() {
     let dir = config_dir();
     let scenario = Scenario::resolve("push-x", &dir.join("scenarios")).unwrap();
-    let mut sim = Sim::new(
-        &ra605_chain(),
-        &endoscope_tool(),
-        &SimConfig::default(),
-        scenario,
-    )
-    .unwrap();
+    let robot = ra605_710().unwrap();
+    let mut sim = Sim::new(&robot.chain, &robot.tool, &SimConfig::default(), scenario).unwrap();
     let q0 = sim.start_pose();
     let mut peak_hand: f64 = 0.0;
     let mut peak_fx: f64 = 0.0;
@@ -150,13 +146,8 @@ fn push_x_pushes_the_shaft_into_the_wall() {
 /// The load cell's readings of a stiffly held arm under `scenario`, and the hand's wrench about
 /// the tool origin at each step: `(t, force, moment)`.
 fn stiff_run(scenario: Scenario, steps: usize) -> (Vec<[f64; 6]>, Vec<[f64; 7]>) {
-    let mut sim = Sim::new(
-        &ra605_chain(),
-        &endoscope_tool(),
-        &SimConfig::default(),
-        scenario,
-    )
-    .unwrap();
+    let robot = ra605_710().unwrap();
+    let mut sim = Sim::new(&robot.chain, &robot.tool, &SimConfig::default(), scenario).unwrap();
     let q0 = sim.start_pose();
     let (mut readings, mut hand) = (Vec::new(), Vec::new());
     for _ in 0..steps {
@@ -303,13 +294,8 @@ fn a_shifted_wall_loads_a_stiff_holder_with_stiffness_times_shift() {
         "bad.toml",
     );
     assert!(bad.is_err(), "a negative shift duration is refused");
-    let mut sim = Sim::new(
-        &ra605_chain(),
-        &endoscope_tool(),
-        &SimConfig::default(),
-        scenario,
-    )
-    .unwrap();
+    let robot = ra605_710().unwrap();
+    let mut sim = Sim::new(&robot.chain, &robot.tool, &SimConfig::default(), scenario).unwrap();
     let q0 = sim.start_pose();
     let (mut before, mut after) = (0.0f64, 0.0f64);
     for k in 0..3500 {

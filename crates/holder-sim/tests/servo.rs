@@ -2,7 +2,7 @@
 //! holds, torques saturate at the drives' peaks.
 
 use holder_sim::plant::PlantConfig;
-use holder_sim::reference::{endoscope_tool, ra605_chain};
+use holder_sim::reference::ra605_710;
 use holder_sim::scenario::Scenario;
 use holder_sim::servo::{Command, DriveModel, Mode, Servo, ServoConfig};
 use holder_sim::sim::{Sim, SimConfig};
@@ -28,9 +28,10 @@ fn sim_out_of_port_with(servo: ServoConfig) -> Sim {
     let mut scenario = Scenario::hands_off(10.0);
     // The trocar far away: the body wall must not help or hinder the servo here.
     scenario.trocar.position = [0.0, 0.45, 0.25];
+    let robot = ra605_710().unwrap();
     let mut sim = Sim::new(
-        &ra605_chain(),
-        &endoscope_tool(),
+        &robot.chain,
+        &robot.tool,
         &SimConfig {
             servo,
             ..SimConfig::default()
@@ -161,13 +162,8 @@ fn torque_burst(delay: usize) -> Vec<(Mode, f64)> {
         },
         ..SimConfig::default()
     };
-    let mut sim = Sim::new(
-        &ra605_chain(),
-        &endoscope_tool(),
-        &config,
-        Scenario::hands_off(1.0),
-    )
-    .unwrap();
+    let robot = ra605_710().unwrap();
+    let mut sim = Sim::new(&robot.chain, &robot.tool, &config, Scenario::hands_off(1.0)).unwrap();
     (0..12)
         .map(|k| {
             match k {
@@ -233,7 +229,7 @@ fn mode_switches_follow_the_contract() {
 
 #[test]
 fn torques_saturate_at_the_drive_peak() {
-    let chain = ra605_chain();
+    let chain = ra605_710().unwrap().chain;
     let effort = chain.joints.map(|j| j.effort);
     let mut servo = Servo::<6>::new(ServoConfig::default(), effort);
     let tau = [1000.0, -1000.0, 10.0, -150.0, 50.0, -30.0];
@@ -411,7 +407,7 @@ fn the_inertia_feedforward_tracks_a_4_hz_reference() {
     // One tick of the reference's motion is a w dt = 0.02 * 25.1 * 0.001 = 0.50 mrad: with the
     // shipped gains, and at 20 Hz with the feed-forward, every joint stays within 0.6 mrad of
     // it (0.49 to 0.51 measured); at 20 Hz without it the heavy axes fall behind their own
-    // inertia (joints 2 and 3: 1.4 and 1.3 mrad).
+    // inertia (joints 2 and 3: 1.4 and 1.2 mrad).
     for (errors, with) in [(shipped, "the shipped gains"), (on, "the feed-forward")] {
         for (i, e) in errors.iter().enumerate() {
             assert!(*e < 0.6e-3, "joint {}: {e} rad with {with}", i + 1);
