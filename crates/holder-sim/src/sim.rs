@@ -49,20 +49,23 @@
 //! the tool frame at the pose where the scope points straight down (tool z = -world z, tool x =
 //! world x) with the trocar on the shaft at `insertion_depth` above the tip. The default seed
 //! `[0, 0.5, 0.5, 0, -1.0, 0]` rad with the default trocar at (0, 0.45, 0.25) m and 0.08 m
-//! insertion converges to about `[0, -0.254, -0.047, 0, -1.270, 0]` rad: upper arm leaning back,
-//! forearm near horizontal, wrist bent 73 degrees down, every joint at least 0.7 rad from its
-//! limits and the wrist well away from its singularity (q5 = 0). The result is checked against
-//! the joint limits and a minimum singular value of the tool Jacobian.
+//! insertion converges, on the built-in model (`models/ra605_710.urdf`, the shaft 70 mm beside
+//! the flange's axis), to about `[0.154, -0.289, -0.093, -3.142, 1.189, 3.296]` rad: upper arm
+//! leaning back, forearm near horizontal and turned a half turn (J4), wrist bent 68 degrees,
+//! every joint at least 0.17 rad from its limits (J4 the nearest) and the wrist well away from
+//! its singularity (q5 = 0; the tool Jacobian's smallest singular value 0.19). The result is
+//! checked against the joint limits and a minimum singular value of the tool Jacobian.
 
 use nalgebra::{Isometry3, Matrix3, Matrix6, SVector, Translation3, UnitQuaternion, Vector3};
 use rcm_core::kinematics;
+use rcm_core::wrench::Wrench;
 use rcm_core::{Chain, ToolFrames};
 
 use crate::arm::{Arm, ArmOptions, BodyTwist, PointForce};
 use crate::error::SimError;
 use crate::hand::{Hand, HandWrench};
 use crate::interface::PositionInterface;
-use crate::loadcell::{LoadCell, LoadCellConfig, PayloadState, Reading, Wrench, ideal_reading};
+use crate::loadcell::{LoadCell, LoadCellConfig, PayloadState, Reading, ideal_reading};
 use crate::patient::{TrocarConfig, WallForce};
 use crate::plant::{DelayLine, PlantConfig};
 use crate::scenario::Scenario;
@@ -287,6 +290,15 @@ pub fn find_start_pose(
         )));
     }
     Ok(q.into())
+}
+
+/// `wrench` (the model's sensor frame, moment about its origin, N and N m) expressed in the load
+/// cell's own frame `mount`, given in the model's sensor frame (m): the force in the cell's
+/// axes, the moment about its origin, `T' = R^T (T - p x F)`.
+fn in_mount_frame(wrench: &Wrench, mount: &Isometry3<f64>) -> Wrench {
+    wrench
+        .moved(&Vector3::zeros(), &mount.translation.vector)
+        .rotated(&mount.rotation.inverse())
 }
 
 /// The simulated world.
@@ -558,7 +570,7 @@ impl Sim {
     /// the sensor's own frame when it is mounted off, then through its measuring chain.
     fn measure(&mut self, wrench: &Wrench) -> Reading {
         match &self.sensor_mount {
-            Some(mount) => self.loadcell.measure(&wrench.in_frame(mount)),
+            Some(mount) => self.loadcell.measure(&in_mount_frame(wrench, mount)),
             None => self.loadcell.measure(wrench),
         }
     }
