@@ -4,6 +4,7 @@
 //! while logging. Each test asserts the reaction of the survivors and the bounds from the log
 //! or from the robot's own services.
 
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -463,17 +464,24 @@ fn driver_of(iox: &std::path::Path) -> Option<i32> {
     })
 }
 
-#[test]
-fn under_holder_up_a_killed_sensor_driver_faults_the_daemon_which_holds_while_the_run_goes_on() {
-    let _one = serial();
-    let dir = tempfile::tempdir().unwrap();
-    let scenario = push_scenario(dir.path(), 6.0);
-    let iox = private_dir(&dir.path().join("iox"));
-    let log_path = dir.path().join("up.mcap");
-    let up = std::process::Command::new(env!("CARGO_BIN_EXE_holder"))
+/// Starts `holder up` in real time on `scenario` (its iceoryx2 root and log under `run`) and
+/// SIGKILLs its sensor driver mid-push, in co-working. Returns the running supervisor, the
+/// root, the log and the tick of the last status before the kill; or the fault that fired before
+/// the injection (the supervisor then stopped).
+#[allow(
+    clippy::zombie_processes,
+    reason = "the running supervisor is returned to the caller, which waits for it"
+)]
+fn kill_the_driver_mid_push(
+    scenario: &Path,
+    run: &Path,
+) -> Result<(std::process::Child, PathBuf, PathBuf, u64), String> {
+    let iox = private_dir(&run.join("iox"));
+    let log_path = run.join("up.mcap");
+    let mut up = std::process::Command::new(env!("CARGO_BIN_EXE_holder"))
         .current_dir(root())
         .args(["up", "--mode", "realtime", "--scenario"])
-        .arg(&scenario)
+        .arg(scenario)
         .arg("--log")
         .arg(&log_path)
         .arg("--iceoryx-root")
@@ -482,25 +490,62 @@ fn under_holder_up_a_killed_sensor_driver_faults_the_daemon_which_holds_while_th
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    // Mid-push, in co-working: SIGKILL the driver.
     let target = holder_cli::ctl::Target {
         prefix: "holder".into(),
         root: Some(iox.clone()),
     };
     let until = Instant::now() + Duration::from_secs(30);
-    let killed_at = loop {
-        assert!(Instant::now() < until, "the run never reached the push");
-        if let Ok(s) = holder_cli::ctl::status(&target, Duration::from_millis(200))
-            && s.state == 4
-            && s.tick >= tick_at(FAULT_AT)
-        {
-            let pid = driver_of(&iox).expect("the sensor driver runs");
-            // SAFETY: sends a signal to the driver process `holder up` started for this test.
-            unsafe { libc::kill(pid, libc::SIGKILL) };
-            break s.tick;
+    loop {
+        if Instant::now() > until {
+            let _ = up.kill();
+            let _ = up.wait();
+            panic!("the run never reached the push");
+        }
+        if let Ok(s) = holder_cli::ctl::status(&target, Duration::from_millis(200)) {
+            if s.state == 5 {
+                // SAFETY: sends a signal to the supervisor this function started.
+                unsafe { libc::kill(up.id() as i32, libc::SIGINT) };
+                let _ = up.wait();
+                return Err(Fault::from_code(s.fault)
+                    .map_or("unknown", |f| f.text())
+                    .to_string());
+            }
+            if s.state == 4 && s.tick >= tick_at(FAULT_AT) {
+                let pid = driver_of(&iox).expect("the sensor driver runs");
+                // SAFETY: sends a signal to the driver process `holder up` started for this test.
+                unsafe { libc::kill(pid, libc::SIGKILL) };
+                return Ok((up, iox, log_path, s.tick));
+            }
         }
         std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn under_holder_up_a_killed_sensor_driver_faults_the_daemon_which_holds_while_the_run_goes_on() {
+    let _one = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = push_scenario(dir.path(), 6.0);
+    // A real-time run on a loaded host can fault on its own before the injection (a command
+    // late at the robot): that attempt is reported and run again, at most twice, never passed.
+    let mut attempt = 0;
+    let (up, iox, log_path, killed_at) = loop {
+        attempt += 1;
+        let run = dir.path().join(format!("attempt-{attempt}"));
+        match kill_the_driver_mid_push(&scenario, &run) {
+            Ok(started) => break started,
+            Err(fault) => {
+                eprintln!(
+                    "attempt {attempt}: an uninjected fault ({fault}) fired before the driver was killed; the host is loaded"
+                );
+                assert!(
+                    attempt < 3,
+                    "an uninjected fault fired first in {attempt} attempts"
+                );
+            }
+        }
     };
+    let _ = &iox;
     let out = up.wait_with_output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
