@@ -81,6 +81,9 @@ pub struct StateSample {
     pub depth: f64,
     /// Compute time of the step, ns.
     pub compute_ns: u64,
+    /// The speed of the controller's small-mass model (the linear part of its admittance
+    /// velocity), m/s.
+    pub admittance_speed: f64,
 }
 
 /// The series of one whole-system run, read from its log.
@@ -111,6 +114,25 @@ impl RunLog {
     /// Reads the series from the log at `path`. Refuses a log without ground truth or
     /// controller state, or without a configuration or robot model, naming what is missing.
     pub fn read(path: &Path) -> Result<RunLog, ReplayError> {
+        let run = RunLog::read_any(path)?;
+        let missing = |what: &str| ReplayError::Missing {
+            path: path.to_path_buf(),
+            what: what.to_string(),
+        };
+        if run.truth.len() < 10 {
+            return Err(missing("the simulator's ground truth (/sim/truth)"));
+        }
+        if run.states.is_empty() {
+            return Err(missing("the controller state (/controller/state)"));
+        }
+        Ok(run)
+    }
+
+    /// Reads the series from the log at `path` as [`RunLog::read`] does, but takes a log
+    /// without the simulator's ground truth or the controller's state too (a real robot's
+    /// recording): those series are then empty, and the figures judged by the truth are zero
+    /// or `None`. Refuses a log without a configuration or robot model, naming what is missing.
+    pub fn read_any(path: &Path) -> Result<RunLog, ReplayError> {
         let reader = LogReader::open(path)?;
         let missing = |what: &str| ReplayError::Missing {
             path: path.to_path_buf(),
@@ -184,6 +206,8 @@ impl RunLog {
                         trocar_force: s.trocar_force,
                         depth: s.insertion_depth,
                         compute_ns: s.compute_time_ns,
+                        admittance_speed: Vector3::from_column_slice(&s.admittance_velocity[..3])
+                            .norm(),
                     })
                 }
                 Record::Wrench(w) if w.frame == WrenchFrame::World => run.sensed.push((
@@ -193,12 +217,6 @@ impl RunLog {
                 )),
                 _ => {}
             }
-        }
-        if run.truth.len() < 10 {
-            return Err(missing("the simulator's ground truth (/sim/truth)"));
-        }
-        if run.states.is_empty() {
-            return Err(missing("the controller state (/controller/state)"));
         }
         run.truth.sort_by(|a, b| a.t.total_cmp(&b.t));
         run.states.sort_by(|a, b| a.t.total_cmp(&b.t));
@@ -279,6 +297,53 @@ pub fn release_time(run: &RunLog) -> Option<f64> {
         .map(|s| s.t)
 }
 
+/// The time constant of the holder's coast after the hand lets go ([`release_time`]), s: of
+/// the controller's small-mass model, the decay of its admittance speed
+/// ([`decay_time_constant`]). Unlike the pivot's fitted M/B ([`fit_mass_damper`], whose drive
+/// is the hand's true moment, which also moves the physical payload), it is the virtual
+/// mass-damper's own. `None` without a touch or a clean decay.
+pub fn release_time_constant(run: &RunLog) -> Option<f64> {
+    let release = release_time(run)?;
+    let speed: Vec<(f64, f64)> = run
+        .states
+        .iter()
+        .map(|s| (s.t, s.admittance_speed))
+        .collect();
+    decay_time_constant(&speed, release)
+}
+
+/// The time constant of an exponential decay of `speed` (t s, m/s) after `release` (s): a
+/// least-squares line through `ln(speed)` from where the speed has fallen to 80 % of its value
+/// at the release to where it reaches 5 % (the part where the holder coasts under its own
+/// virtual mass and damping, the hand's edge and the noise floor left out).
+pub fn decay_time_constant(speed: &[(f64, f64)], release: f64) -> Option<f64> {
+    let after: Vec<(f64, f64)> = speed.iter().copied().filter(|s| s.0 >= release).collect();
+    let v0 = after.first()?.1;
+    if !(v0 > 1e-6) {
+        return None;
+    }
+    let window: Vec<(f64, f64)> = after
+        .iter()
+        .copied()
+        .skip_while(|s| s.1 > 0.8 * v0)
+        .take_while(|s| s.1 > 0.05 * v0)
+        .collect();
+    if window.len() < 5 {
+        return None;
+    }
+    let n = window.len() as f64;
+    let (mut st, mut sy, mut stt, mut sty) = (0.0, 0.0, 0.0, 0.0);
+    for &(t, v) in &window {
+        let y = v.ln();
+        st += t;
+        sy += y;
+        stt += t * t;
+        sty += t * y;
+    }
+    let slope = (n * sty - st * sy) / (n * stt - st * st);
+    (slope < 0.0).then(|| -1.0 / slope)
+}
+
 /// Settling after the hand lets go ([`release_time`]), on the scope tip's position: the time from the release until
 /// the tip stays within a band around where it comes to rest (2 % of its travel, at least
 /// 0.1 mm), s, and the overshoot past the rest point along the travel, percent of the travel.
@@ -348,6 +413,28 @@ pub fn peak_speed(points: &[(f64, Vector3<f64>)]) -> f64 {
         .windows(3)
         .filter(|w| w[2].0 > w[0].0)
         .map(|w| (w[2].1 - w[0].1).norm() / (w[2].0 - w[0].0))
+        .fold(0.0, f64::max)
+}
+
+/// How far a moving point got from where it was at `from` (s): the largest distance, m, of
+/// `points` (time s, position m, in time order) at or after `from` from the first of them.
+/// `None` without points.
+pub fn travel(points: &[(f64, Vector3<f64>)], from: f64) -> Option<f64> {
+    let i = points.partition_point(|p| p.0 < from);
+    let start = points.get(i).or(points.last())?.1;
+    Some(
+        points[i..]
+            .iter()
+            .map(|p| (p.1 - start).norm())
+            .fold(0.0, f64::max),
+    )
+}
+
+/// The largest force of the hand on the tool over the run (ground truth), N; 0 without truth.
+pub fn peak_hand_force(run: &RunLog) -> f64 {
+    run.truth
+        .iter()
+        .map(|s| s.hand_force.norm())
         .fold(0.0, f64::max)
 }
 
@@ -517,15 +604,20 @@ pub fn port_stiffness(run: &RunLog, at: f64) -> Option<f64> {
 
 /// Every figure of one run. The RCM and port-force figures are the truth's; the `est_` ones are
 /// the controller's estimates, and the `_estimate_error_` ones how far those were from the
-/// truth.
+/// truth. In a run without truth ([`RunLog::read_any`]) the truth's figures are zero or `None`
+/// and the controller's stand.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct RunMetrics {
+    /// Control cycles logged (`/controller/state` records).
+    pub cycles: u64,
     /// Largest true RCM error while an RCM was held, mm.
     pub max_rcm_mm: f64,
     /// RMS true RCM error over the same cycles, mm.
     pub rms_rcm_mm: f64,
     /// Largest RCM error the controller estimated over the same cycles, mm.
     pub est_max_rcm_mm: f64,
+    /// RMS of the RCM error the controller estimated over the same cycles, mm.
+    pub est_rms_rcm_mm: f64,
     /// Largest difference between the controller's RCM error and the true one, mm.
     pub rcm_estimate_error_mm: f64,
     /// Largest lateral body-wall force on the shaft (ground truth, perpendicular to it), N.
@@ -552,6 +644,11 @@ pub struct RunMetrics {
     pub peak_tool_speed: f64,
     /// Largest speed of the scope tip, m/s.
     pub peak_tip_speed: f64,
+    /// Largest force of the hand on the tool, N.
+    pub max_hand_force_n: f64,
+    /// Farthest the tool origin got from where it was at the touch ([`touch_window`]), mm
+    /// ([`travel`]); `None` without a touch.
+    pub tool_travel_mm: Option<f64>,
     /// Largest distance of the scope tip (the view) from where it was at the touch, per newton
     /// of the largest hand force, mm/N.
     pub view_mm_per_n: Option<f64>,
@@ -559,6 +656,9 @@ pub struct RunMetrics {
     pub drift_mm: Option<f64>,
     /// Time constant of the pivot response (fitted M/B), s.
     pub pivot_time_constant_s: Option<f64>,
+    /// Time constant of the small-mass model's coast after the hand lets go
+    /// ([`release_time_constant`]), s.
+    pub release_time_constant_s: Option<f64>,
     /// Median compute time of a control step, us.
     pub compute_p50_us: f64,
     /// 99th percentile compute time, us.
@@ -567,16 +667,20 @@ pub struct RunMetrics {
     pub faulted: bool,
     /// The first fault: time (s) and reason.
     pub first_fault: Option<(f64, String)>,
+    /// The reason of each entry into the fault state, in order.
+    pub faults: Vec<String>,
     /// Whether it entered co-working at all.
     pub co_worked: bool,
 }
 
-/// The RCM and port-force figures over the cycles that held an RCM, SI units.
+/// The RCM and port-force figures over the cycles that held an RCM, SI units: the truth's
+/// where the run has it, the controller's estimates in any case.
 #[derive(Default)]
 struct HeldFigures {
     max_rcm: f64,
     rms_rcm: f64,
     est_max_rcm: f64,
+    est_rms_rcm: f64,
     rcm_error_error: f64,
     est_max_force: f64,
     force_error: f64,
@@ -586,20 +690,30 @@ impl HeldFigures {
     fn of(run: &RunLog) -> HeldFigures {
         let mut f = HeldFigures::default();
         let (mut sum_sq, mut n) = (0.0, 0usize);
-        for (s, t) in run.held() {
+        let (mut est_sum_sq, mut est_n) = (0.0, 0usize);
+        let held = [State::Holding.code(), State::CoWorking.code()];
+        for s in run.states.iter().filter(|s| held.contains(&s.state)) {
+            f.est_max_rcm = f.est_max_rcm.max(s.rcm_error);
+            est_sum_sq += s.rcm_error * s.rcm_error;
+            est_n += 1;
+            f.est_max_force = f.est_max_force.max(s.trocar_force);
+            let Some(t) = run.truth_at(s.t) else {
+                continue;
+            };
             let e = t.rcm_error();
             f.max_rcm = f.max_rcm.max(e);
             sum_sq += e * e;
             n += 1;
-            f.est_max_rcm = f.est_max_rcm.max(s.rcm_error);
             f.rcm_error_error = f.rcm_error_error.max((s.rcm_error - e).abs());
-            f.est_max_force = f.est_max_force.max(s.trocar_force);
             f.force_error = f
                 .force_error
                 .max((s.trocar_force - t.lateral_wall_force()).abs());
         }
         if n > 0 {
             f.rms_rcm = (sum_sq / n as f64).sqrt();
+        }
+        if est_n > 0 {
+            f.est_rms_rcm = (est_sum_sq / est_n as f64).sqrt();
         }
         f
     }
@@ -653,28 +767,21 @@ impl RunMetrics {
         };
         let tool: Vec<(f64, Vector3<f64>)> = run.truth.iter().map(|s| (s.t, s.tool)).collect();
         let tip: Vec<(f64, Vector3<f64>)> = run.truth.iter().map(|s| (s.t, run.tip(s))).collect();
-        let view = touch_window(run).and_then(|(touch, _)| {
-            let start = run.tip(run.truth_at(touch)?);
-            let moved = run
-                .truth
-                .iter()
-                .filter(|s| s.t >= touch)
-                .map(|s| (run.tip(s) - start).norm())
-                .fold(0.0, f64::max);
-            let force = run
-                .truth
-                .iter()
-                .map(|s| s.hand_force.norm())
-                .fold(0.0, f64::max);
-            (force > 0.5).then(|| moved * 1e3 / force)
-        });
+        let touch = touch_window(run).map(|(touch, _)| touch);
+        let hand = peak_hand_force(run);
+        let view = touch
+            .and_then(|t| travel(&tip, t))
+            .filter(|_| hand > 0.5)
+            .map(|moved| moved * 1e3 / hand);
         let mut compute: Vec<u64> = run.states.iter().map(|s| s.compute_ns).collect();
         let p = holder_replay::Percentiles::of(&mut compute);
         let settle = settling(run);
         RunMetrics {
+            cycles: run.states.len() as u64,
             max_rcm_mm: held.max_rcm * 1e3,
             rms_rcm_mm: held.rms_rcm * 1e3,
             est_max_rcm_mm: held.est_max_rcm * 1e3,
+            est_rms_rcm_mm: held.est_rms_rcm * 1e3,
             rcm_estimate_error_mm: held.rcm_error_error * 1e3,
             max_trocar_force_n: max_wall,
             standing_trocar_force_n: standing_wall_force(run, STANDING_WINDOW_S),
@@ -690,15 +797,19 @@ impl RunMetrics {
             oscillation_um: oscillation * 1e6,
             peak_tool_speed: peak_speed(&tool),
             peak_tip_speed: peak_speed(&tip),
+            max_hand_force_n: hand,
+            tool_travel_mm: touch.and_then(|t| travel(&tool, t)).map(|d| d * 1e3),
             view_mm_per_n: view,
             drift_mm: drift(run).map(|d| d * 1e3),
             pivot_time_constant_s: fit_mass_damper(run, Motion::Pivot)
                 .map(|f| f.time_constant())
                 .filter(|t| t.is_finite()),
+            release_time_constant_s: release_time_constant(run),
             compute_p50_us: p.p50_ns as f64 * 1e-3,
             compute_p99_us: p.p99_ns as f64 * 1e-3,
             faulted: run.states.iter().any(|s| s.state == State::Fault.code()),
             first_fault: run.faults.first().cloned(),
+            faults: run.faults.iter().map(|(_, why)| why.clone()).collect(),
             co_worked: !co.is_empty(),
         }
     }
@@ -723,6 +834,53 @@ mod tests {
         assert!((fast - 2.0).abs() < 0.1, "{fast}");
         assert!(slow < 0.01, "{slow}");
         assert_eq!(band_energy(&[1.0, 2.0], dt, 5.0), 0.0);
+    }
+
+    #[test]
+    fn the_decay_of_an_exponential_after_the_release_gives_its_time_constant() {
+        // Held at 0.2 m/s until the release at 1 s, then a 25 ms decay, at 1 kHz.
+        let speed: Vec<(f64, f64)> = (0..3000)
+            .map(|k| {
+                let t = k as f64 * 1e-3;
+                let v = if t < 1.0 {
+                    0.2
+                } else {
+                    0.2 * (-(t - 1.0) / 0.025).exp()
+                };
+                (t, v)
+            })
+            .collect();
+        let tau = decay_time_constant(&speed, 1.0).expect("a decay");
+        assert!((tau - 0.025).abs() < 1e-9, "{tau}");
+        // No speed after the release, or no decay: no time constant.
+        assert_eq!(decay_time_constant(&speed[..1000], 1.0), None);
+        let held: Vec<(f64, f64)> = speed.iter().map(|s| (s.0, 0.2)).collect();
+        assert_eq!(decay_time_constant(&held, 1.0), None);
+    }
+
+    #[test]
+    fn travel_is_the_farthest_a_point_gets_from_where_it_was() {
+        // Still at the origin until 1 s, out to 30 mm along x by 2 s, back to 10 mm by 3 s.
+        let half_pi = std::f64::consts::FRAC_PI_2;
+        let points: Vec<(f64, Vector3<f64>)> = (0..=3000)
+            .map(|k| {
+                let t = k as f64 * 1e-3;
+                let x = if t < 1.0 {
+                    0.0
+                } else if t < 2.0 {
+                    0.03 * (half_pi * (t - 1.0)).sin()
+                } else {
+                    0.01 + 0.02 * (half_pi * (t - 2.0)).cos()
+                };
+                (t, Vector3::new(x, 0.0, 0.0))
+            })
+            .collect();
+        let out = travel(&points, 1.0).expect("points");
+        assert!((out - 0.03).abs() < 1e-9, "{out}");
+        // From 2 s on, the point starts 30 mm out and ends 10 mm out.
+        let back = travel(&points, 2.0).expect("points");
+        assert!((back - 0.02).abs() < 1e-9, "{back}");
+        assert_eq!(travel(&[], 0.0), None);
     }
 
     #[test]
@@ -792,6 +950,7 @@ mod fit_tests {
                 trocar_force: 0.0,
                 depth: 0.08,
                 compute_ns: 5000,
+                admittance_speed: 0.0,
             });
             run.sensed
                 .push((t, Vector3::zeros(), Vector3::y() * applied));

@@ -14,6 +14,7 @@
 //! origin. The output is one MCAP with the new run on the usual topics (it replays bit-exact
 //! with `holder replay`) and the recorded session under `/recorded`, and a comparison of the two.
 
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -24,10 +25,9 @@ use anyhow::{Context, Result, bail};
 use holder_log::merge::{MergePart, merge_logs};
 use holder_log::{LogReader, Record, WrenchFrame};
 use holderd::config::Loaded;
-use holderd::controller::State;
-use nalgebra::{UnitQuaternion, Vector3};
 use serde::Serialize;
 
+use crate::metrics::{RunLog, RunMetrics};
 use crate::up::{UpOptions, up};
 
 /// Options of a closed-loop what-if.
@@ -49,31 +49,61 @@ pub struct ResimOptions {
     pub verbose: bool,
 }
 
-/// One run in figures.
+/// One run in figures, each of them [`RunMetrics`]'s (the truth's where the log has the
+/// simulator's truth).
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct RunFigures {
     /// Control steps logged.
     pub steps: u64,
-    /// Largest RCM error while registered, mm.
+    /// Largest RCM error the controller measured while it held an RCM, mm.
     pub rcm_error_max_mm: f64,
-    /// RMS RCM error over the same steps, mm.
+    /// RMS of the same over the same steps, mm.
     pub rcm_error_rms_mm: f64,
     /// Largest lateral trocar force, N: the body wall's true force when the log has the
-    /// simulator's truth, else the controller's estimate.
+    /// simulator's truth, else the controller's estimate while it held an RCM.
     pub trocar_force_max_n: f64,
-    /// Largest speed of the tool origin, m/s.
+    /// Largest speed of the tool origin, m/s (0 without truth).
     pub peak_speed_mps: f64,
-    /// Farthest the tool origin moved from where it was when the hand first pushed, mm.
+    /// Farthest the tool origin moved from where it was when the hand first touched it, mm (0
+    /// without a touch or without truth).
     pub travel_mm: f64,
-    /// Largest hand force, N.
+    /// Largest hand force, N (0 without truth).
     pub hand_force_max_n: f64,
     /// `travel_mm / hand_force_max_n`, mm/N.
     pub travel_per_newton_mm: f64,
     /// Time constant of the holder's motion after the hand lets go (an exponential fitted to
-    /// the decay of the admittance speed), s; `None` when there is no clean decay.
+    /// the decay of the admittance speed, [`crate::metrics::release_time_constant`]), s; `None`
+    /// when there is no clean decay (or no truth to say when the hand let go).
     pub time_constant_s: Option<f64>,
     /// Faults the controller raised.
     pub faults: Vec<String>,
+}
+
+impl RunFigures {
+    /// The figures of `run` from its metrics `m`.
+    pub fn of(run: &RunLog, m: &RunMetrics) -> RunFigures {
+        let travel_mm = m.tool_travel_mm.unwrap_or(0.0);
+        RunFigures {
+            steps: m.cycles,
+            rcm_error_max_mm: m.est_max_rcm_mm,
+            rcm_error_rms_mm: m.est_rms_rcm_mm,
+            trocar_force_max_n: if run.truth.is_empty() {
+                m.est_max_trocar_force_n
+            } else {
+                m.max_trocar_force_n
+            },
+            peak_speed_mps: m.peak_tool_speed,
+            travel_mm,
+            hand_force_max_n: m.max_hand_force_n,
+            travel_per_newton_mm: if m.max_hand_force_n > 0.0 {
+                travel_mm / m.max_hand_force_n
+            } else {
+                0.0
+            },
+            time_constant_s: m.release_time_constant_s,
+            faults: m.faults.clone(),
+        }
+    }
 }
 
 /// A closed-loop what-if's result.
@@ -180,132 +210,10 @@ fn resim_scenario(scenario_toml: &str, origin: &str) -> Result<String> {
     Ok(toml::to_string(&table)?)
 }
 
-/// Figures of one run, read from its log.
-pub fn run_figures(reader: &LogReader) -> Result<RunFigures> {
-    let mut fig = RunFigures::default();
-    let mut sum_sq = 0.0;
-    let mut registered_steps = 0u64;
-    let mut estimate_max: f64 = 0.0;
-    let mut wall_max: f64 = 0.0;
-    let mut has_truth = false;
-    // (t, position) of the tool origin: the truth when there is one, else the controller's.
-    let mut truth_path: Vec<(f64, Vector3<f64>)> = Vec::new();
-    let mut pose_path: Vec<(f64, Vector3<f64>)> = Vec::new();
-    let mut hand: Vec<(f64, f64)> = Vec::new();
-    // (t, admittance linear speed) while co-working.
-    let mut adm: Vec<(f64, f64)> = Vec::new();
-    let mut last_fault = 0u32;
-    for item in reader.records() {
-        let (_, record) = item?;
-        match record {
-            Record::ControllerState(s) => {
-                fig.steps += 1;
-                if s.fault_code != 0 && s.fault_code != last_fault {
-                    fig.faults.push(s.fault_text.as_str().to_string());
-                }
-                last_fault = s.fault_code;
-                // The RCM error counts while the port is held (holding or co-working).
-                let held = [State::Holding.code(), State::CoWorking.code()];
-                if held.contains(&u32::from(s.mode)) && s.rcm_error.is_finite() {
-                    registered_steps += 1;
-                    fig.rcm_error_max_mm = fig.rcm_error_max_mm.max(s.rcm_error * 1e3);
-                    sum_sq += (s.rcm_error * 1e3).powi(2);
-                }
-                if s.trocar_force.is_finite() {
-                    estimate_max = estimate_max.max(s.trocar_force);
-                }
-                let v = Vector3::from_column_slice(&s.admittance_velocity[..3]).norm();
-                adm.push((s.time_ns as f64 * 1e-9, v));
-            }
-            Record::SimTruth(t) => {
-                has_truth = true;
-                let wall = Vector3::from(t.body_wall_force);
-                let q = t.tool_orientation;
-                let z = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-                    q[3], q[0], q[1], q[2],
-                )) * Vector3::z();
-                // The lateral part: the wall's force across the shaft.
-                wall_max = wall_max.max((wall - z * z.dot(&wall)).norm());
-                let time = t.time_ns as f64 * 1e-9;
-                truth_path.push((time, Vector3::from(t.tool_position)));
-                hand.push((time, Vector3::from(t.hand_force).norm()));
-            }
-            Record::ToolPose(p) => {
-                pose_path.push((p.time_ns as f64 * 1e-9, Vector3::from(p.position)));
-            }
-            Record::Wrench(w) if w.frame == WrenchFrame::World && !has_truth => {
-                hand.push((w.time_ns as f64 * 1e-9, Vector3::from(w.force).norm()));
-            }
-            _ => {}
-        }
-    }
-    if registered_steps > 0 {
-        fig.rcm_error_rms_mm = (sum_sq / registered_steps as f64).sqrt();
-    }
-    fig.trocar_force_max_n = if has_truth { wall_max } else { estimate_max };
-    let path = if has_truth { &truth_path } else { &pose_path };
-    fig.hand_force_max_n = hand.iter().map(|h| h.1).fold(0.0, f64::max);
-    // Where the tool was when the hand started to push (5 % of its peak).
-    let threshold = 0.05 * fig.hand_force_max_n;
-    let push_start = hand.iter().find(|h| h.1 > threshold).map(|h| h.0);
-    let release = hand.iter().rev().find(|h| h.1 > threshold).map(|h| h.0);
-    if let Some(start) = push_start {
-        let origin = path
-            .iter()
-            .rev()
-            .find(|p| p.0 <= start)
-            .or(path.first())
-            .map(|p| p.1);
-        if let Some(o) = origin {
-            fig.travel_mm = path
-                .iter()
-                .filter(|p| p.0 >= start)
-                .map(|p| (p.1 - o).norm() * 1e3)
-                .fold(0.0, f64::max);
-        }
-    }
-    fig.peak_speed_mps = path
-        .windows(2)
-        .filter(|w| w[1].0 > w[0].0)
-        .map(|w| (w[1].1 - w[0].1).norm() / (w[1].0 - w[0].0))
-        .fold(0.0, f64::max);
-    if fig.hand_force_max_n > 0.0 {
-        fig.travel_per_newton_mm = fig.travel_mm / fig.hand_force_max_n;
-    }
-    fig.time_constant_s = release.and_then(|r| decay_time_constant(&adm, r));
-    Ok(fig)
-}
-
-/// The time constant of an exponential decay of `speed` (t, m/s) after `release` (s): a
-/// least-squares line through `ln(speed)` from where the speed has fallen to 80 % of its value
-/// at the release to where it reaches 5 % (the part where the holder coasts under its own
-/// virtual mass and damping, the hand's edge and the noise floor left out).
-pub fn decay_time_constant(speed: &[(f64, f64)], release: f64) -> Option<f64> {
-    let after: Vec<(f64, f64)> = speed.iter().copied().filter(|s| s.0 >= release).collect();
-    let v0 = after.first()?.1;
-    if !(v0 > 1e-6) {
-        return None;
-    }
-    let window: Vec<(f64, f64)> = after
-        .iter()
-        .copied()
-        .skip_while(|s| s.1 > 0.8 * v0)
-        .take_while(|s| s.1 > 0.05 * v0)
-        .collect();
-    if window.len() < 5 {
-        return None;
-    }
-    let n = window.len() as f64;
-    let (mut st, mut sy, mut stt, mut sty) = (0.0, 0.0, 0.0, 0.0);
-    for &(t, v) in &window {
-        let y = v.ln();
-        st += t;
-        sy += y;
-        stt += t * t;
-        sty += t * y;
-    }
-    let slope = (n * sty - st * sy) / (n * stt - st * st);
-    (slope < 0.0).then(|| -1.0 / slope)
+/// The figures of the run logged at `path` ([`RunLog::read_any`], [`RunMetrics::of`]).
+pub fn run_figures(path: &Path) -> Result<RunFigures> {
+    let run = RunLog::read_any(path)?;
+    Ok(RunFigures::of(&run, &RunMetrics::of(&run)))
 }
 
 /// Runs the closed-loop what-if.
@@ -329,73 +237,25 @@ pub fn resim(opts: &ResimOptions, stop: Arc<AtomicBool>) -> Result<ResimReport> 
         .tempdir()
         .context("cannot create a work folder")?;
     let dir = work.path();
-
-    // The patient and the operator's script: the session's scenario or the user's.
-    let scenario_toml = match (&opts.scenario, session.get("sim_scenario_toml")) {
-        (Some(s), _) => crate::up::config_text(&opts.root, s, "scenarios")?,
-        (None, Some(text)) => text.clone(),
-        (None, None) => bail!(
-            "{}: the log does not say which patient and operator script it ran (no sim_scenario \
-             in its [log.session] notes); give --scenario NAME",
-            opts.log.display()
-        ),
-    };
-    let (rows, hand_source) = hand_of(&reader)?;
-    write_hand_csv(&dir.join("hand.csv"), &rows)?;
-    let scenario_path = dir.join("scenario.toml");
-    std::fs::write(
-        &scenario_path,
-        resim_scenario(&scenario_toml, &opts.log.display().to_string())?,
-    )?;
-    holder_sim::scenario::Scenario::from_file(&scenario_path)
-        .context("the scenario built from the log")?;
-    let plant = match (&opts.plant, session.get("sim_plant_toml")) {
-        (Some(p), _) => p.clone(),
-        (None, Some(text)) => {
-            let p = dir.join("plant.toml");
-            std::fs::write(&p, text)?;
-            p.display().to_string()
-        }
-        (None, None) => "nominal".to_string(),
-    };
-    let seed = session
-        .get("sim_seed")
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(1);
-
-    // The recorded configuration with its robot model, changed by the overrides.
-    let urdf = reader
-        .urdf()?
-        .with_context(|| format!("{}: no robot model in the log", opts.log.display()))?;
-    let urdf_path = dir.join("robot.urdf");
-    std::fs::write(&urdf_path, urdf)?;
-    let config_path = dir.join("recorded.toml");
-    std::fs::write(&config_path, &config_toml)?;
-    let recorded = Loaded::from_file(&config_path)
-        .and_then(|l| {
-            l.with_overrides(&[format!("robot.urdf={:?}", urdf_path.display().to_string())])
-        })
-        .context("the log's configuration")?;
-    std::fs::write(&config_path, recorded.effective_toml())?;
-    // Refuse bad overrides before anything starts.
-    recorded
-        .with_overrides(&opts.sets)
-        .context("the --set overrides")?;
-    let c = &recorded.config;
-    let duration = session
-        .get("sim_duration_s")
-        .and_then(|s| s.parse::<f64>().ok());
-
+    let (scenario, hand_source) = write_scenario(opts, &reader, &session, dir)?;
+    let plant = plant_arg(opts, &session, dir)?;
+    let (config, recorded) = write_config(opts, &reader, &config_toml, dir)?;
     let new_log = dir.join("resim.mcap");
+    let c = &recorded.config;
     let run = UpOptions {
-        scenario: scenario_path.display().to_string(),
+        scenario: scenario.display().to_string(),
         level: c.controller.level.clone(),
         mode: "lockstep".into(),
         log: new_log.clone(),
-        config: Some(config_path),
+        config: Some(config),
         plant,
-        seed,
-        duration,
+        seed: session
+            .get("sim_seed")
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(1),
+        duration: session
+            .get("sim_duration_s")
+            .and_then(|s| s.parse::<f64>().ok()),
         rate: c.robot.rate_hz,
         set: opts.sets.clone(),
         sim_args: Vec::new(),
@@ -407,28 +267,12 @@ pub fn resim(opts: &ResimOptions, stop: Arc<AtomicBool>) -> Result<ResimReport> 
     if !report.clean {
         bail!("the rerun did not end cleanly:\n{}", report.summary);
     }
-    let rerun = LogReader::open(&new_log)?;
-    let summary = merge_logs(
-        &opts.out,
-        &[
-            MergePart {
-                reader: &rerun,
-                prefix: "",
-            },
-            MergePart {
-                reader: &reader,
-                prefix: "/recorded",
-            },
-        ],
-    )?;
-    if summary.messages.contains(&0) {
-        bail!("{}: a run wrote no messages", opts.out.display());
-    }
+    merge(&opts.out, &reader, &new_log)?;
     Ok(ResimReport {
         sets: opts.sets.clone(),
         hand_source,
-        recorded: run_figures(&reader)?,
-        resim: run_figures(&rerun)?,
+        recorded: run_figures(&opts.log)?,
+        resim: run_figures(&new_log)?,
         out: opts.out.clone(),
         note:
             "Closed loop: the recorded hand wrench pushed the rerun holder, which reacted to the \
@@ -436,6 +280,105 @@ pub fn resim(opts: &ResimOptions, stop: Arc<AtomicBool>) -> Result<ResimReport> 
                how the holder moves."
                 .into(),
     })
+}
+
+/// The rerun's scenario, written into `dir` as `scenario.toml` with its hand `hand.csv`: the
+/// patient and the operator's script of the session (or of `--scenario`), the hand the log's
+/// (see [`hand_of`]). Returns the scenario's path and where the hand came from.
+fn write_scenario(
+    opts: &ResimOptions,
+    reader: &LogReader,
+    session: &BTreeMap<String, String>,
+    dir: &Path,
+) -> Result<(PathBuf, String)> {
+    let scenario_toml = match (&opts.scenario, session.get("sim_scenario_toml")) {
+        (Some(s), _) => crate::up::config_text(&opts.root, s, "scenarios")?,
+        (None, Some(text)) => text.clone(),
+        (None, None) => bail!(
+            "{}: the log does not say which patient and operator script it ran (no sim_scenario \
+             in its [log.session] notes); give --scenario NAME",
+            opts.log.display()
+        ),
+    };
+    let (rows, hand_source) = hand_of(reader)?;
+    write_hand_csv(&dir.join("hand.csv"), &rows)?;
+    let scenario_path = dir.join("scenario.toml");
+    std::fs::write(
+        &scenario_path,
+        resim_scenario(&scenario_toml, &opts.log.display().to_string())?,
+    )?;
+    holder_sim::scenario::Scenario::from_file(&scenario_path)
+        .context("the scenario built from the log")?;
+    Ok((scenario_path, hand_source))
+}
+
+/// The simulator's plant for the rerun: `--plant`, else the session's (written into `dir`),
+/// else the nominal plant.
+fn plant_arg(
+    opts: &ResimOptions,
+    session: &BTreeMap<String, String>,
+    dir: &Path,
+) -> Result<String> {
+    Ok(match (&opts.plant, session.get("sim_plant_toml")) {
+        (Some(p), _) => p.clone(),
+        (None, Some(text)) => {
+            let p = dir.join("plant.toml");
+            std::fs::write(&p, text)?;
+            p.display().to_string()
+        }
+        (None, None) => "nominal".to_string(),
+    })
+}
+
+/// The recorded configuration with the log's own robot model, written into `dir` for the
+/// rerun's daemon; the `--set` overrides are refused here, before anything starts, when they
+/// do not apply. Returns the file and the configuration.
+fn write_config(
+    opts: &ResimOptions,
+    reader: &LogReader,
+    config_toml: &str,
+    dir: &Path,
+) -> Result<(PathBuf, Loaded)> {
+    let urdf = reader
+        .urdf()?
+        .with_context(|| format!("{}: no robot model in the log", opts.log.display()))?;
+    let urdf_path = dir.join("robot.urdf");
+    std::fs::write(&urdf_path, urdf)?;
+    let config_path = dir.join("recorded.toml");
+    std::fs::write(&config_path, config_toml)?;
+    let recorded = Loaded::from_file(&config_path)
+        .and_then(|l| {
+            l.with_overrides(&[format!("robot.urdf={:?}", urdf_path.display().to_string())])
+        })
+        .context("the log's configuration")?;
+    std::fs::write(&config_path, recorded.effective_toml())?;
+    recorded
+        .with_overrides(&opts.sets)
+        .context("the --set overrides")?;
+    Ok((config_path, recorded))
+}
+
+/// Writes `out`: the rerun logged at `rerun` on the usual topics and the recorded session of
+/// `recorded` under `/recorded`.
+fn merge(out: &Path, recorded: &LogReader, rerun: &Path) -> Result<()> {
+    let rerun = LogReader::open(rerun)?;
+    let summary = merge_logs(
+        out,
+        &[
+            MergePart {
+                reader: &rerun,
+                prefix: "",
+            },
+            MergePart {
+                reader: recorded,
+                prefix: "/recorded",
+            },
+        ],
+    )?;
+    if summary.messages.contains(&0) {
+        bail!("{}: a run wrote no messages", out.display());
+    }
+    Ok(())
 }
 
 impl ResimReport {
