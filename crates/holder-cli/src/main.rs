@@ -128,7 +128,7 @@ enum Command {
     Compare(holder_lab::compare::CompareArgs),
     /// Replay an MCAP log through the controller and compare every command bit for bit;
     /// what-if with --set; CSV, plots and a summary.
-    Replay(holder_replay::cli::ReplayArgs),
+    Replay(holder_lab::replay::ReplayArgs),
     /// Publish a log's recorded sensor and robot samples onto the iceoryx2 services at recorded
     /// pace, as a rosbag play does.
     Play(holder_replay::cli::PlayArgs),
@@ -278,22 +278,6 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 }
             }
         }
-        Command::Replay(args) if args.resim => {
-            let opts = holder_lab::resim::ResimOptions {
-                out: args.out.clone().unwrap_or_else(|| {
-                    let stem = args.log.file_stem().unwrap_or_default().to_string_lossy();
-                    args.log.with_file_name(format!("{stem}-resim.mcap"))
-                }),
-                log: args.log,
-                sets: args.set,
-                scenario: args.scenario,
-                plant: args.plant,
-                root: holder_lab::up::find_root(),
-                verbose: false,
-            };
-            holder_lab::resim::run_cli(&opts, args.json, &mut std::io::stdout())
-                .map(|()| ExitCode::SUCCESS)
-        }
         Command::Bench {
             what:
                 BenchCommand::Loop {
@@ -330,7 +314,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         } => holder_lab::bench_loop::run_pacer(&iceoryx_root, rate, ticks, &out)
             .map(|()| ExitCode::SUCCESS),
         Command::Compare(args) => holder_lab::compare::run_cli(&args),
-        Command::Replay(args) => holder_replay::cli::run_cli(args),
+        Command::Replay(args) => holder_lab::replay::run_cli(&args),
         Command::Play(args) => holder_replay::cli::run_play_cli(args),
         Command::Sim { args } => Ok(holder_sim::cli::main_from(with_name("holder-sim", args))),
         Command::Ft { args } => Ok(holder_ft::cli::main_from(with_name("holder-ft", args))),

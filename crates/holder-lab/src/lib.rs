@@ -10,10 +10,13 @@
 //!   (`/sim/truth`), with the controller's own estimates beside them ([`metrics::RunMetrics`]).
 //! - [`bench_loop`] and [`loop_plot`]: `holder bench loop`, the loop timing of the running
 //!   system next to a bare reference loop measured in the same run, and its histograms.
-//! - [`resim`]: `holder replay --resim`, the recorded hand replayed against a changed controller
-//!   through the whole system in lockstep.
+//! - [`replay`]: the `holder replay` command: holder-replay's open-loop replay with the plot of
+//!   its signals, or with `--resim` the closed loop of [`resim`], the recorded hand replayed
+//!   against a changed controller through the whole system in lockstep.
 //! - [`compare`]: `holder compare`, the paper's comparison of the command and servo levels over
 //!   every plant and scenario, its figures and the studies further than the paper.
+//! - [`plot`]: every figure of these, drawn one way (panels, axes, the PNG or SVG file, the
+//!   drawing without text where no font is usable).
 //!
 //! Layering: above every other crate but holder-cli; it starts the other processes through the
 //! `holder` binary's multi-call subcommands and reads their logs through holder-log, so it never
@@ -24,5 +27,7 @@ pub mod bench_loop;
 pub mod compare;
 pub mod loop_plot;
 pub mod metrics;
+pub mod plot;
+pub mod replay;
 pub mod resim;
 pub mod up;

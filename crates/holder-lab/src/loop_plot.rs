@@ -1,19 +1,18 @@
 //! The histogram plot of `holder bench loop`: one panel per quantity (cycle-period jitter,
 //! wake-up latency, sample-to-command, compute), the system's distribution in red and the bare
 //! reference loop's in blue, each as the share of its own cycles per bin (so runs of different
-//! lengths compare) on a logarithmic axis, as PNG or SVG by the file's extension.
-//!
-//! As in holder-replay's plots, a machine without a usable font still gets its plot: the
-//! drawing is repeated without text when the text fails (red the system, blue the reference).
+//! lengths compare) on a logarithmic axis, as PNG or SVG by the file's extension. It says what
+//! to draw; [`crate::plot`] draws it (without text where no font is usable: red the system,
+//! blue the reference).
 
 use std::path::Path;
 
-use anyhow::{Result, bail};
+use anyhow::{Result, anyhow, bail};
 use hdrhistogram::Histogram;
-use plotters::coord::Shift;
-use plotters::prelude::*;
+use plotters::prelude::{BLUE, RED};
 
 use crate::bench_loop::LoopReport;
+use crate::plot::{Curve, Figure, Layout, Marks, Panel, PlotError, XAxis, YAxis};
 
 /// Bins per panel.
 const BINS: usize = 120;
@@ -23,11 +22,7 @@ const SIZE: (u32, u32) = (1200, 1300);
 
 /// Refuses a plot file name that is neither .png nor .svg.
 pub fn check_path(path: &Path) -> Result<()> {
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase);
-    if !matches!(ext.as_deref(), Some("png" | "svg")) {
+    if crate::plot::check_path(path).is_err() {
         bail!(
             "{}: the plot's file name must end in .png or .svg",
             path.display()
@@ -53,48 +48,65 @@ fn bins(h: &Histogram<u64>, top_us: f64) -> Vec<(f64, u64)> {
         .collect()
 }
 
-struct Panel {
-    title: String,
-    top_us: f64,
-    curves: Vec<(RGBColor, Vec<(f64, u64)>)>,
-}
-
-fn panels(r: &LoopReport) -> Vec<Panel> {
-    r.metrics
+/// The panel of one measured quantity: the system's histogram and the reference's, if any.
+fn panel(m: &crate::bench_loop::Metric) -> Panel {
+    let hists: Vec<&Histogram<u64>> = std::iter::once(&m.system)
+        .chain(m.reference.as_ref())
+        .collect();
+    // The axis reaches a little past the largest p99.9, so the tail shows and a lone outlier
+    // does not squash the body into one bin.
+    let top = hists
         .iter()
-        .map(|m| {
-            let hists: Vec<&Histogram<u64>> = std::iter::once(&m.system)
-                .chain(m.reference.as_ref())
-                .collect();
-            // The axis reaches a little past the largest p99.9, so the tail shows and a lone
-            // outlier does not squash the body into one bin.
-            let top = hists
-                .iter()
-                .map(|h| h.value_at_quantile(0.999))
-                .max()
-                .unwrap_or(1) as f64
-                * 1.25e-3;
-            let top_us = top.max(1.0);
-            let colors = [RED, BLUE];
-            Panel {
-                title: format!(
-                    "{} (us){}",
-                    m.name,
-                    if m.reference.is_some() {
-                        "; red system, blue bare reference"
-                    } else {
-                        ""
-                    }
-                ),
-                top_us,
-                curves: hists
+        .map(|h| h.value_at_quantile(0.999))
+        .max()
+        .unwrap_or(1) as f64
+        * 1.25e-3;
+    let top_us = top.max(1.0);
+    let counted: Vec<Vec<(f64, u64)>> = hists.iter().map(|h| bins(h, top_us)).collect();
+    let total = |bins: &[(f64, u64)]| bins.iter().map(|b| b.1).sum::<u64>().max(1) as f64;
+    // The axis starts at half of one cycle's share in the longest run: an empty bin sits on
+    // the floor, a single cycle just above it.
+    let floor = 0.5 / counted.iter().map(|c| total(c)).fold(1.0, f64::max);
+    let width = top_us / BINS as f64;
+    let curves = counted
+        .iter()
+        .zip([RED, BLUE])
+        .map(|(bins, color)| {
+            let n = total(bins);
+            Curve {
+                label: None,
+                color,
+                width: 2,
+                marks: Marks::Line,
+                // A step outline: each bin's share across its width.
+                points: bins
                     .iter()
-                    .zip(colors)
-                    .map(|(h, c)| (c, bins(h, top_us)))
+                    .flat_map(|&(x, c)| {
+                        let y = (c as f64 / n).max(floor);
+                        [(x, y), (x + width, y)]
+                    })
                     .collect(),
             }
         })
-        .collect()
+        .collect();
+    Panel {
+        title: format!(
+            "{} (us){}",
+            m.name,
+            if m.reference.is_some() {
+                "; red system, blue bare reference"
+            } else {
+                ""
+            }
+        ),
+        x_desc: "us".into(),
+        y_desc: Some("share of cycles".into()),
+        x: XAxis::Span(0.0, top_us),
+        y: YAxis::Log(floor, 1.5),
+        y_labels: Some(share_label),
+        line: None,
+        curves,
+    }
 }
 
 /// A tick label of the log-scaled share axis: the power of ten it stands for (`1`, `0.1`,
@@ -114,81 +126,27 @@ fn share_label(v: f64) -> String {
     }
 }
 
-fn draw_on<DB: DrawingBackend>(
-    root: &DrawingArea<DB, Shift>,
-    panels: &[Panel],
-    text: bool,
-) -> Result<(), String> {
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
-    let areas = root.split_evenly((panels.len(), 1));
-    for (panel, area) in panels.iter().zip(areas) {
-        let total = |bins: &[(f64, u64)]| bins.iter().map(|b| b.1).sum::<u64>().max(1) as f64;
-        // The axis starts at half of one cycle's share in the longest run: an empty bin sits
-        // on the floor, a single cycle just above it.
-        let floor = 0.5 / panel.curves.iter().map(|c| total(&c.1)).fold(1.0, f64::max);
-        let mut builder = ChartBuilder::on(&area);
-        builder.margin(8);
-        if text {
-            builder
-                .caption(&panel.title, ("sans-serif", 18))
-                .x_label_area_size(28)
-                .y_label_area_size(64);
-        }
-        let mut chart = builder
-            .build_cartesian_2d(0.0..panel.top_us, (floor..1.5).log_scale())
-            .map_err(|e| e.to_string())?;
-        let mut mesh = chart.configure_mesh();
-        if text {
-            mesh.x_desc("us")
-                .y_desc("share of cycles")
-                .y_label_formatter(&|v| share_label(*v));
-        } else {
-            mesh.x_labels(0).y_labels(0);
-        }
-        mesh.draw().map_err(|e| e.to_string())?;
-        let width = panel.top_us / BINS as f64;
-        for (color, bins) in &panel.curves {
-            let n = total(bins);
-            // A step outline: each bin's share across its width.
-            let points = bins.iter().flat_map(|&(x, c)| {
-                let y = (c as f64 / n).max(floor);
-                [(x, y), (x + width, y)]
-            });
-            chart
-                .draw_series(LineSeries::new(points, color.stroke_width(2)))
-                .map_err(|e| e.to_string())?;
-        }
-    }
-    root.present().map_err(|e| e.to_string())
-}
-
-fn draw_file(path: &Path, panels: &[Panel], text: bool) -> Result<(), String> {
-    let svg = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| e.eq_ignore_ascii_case("svg"));
-    if svg {
-        draw_on(
-            &SVGBackend::new(path, SIZE).into_drawing_area(),
-            panels,
-            text,
-        )
-    } else {
-        draw_on(
-            &BitMapBackend::new(path, SIZE).into_drawing_area(),
-            panels,
-            text,
-        )
+/// The report's histograms as a figure, one panel per quantity.
+fn figure(r: &LoopReport) -> Figure {
+    Figure {
+        size: SIZE,
+        layout: Layout {
+            margin: 8,
+            x_label_area: 28,
+            y_label_area: 64,
+            legend: None,
+        },
+        panels: r.metrics.iter().map(panel).collect(),
     }
 }
 
 /// Draws the report's histograms into `path` (.png or .svg).
 pub fn draw(r: &LoopReport, path: &Path) -> Result<()> {
     check_path(path)?;
-    let panels = panels(r);
-    draw_file(path, &panels, true)
-        .or_else(|_| draw_file(path, &panels, false))
-        .map_err(|e| anyhow::anyhow!("{}: cannot draw the plot: {e}", path.display()))
+    crate::plot::draw(path, &figure(r)).map_err(|e| match e {
+        PlotError::Draw(e) => anyhow!("{}: cannot draw the plot: {e}", path.display()),
+        PlotError::Extension => anyhow!("{}: {e}", path.display()),
+    })
 }
 
 #[cfg(test)]

@@ -1,8 +1,8 @@
-//! The `holder replay` and `holder play` command lines on their own, for trying them before the
-//! `holder` binary embeds them:
+//! The open-loop replay's and `holder play`'s command lines on their own, for trying them before
+//! the `holder` binary embeds them (its `replay` adds `--plot` and `--resim`):
 //!
 //! ```text
-//! cargo run -p holder-replay --example replay -- replay logs/holder.mcap --plot run.png
+//! cargo run -p holder-replay --example replay -- replay logs/holder.mcap --csv out
 //! cargo run -p holder-replay --example replay -- play logs/holder.mcap --rate 2
 //! ```
 

@@ -1,20 +1,23 @@
-//! The `holder replay` and `holder play` command lines: clap arguments and runners that map the
-//! outcome to an exit code.
+//! The command lines of the open-loop replay and of `holder play`: clap arguments and runners
+//! that map the outcome to an exit code.
 //!
-//! `holder replay` exits 0 only when every step was compared and matched bit for bit, 1 on a
-//! mismatch (or steps that could not be compared after lost inputs), 2 on a log or option it
-//! cannot use, with a one-line error on stderr. `holder play` exits 0 after playing and 2 on
-//! bad input.
+//! A replay exits 0 only when every step was compared and matched bit for bit, 1 on a mismatch
+//! (or steps that could not be compared after lost inputs), 2 on a log or option it cannot use,
+//! with a one-line error on stderr. `holder play` exits 0 after playing and 2 on bad input.
+//!
+//! The `holder` command's `replay` adds its plot and the closed-loop `--resim` to
+//! [`ReplayArgs`] (holder-lab's `replay`), and prints its outcome with [`write_outcome`].
 
+use std::fmt::Display;
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-use crate::{PlayOptions, ReplayOptions};
+use crate::{PlayOptions, ReplayOptions, ReplayReport};
 
-/// `holder replay LOG.mcap`: the log through the controller, compared bit for bit.
+/// `replay LOG.mcap`: the log through the controller, compared bit for bit.
 #[derive(clap::Args, Clone, Debug, Default)]
 pub struct ReplayArgs {
     /// The log file (one file of a session; a rotated part replays on its own).
@@ -35,26 +38,22 @@ pub struct ReplayArgs {
     /// Write the main signals as `signals.csv` into this folder.
     #[arg(long, value_name = "DIR")]
     pub csv: Option<PathBuf>,
-    /// Draw RCM error, wrench, tool position and ZXZ angles against time (.png or .svg).
-    #[arg(long, value_name = "FILE")]
-    pub plot: Option<PathBuf>,
     /// Never show a progress bar.
     #[arg(long)]
     pub no_progress: bool,
-    /// Closed-loop what-if: rerun the whole system (simulator, sensor driver, holderd) in
-    /// lockstep with the `--set` changes, the log's hand wrench pushing it, and compare the runs.
-    #[arg(long, requires = "set", conflicts_with_all = ["config", "urdf", "csv", "plot"])]
-    pub resim: bool,
-    /// With `--resim`: the MCAP to write, the rerun on the usual topics and the recorded
-    /// session under `/recorded` (default: LOG's name with `-resim`).
-    #[arg(long, value_name = "FILE", requires = "resim")]
-    pub out: Option<PathBuf>,
-    /// With `--resim`: the scenario (patient, operator script) when the log does not name one.
-    #[arg(long, value_name = "NAME|FILE", requires = "resim")]
-    pub scenario: Option<String>,
-    /// With `--resim`: the simulator's plant when the log does not name one.
-    #[arg(long, value_name = "NAME|FILE", requires = "resim")]
-    pub plant: Option<String>,
+}
+
+impl ReplayArgs {
+    /// The replay these arguments ask for (a progress bar only for a report in text).
+    pub fn options(&self) -> ReplayOptions {
+        ReplayOptions {
+            config: self.config.clone(),
+            urdf: self.urdf.clone(),
+            sets: self.set.clone(),
+            csv_dir: self.csv.clone(),
+            progress: !self.no_progress && !self.json,
+        }
+    }
 }
 
 /// `holder play LOG.mcap`: the recorded joint states and wrench samples onto the IPC services.
@@ -82,28 +81,25 @@ pub struct PlayArgs {
     pub iceoryx_root: Option<PathBuf>,
 }
 
-/// Runs `holder replay`, writing the report to `out` and errors to `err`; returns the exit
-/// code (0 all matched, 1 mismatch or not comparable, 2 unusable input).
+/// Runs the replay `args` ask for, writing the report to `out` and errors to `err`; returns
+/// the exit code (0 all matched, 1 mismatch or not comparable, 2 unusable input).
 pub fn replay_command(args: &ReplayArgs, out: &mut dyn Write, err: &mut dyn Write) -> u8 {
-    if args.resim {
-        // The closed loop needs the whole system, which the `holder` command runs.
-        let _ = writeln!(
-            err,
-            "holder replay: --resim reruns the whole system; run it with the holder command"
-        );
-        return 2;
-    }
-    let options = ReplayOptions {
-        config: args.config.clone(),
-        urdf: args.urdf.clone(),
-        sets: args.set.clone(),
-        csv_dir: args.csv.clone(),
-        plot: args.plot.clone(),
-        progress: !args.no_progress && !args.json,
-    };
-    match crate::replay(&args.log, &options) {
+    let outcome = crate::replay(&args.log, &args.options());
+    write_outcome(args.json, outcome, out, err)
+}
+
+/// Writes a replay's outcome as `holder replay` does: the report to `out` (text, or JSON with
+/// `json`), or the error as one line on `err`; returns the exit code (0 all matched, 1 mismatch
+/// or not comparable, 2 unusable input or a report that cannot be written).
+pub fn write_outcome(
+    json: bool,
+    outcome: Result<ReplayReport, impl Display>,
+    out: &mut dyn Write,
+    err: &mut dyn Write,
+) -> u8 {
+    match outcome {
         Ok(report) => {
-            let text = if args.json {
+            let text = if json {
                 serde_json::to_string_pretty(&report).map(|s| s + "\n")
             } else {
                 Ok(report.render())
@@ -126,7 +122,7 @@ pub fn replay_command(args: &ReplayArgs, out: &mut dyn Write, err: &mut dyn Writ
     }
 }
 
-/// `holder replay` for the `holder` binary: stdout and stderr, and the exit code.
+/// The open-loop replay as a binary runs it: stdout and stderr, and the exit code.
 pub fn run_cli(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     let code = replay_command(&args, &mut std::io::stdout(), &mut std::io::stderr());
     Ok(ExitCode::from(code))

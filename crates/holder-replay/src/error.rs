@@ -59,14 +59,6 @@ pub enum ReplayError {
         /// The operating system's error.
         source: std::io::Error,
     },
-    /// A plot could not be drawn.
-    #[error("plot {path}: {message}")]
-    Plot {
-        /// The image file.
-        path: PathBuf,
-        /// The drawing library's message.
-        message: String,
-    },
     /// An option is out of range.
     #[error("{0}")]
     Option(String),

@@ -7,7 +7,8 @@
 //!   values), see `holderd::records::same_command`;
 //! - a *mismatch* otherwise (the first one is kept field by field);
 //! - *after a gap* once inputs were lost: the controller missed them, so its state no longer is
-//!   the logged one; the steps are replayed (for the summary, CSV and plots) but not compared;
+//!   the logged one; the steps are replayed (for the summary, the signals and their CSV) but
+//!   not compared;
 //! - *without a command* when the file was cut off between an input and its command.
 //!
 //! With overrides (`--set`), a second controller built from the changed configuration takes the
@@ -47,8 +48,6 @@ pub struct ReplayOptions {
     pub sets: Vec<String>,
     /// Write `signals.csv` into this folder.
     pub csv_dir: Option<PathBuf>,
-    /// Draw the signals into this PNG or SVG file.
-    pub plot: Option<PathBuf>,
     /// Show a progress bar (only drawn on a terminal).
     pub progress: bool,
 }
@@ -59,16 +58,35 @@ pub struct ReplayOptions {
 /// metadata, schema mismatch, refused configuration or model, a start snapshot that cannot be
 /// restored) and for files that cannot be written; a mismatch is a finding in the report.
 pub fn replay(path: &Path, options: &ReplayOptions) -> Result<ReplayReport, ReplayError> {
-    let started = Instant::now();
-    let mut report = replay_inner(path, options)?;
-    report.total_s = started.elapsed().as_secs_f64();
-    if report.total_s > 0.0 {
-        report.realtime_factor = report.summary.duration_s / report.total_s;
-    }
-    Ok(report)
+    replay_keeping(path, options, false).map(|(report, _)| report)
 }
 
-fn replay_inner(path: &Path, options: &ReplayOptions) -> Result<ReplayReport, ReplayError> {
+/// Replays the log at `path` as [`replay()`] does, and returns its signals too, one row per
+/// replayed step (for a plot of them).
+pub fn replay_with_signals(
+    path: &Path,
+    options: &ReplayOptions,
+) -> Result<(ReplayReport, Signals), ReplayError> {
+    replay_keeping(path, options, true)
+}
+
+/// The replay, timed; its signals are kept when `keep_signals` or the CSV needs them.
+fn replay_keeping(
+    path: &Path,
+    options: &ReplayOptions,
+    keep_signals: bool,
+) -> Result<(ReplayReport, Signals), ReplayError> {
+    let started = Instant::now();
+    let (mut report, signals) = replay_inner(path, options, keep_signals)?;
+    report.set_total_s(started.elapsed().as_secs_f64());
+    Ok((report, signals))
+}
+
+fn replay_inner(
+    path: &Path,
+    options: &ReplayOptions,
+    keep_signals: bool,
+) -> Result<(ReplayReport, Signals), ReplayError> {
     let log = load_log(path, options.config.as_deref(), options.urdf.as_deref())?;
     let changed = if options.sets.is_empty() {
         None
@@ -87,9 +105,10 @@ fn replay_inner(path: &Path, options: &ReplayOptions) -> Result<ReplayReport, Re
         origin: log.urdf_origin.clone(),
         message: e.to_string(),
     })?;
+    let keep_rows = keep_signals || options.csv_dir.is_some();
     match n {
-        6 => run::<6>(&log, changed.as_ref(), options),
-        7 => run::<7>(&log, changed.as_ref(), options),
+        6 => run::<6>(&log, changed.as_ref(), options, keep_rows),
+        7 => run::<7>(&log, changed.as_ref(), options, keep_rows),
         _ => Err(ReplayError::Model {
             origin: log.urdf_origin.clone(),
             message: format!("{n} moving joints; the controller runs 6- and 7-joint arms"),
@@ -455,7 +474,8 @@ fn run<const N: usize>(
     log: &LoadedLog,
     changed: Option<&Loaded>,
     options: &ReplayOptions,
-) -> Result<ReplayReport, ReplayError> {
+    keep_rows: bool,
+) -> Result<(ReplayReport, Signals), ReplayError> {
     let mut controller = build::<N>(&log.loaded, log, &log.config_origin)?;
     log.start.restore(&mut controller, &log.path)?;
     let mut what_if = match changed {
@@ -485,7 +505,6 @@ fn run<const N: usize>(
         }
         None => None,
     };
-    let keep_rows = options.csv_dir.is_some() || options.plot.is_some();
     let reader = &log.reader;
 
     // Recorded order: the per-topic sequence numbers the writer gave each file.
@@ -691,9 +710,5 @@ fn run<const N: usize>(
     if let Some(dir) = &options.csv_dir {
         report.outputs.push(signals.write_csv(dir)?);
     }
-    if let Some(path) = &options.plot {
-        crate::plot::draw(&signals, path)?;
-        report.outputs.push(path.clone());
-    }
-    Ok(report)
+    Ok((report, signals))
 }

@@ -211,7 +211,7 @@ pub struct ReplayReport {
     pub summary: Summary,
     /// The open-loop what-if, with `--set`.
     pub what_if: Option<WhatIfReport>,
-    /// Files written (`--csv`, `--plot`).
+    /// Files written (`--csv`, and `--plot` where the `holder` command draws one).
     pub outputs: Vec<PathBuf>,
     /// Wall time of the replay loop (controller steps, decoding, comparison), s.
     pub elapsed_s: f64,
@@ -230,6 +230,15 @@ impl ReplayReport {
     /// against it (the file ended before the command was written); steps after a gap do.
     pub fn all_matched(&self) -> bool {
         self.mismatches == 0 && self.after_gap == 0 && self.steps > 0
+    }
+
+    /// Sets the wall time of the whole replay, reading the file and writing its outputs
+    /// included (s), and the real-time factor it gives.
+    pub fn set_total_s(&mut self, total_s: f64) {
+        self.total_s = total_s;
+        if total_s > 0.0 {
+            self.realtime_factor = self.summary.duration_s / total_s;
+        }
     }
 
     /// The report as the lines a person reads.

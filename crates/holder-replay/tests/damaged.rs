@@ -18,9 +18,7 @@ fn run(log: &Path) -> (u8, String, String) {
         set: Vec::new(),
         json: false,
         csv: None,
-        plot: None,
         no_progress: true,
-        ..ReplayArgs::default()
     };
     let (mut out, mut err) = (Vec::new(), Vec::new());
     let code = replay_command(&args, &mut out, &mut err);

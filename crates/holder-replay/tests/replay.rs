@@ -1,5 +1,6 @@
 //! Replay of session logs: bit-exact verification, a one-ulp change found at its step, what-if
-//! with a changed virtual mass, CSV and plots, exit codes.
+//! with a changed virtual mass, exit codes. (The CSV and the plot of a session are tested with
+//! the plot, in holder-lab's `tests/replay_plot.rs`.)
 
 mod support;
 
@@ -15,9 +16,7 @@ fn args(log: &std::path::Path) -> ReplayArgs {
         set: Vec::new(),
         json: false,
         csv: None,
-        plot: None,
         no_progress: true,
-        ..ReplayArgs::default()
     }
 }
 
@@ -175,67 +174,6 @@ fn what_if_with_a_changed_virtual_mass_changes_the_commands_once_the_hand_pushes
     };
     let e = replay(&log, &options).expect_err("refused").to_string();
     assert!(e.contains("mas"), "{e}");
-}
-
-#[test]
-fn csv_and_plots_hold_the_session() {
-    let dir = tempfile::tempdir().expect("temp dir");
-    let log = support::session_log(dir.path(), "session", 800);
-    let png = dir.path().join("session.png");
-    let svg = dir.path().join("session.svg");
-    let csv_dir = dir.path().join("csv");
-    let options = ReplayOptions {
-        csv_dir: Some(csv_dir.clone()),
-        plot: Some(png.clone()),
-        ..ReplayOptions::default()
-    };
-    let r = replay(&log, &options).expect("replays");
-    assert_eq!(r.outputs.len(), 2);
-    let text = std::fs::read_to_string(csv_dir.join("signals.csv")).expect("csv");
-    let lines: Vec<&str> = text.lines().collect();
-    assert_eq!(lines.len(), 801);
-    let header: Vec<&str> = lines[0].split(',').collect();
-    let col = |name: &str| header.iter().position(|h| *h == name).expect(name);
-    let field = |line: &str, c: usize| -> f64 {
-        line.split(',')
-            .nth(c)
-            .expect("field")
-            .parse()
-            .expect("number")
-    };
-    // The tool moved under the hand: its x changed by more than a millimetre.
-    let x0 = field(lines[1], col("tool_x"));
-    let x1 = field(lines[800], col("tool_x"));
-    assert!((x1 - x0).abs() > 1e-3, "{x0} -> {x1}");
-    // The ZXZ angle B is the shaft's tilt from world z: cos B = the tool z axis' z component,
-    // which must stay within [0, pi].
-    let b = field(lines[400], col("zxz_b"));
-    assert!((0.0..=std::f64::consts::PI).contains(&b));
-    assert_eq!(lines[400].split(',').nth(col("state")), Some("co-working"));
-
-    let bytes = std::fs::read(&png).expect("png");
-    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
-    assert!(
-        bytes.len() > 20_000,
-        "a non-trivial image: {} bytes",
-        bytes.len()
-    );
-
-    let options = ReplayOptions {
-        plot: Some(svg.clone()),
-        ..ReplayOptions::default()
-    };
-    replay(&log, &options).expect("replays");
-    let text = std::fs::read_to_string(&svg).expect("svg");
-    assert!(text.contains("<svg") && text.contains("polyline"));
-    assert!(text.contains("RCM error"));
-
-    let options = ReplayOptions {
-        plot: Some(dir.path().join("session.jpg")),
-        ..ReplayOptions::default()
-    };
-    let e = replay(&log, &options).expect_err("refused").to_string();
-    assert!(e.contains(".png or .svg"), "{e}");
 }
 
 #[test]

@@ -4,19 +4,18 @@
 //!   0.5 m/s line, and the peak speed against B/M next to what F/B predicts;
 //! - figures 8 and 9: push-x at the command and at the servo level (RCM error, the hand's
 //!   force and moment, the tool's position and its ZXZ angles A, B, C), through
-//!   `holder_replay`'s replay plot of the log.
+//!   the replay's signals of the log ([`crate::plot::signals`]).
 //!
-//! PNG files; text uses a system font, and without one the curves are drawn alone (as
-//! `holder_replay::plot` does).
+//! PNG files, drawn by [`crate::plot`] (without text where no font is usable); this module
+//! says what each figure shows.
 
 use std::path::{Path, PathBuf};
 
 use crate::metrics::{Motion, RunLog, steady_response, touch_window};
+use crate::plot::{Curve, Figure, HLine, Layout, Legend, Marks, Panel, XAxis, YAxis};
 use anyhow::{Context, Result};
-use holder_replay::plot::axis_range;
 use nalgebra::Vector3;
-use plotters::coord::Shift;
-use plotters::prelude::*;
+use plotters::prelude::{RGBColor, SeriesLabelPosition};
 
 use super::RunResult;
 use super::plan::{FIG3_MASS, Group, LEVELS};
@@ -30,116 +29,53 @@ const COLORS: [RGBColor; 6] = [
     RGBColor(0, 0, 0),
 ];
 
-/// One curve: label, colour, points; `dots` draws markers instead of a line.
-struct Curve {
-    label: String,
-    color: RGBColor,
-    points: Vec<(f64, f64)>,
-    dots: bool,
-}
-
-/// One panel: title, axis names, curves and an optional horizontal line (its value, label).
-struct Panel {
-    title: String,
-    x: &'static str,
-    y: &'static str,
-    curves: Vec<Curve>,
-    line: Option<(f64, &'static str)>,
-}
-
-fn draw_on<DB: DrawingBackend>(
-    root: &DrawingArea<DB, Shift>,
-    panels: &[Panel],
-    text: bool,
-) -> Result<(), String> {
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
-    let areas = root.split_evenly((panels.len(), 1));
-    for (panel, area) in panels.iter().zip(areas) {
-        let xs = panel
-            .curves
-            .iter()
-            .flat_map(|c| c.points.iter().map(|p| p.0));
-        let (x0, x1) = axis_range(xs);
-        let ys = panel
-            .curves
-            .iter()
-            .flat_map(|c| c.points.iter().map(|p| p.1))
-            .chain(panel.line.map(|l| l.0));
-        let (y0, y1) = axis_range(ys);
-        let mut builder = ChartBuilder::on(&area);
-        builder.margin(10);
-        if text {
-            builder
-                .caption(&panel.title, ("sans-serif", 18))
-                .x_label_area_size(36)
-                .y_label_area_size(64);
-        }
-        let mut chart = builder
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(|e| e.to_string())?;
-        let mut mesh = chart.configure_mesh();
-        if text {
-            mesh.x_desc(panel.x).y_desc(panel.y);
-        } else {
-            mesh.x_labels(0).y_labels(0);
-        }
-        mesh.draw().map_err(|e| e.to_string())?;
-        if let Some((y, label)) = panel.line {
-            let s = chart
-                .draw_series(DashedLineSeries::new(
-                    [(x0, y), (x1, y)],
-                    8,
-                    6,
-                    BLACK.stroke_width(2),
-                ))
-                .map_err(|e| e.to_string())?;
-            if text {
-                s.label(label)
-                    .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], BLACK));
-            }
-        }
-        for c in &panel.curves {
-            let color = c.color;
-            let series = if c.dots {
-                chart
-                    .draw_series(c.points.iter().map(|p| Circle::new(*p, 5, color.filled())))
-                    .map_err(|e| e.to_string())?
-            } else {
-                chart
-                    .draw_series(LineSeries::new(
-                        c.points.iter().copied(),
-                        color.stroke_width(2),
-                    ))
-                    .map_err(|e| e.to_string())?
-            };
-            if text {
-                series
-                    .label(c.label.clone())
-                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color));
-            }
-        }
-        if text {
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|e| e.to_string())?;
-        }
+/// A labelled curve of the comparison's figures, 2 px wide; `dots` draws markers instead of
+/// a line.
+fn curve(label: String, color: RGBColor, points: Vec<(f64, f64)>, dots: bool) -> Curve {
+    Curve {
+        label: Some(label),
+        color,
+        width: 2,
+        marks: if dots { Marks::Dots } else { Marks::Line },
+        points,
     }
-    root.present().map_err(|e| e.to_string())
 }
 
-fn draw(path: &Path, panels: &[Panel]) -> Result<()> {
-    let size = (1100, 420 * panels.len() as u32);
-    let attempt = |text: bool| {
-        let root = BitMapBackend::new(path, size).into_drawing_area();
-        draw_on(&root, panels, text)
+/// A panel of the comparison's figures: its title, axis names, curves and an optional
+/// horizontal line (its value, label).
+fn panel(title: String, x: &str, y: &str, curves: Vec<Curve>, line: Option<(f64, &str)>) -> Panel {
+    Panel {
+        title,
+        x_desc: x.into(),
+        y_desc: Some(y.into()),
+        x: XAxis::Fit,
+        y: YAxis::Fit,
+        y_labels: None,
+        line: line.map(|(y, label)| HLine {
+            y,
+            label: label.into(),
+        }),
+        curves,
+    }
+}
+
+/// Draws `panels` into the PNG at `path`, 420 px of height each, with their legends at the
+/// upper right.
+fn draw(path: &Path, panels: Vec<Panel>) -> Result<()> {
+    let figure = Figure {
+        size: (1100, 420 * panels.len() as u32),
+        layout: Layout {
+            margin: 10,
+            x_label_area: 36,
+            y_label_area: 64,
+            legend: Some(Legend {
+                position: SeriesLabelPosition::UpperRight,
+                background_opacity: 0.85,
+            }),
+        },
+        panels,
     };
-    attempt(true)
-        .or_else(|_| attempt(false))
-        .map_err(|e| anyhow::anyhow!("drawing {}: {e}", path.display()))
+    crate::plot::draw(path, &figure).map_err(|e| anyhow::anyhow!("drawing {}: {e}", path.display()))
 }
 
 /// The angle of the shaft from its direction at the touch, over the run, (s, deg).
@@ -198,27 +134,29 @@ fn figure2(results: &[RunResult], path: &Path) -> Result<bool> {
         let curves = runs
             .iter()
             .enumerate()
-            .map(|(i, (m, log, _))| Curve {
-                label: format!("M = {m} kg m^2"),
-                color: COLORS[i % COLORS.len()],
-                points: pivot_angle(log),
-                dots: false,
+            .map(|(i, (m, log, _))| {
+                curve(
+                    format!("M = {m} kg m^2"),
+                    COLORS[i % COLORS.len()],
+                    pivot_angle(log),
+                    false,
+                )
             })
             .collect();
-        panels.push(Panel {
-            title: format!(
+        panels.push(panel(
+            format!(
                 "figure 2, {level} level: pivot angle under a 5 N push, B = 2 N m s/rad, several M"
             ),
-            x: "time (s)",
-            y: "pivot angle (deg)",
+            "time (s)",
+            "pivot angle (deg)",
             curves,
-            line: None,
-        });
+            None,
+        ));
     }
     if panels.is_empty() {
         return Ok(false);
     }
-    draw(path, &panels)?;
+    draw(path, panels)?;
     Ok(true)
 }
 
@@ -236,35 +174,37 @@ fn figure3(results: &[RunResult], path: &Path) -> Result<bool> {
         let curves = runs
             .iter()
             .enumerate()
-            .map(|(i, (b, log, _))| Curve {
-                label: format!("B = {b} N m s/rad (B/M = {:.0} 1/s)", b / FIG3_MASS),
-                color: COLORS[i % COLORS.len()],
-                points: origin_speed(log)
-                    .into_iter()
-                    .filter(|p| touch_window(log).is_some_and(|w| p.0 <= w.1 + 1.0))
-                    .collect(),
-                dots: false,
+            .map(|(i, (b, log, _))| {
+                curve(
+                    format!("B = {b} N m s/rad (B/M = {:.0} 1/s)", b / FIG3_MASS),
+                    COLORS[i % COLORS.len()],
+                    origin_speed(log)
+                        .into_iter()
+                        .filter(|p| touch_window(log).is_some_and(|w| p.0 <= w.1 + 1.0))
+                        .collect(),
+                    false,
+                )
             })
             .collect();
-        panels.push(Panel {
-            title: format!(
+        panels.push(panel(
+            format!(
                 "figure 3, {level} level: tool origin speed under a 15 N push, M = {FIG3_MASS} kg m^2, several B"
             ),
-            x: "time (s)",
-            y: "speed (m/s)",
+            "time (s)",
+            "speed (m/s)",
             curves,
-            line: Some((0.5, "0.5 m/s")),
-        });
+            Some((0.5, "0.5 m/s")),
+        ));
         let measured: Vec<(f64, f64)> = runs
             .iter()
             .map(|(b, _, r)| (b / FIG3_MASS, r.metrics.peak_tool_speed))
             .collect();
-        peaks.push(Curve {
-            label: format!("{level} level, measured peak"),
-            color: COLORS[3 * li],
-            points: measured,
-            dots: true,
-        });
+        peaks.push(curve(
+            format!("{level} level, measured peak"),
+            COLORS[3 * li],
+            measured,
+            true,
+        ));
         if li == 0 {
             // F/B at the tool origin: the steady pivot rate the model predicts for the measured
             // moment, times the origin's distance from the trocar.
@@ -277,25 +217,25 @@ fn figure3(results: &[RunResult], path: &Path) -> Result<bool> {
                     Some((b / FIG3_MASS, rate * r))
                 })
                 .collect();
-            peaks.push(Curve {
-                label: "F/B (model, unclamped)".into(),
-                color: COLORS[5],
-                points: predicted,
-                dots: false,
-            });
+            peaks.push(curve(
+                "F/B (model, unclamped)".into(),
+                COLORS[5],
+                predicted,
+                false,
+            ));
         }
     }
     if panels.is_empty() {
         return Ok(false);
     }
-    panels.push(Panel {
-        title: "figure 3: peak tool origin speed against B/M".into(),
-        x: "B/M (1/s)",
-        y: "peak speed (m/s)",
-        curves: peaks,
-        line: Some((0.5, "0.5 m/s")),
-    });
-    draw(path, &panels)?;
+    panels.push(panel(
+        "figure 3: peak tool origin speed against B/M".into(),
+        "B/M (1/s)",
+        "peak speed (m/s)",
+        peaks,
+        Some((0.5, "0.5 m/s")),
+    ));
+    draw(path, panels)?;
     Ok(true)
 }
 
@@ -310,11 +250,10 @@ fn figure8_9(results: &[RunResult], out: &Path) -> Result<Vec<PathBuf>> {
             continue;
         };
         let path = out.join(name);
-        let options = holder_replay::ReplayOptions {
-            plot: Some(path.clone()),
-            ..Default::default()
-        };
-        holder_replay::replay(&r.path, &options)
+        let (_, signals) =
+            holder_replay::replay_with_signals(&r.path, &holder_replay::ReplayOptions::default())
+                .with_context(|| format!("drawing {}", path.display()))?;
+        crate::plot::signals::draw(&signals, &path)
             .with_context(|| format!("drawing {}", path.display()))?;
         written.push(path);
     }
