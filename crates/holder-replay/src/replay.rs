@@ -17,25 +17,27 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use holder_log::codec::{decode_topic, to_record};
-use holder_log::msg::topic;
-use holder_log::{
-    CommandMode as LogMode, ControllerInputRecord, ControllerStateRecord, JointCommandRecord,
-    LogMessage, Record, WrenchFrame, WrenchRecord,
-};
+use holder_log::{ControllerInputRecord, ControllerStateRecord, LogMessage, LogReader};
 use holder_model::{LoadOptions, joint_count};
 use holderd::config::Loaded;
-use holderd::controller::{CommandMode, Controller, CycleOutput, State};
-use holderd::records::{command_record, cycle_input, same_command};
+use holderd::controller::{CommandMode, Controller, CycleInput, CycleOutput, State};
+use holderd::records::{cycle_input, same_command};
 use nalgebra::Rotation3;
 
 use crate::error::ReplayError;
 use crate::report::{
-    FieldDiff, Gap, Mismatch, Percentiles, RecoveryInfo, ReplayReport, Summary, TimingSummary,
-    TransitionEvent, WhatIfReport,
+    Gap, Mismatch, Percentiles, RecoveryInfo, ReplayReport, Summary, TimingSummary,
 };
 use crate::signals::{Row, Signals};
 use crate::source::{LoadedLog, load_log};
+
+mod diff;
+mod logged;
+mod what_if;
+
+use diff::{event, field_diffs, mode_name, state_diffs, world_wrench_diffs};
+use logged::{Logged, LoggedOutputs, decode_input, recorded_inputs};
+use what_if::WhatIf;
 
 /// How to replay.
 #[derive(Clone, Debug, Default)]
@@ -127,6 +129,8 @@ fn model_options(loaded: &Loaded) -> LoadOptions {
     }
 }
 
+/// The controller `loaded` configures, built with holderd's own code; `origin` names the
+/// configuration in an error.
 fn build<const N: usize>(
     loaded: &Loaded,
     log: &LoadedLog,
@@ -138,243 +142,6 @@ fn build<const N: usize>(
             origin: origin.to_string(),
             message: format!("{e:#}"),
         })
-}
-
-fn decode_input(m: &LogMessage<'_>) -> Option<ControllerInputRecord> {
-    match to_record(&decode_topic(m.topic, m.data).ok()?, &[]) {
-        Some(Record::ControllerInput(r)) => Some(r),
-        _ => None,
-    }
-}
-
-fn decode_command(m: &LogMessage<'_>) -> Option<JointCommandRecord> {
-    match to_record(&decode_topic(m.topic, m.data).ok()?, &[]) {
-        Some(Record::JointCommand(r)) => Some(r),
-        _ => None,
-    }
-}
-
-fn decode_world_wrench(m: &LogMessage<'_>) -> Option<WrenchRecord> {
-    match to_record(&decode_topic(m.topic, m.data).ok()?, &[]) {
-        Some(Record::Wrench(r)) if r.frame == WrenchFrame::World => Some(r),
-        _ => None,
-    }
-}
-
-fn decode_state(m: &LogMessage<'_>) -> Option<ControllerStateRecord> {
-    match to_record(&decode_topic(m.topic, m.data).ok()?, &[]) {
-        Some(Record::ControllerState(r)) => Some(r),
-        _ => None,
-    }
-}
-
-/// A topic's messages in recorded order, with a cursor that finds the one logged at a given
-/// log time (each cycle logs at most one per topic, at the cycle's time).
-struct Cursor<'a> {
-    messages: Vec<LogMessage<'a>>,
-    next: usize,
-    skipped: u64,
-}
-
-impl<'a> Cursor<'a> {
-    fn new(reader: &'a holder_log::LogReader, topic: &'a str) -> Self {
-        let mut messages: Vec<LogMessage<'a>> = reader.messages_on(topic).collect();
-        messages.sort_by_key(|m| m.sequence);
-        Cursor {
-            messages,
-            next: 0,
-            skipped: 0,
-        }
-    }
-
-    /// The message logged at `log_time`, if any; messages before it are passed over.
-    fn at(&mut self, log_time: u64) -> Option<LogMessage<'a>> {
-        while self.next < self.messages.len() && self.messages[self.next].log_time < log_time {
-            self.skipped += 1;
-            self.next += 1;
-        }
-        let m = self.messages.get(self.next)?;
-        (m.log_time == log_time).then(|| {
-            self.next += 1;
-            *m
-        })
-    }
-
-    fn left(&self) -> u64 {
-        (self.messages.len() - self.next) as u64
-    }
-}
-
-/// The name of a logged state code.
-fn state_name(code: u8) -> String {
-    [
-        State::Idle,
-        State::Translate,
-        State::Holding,
-        State::CoWorking,
-        State::Fault,
-    ]
-    .into_iter()
-    .find(|s| s.code() == u32::from(code))
-    .map_or_else(|| format!("code {code}"), |s| s.name().to_string())
-}
-
-fn bits_diff(out: &mut Vec<FieldDiff>, field: impl Fn() -> String, recorded: f64, replayed: f64) {
-    if recorded.to_bits() != replayed.to_bits() {
-        out.push(FieldDiff {
-            field: field(),
-            recorded: format!("{recorded:?} ({:#018x})", recorded.to_bits()),
-            replayed: format!("{replayed:?} ({:#018x})", replayed.to_bits()),
-        });
-    }
-}
-
-/// The fields in which the logged external wrench (`/wrench/world`) differs from the replayed
-/// one.
-fn world_wrench_diffs<const N: usize>(
-    logged: &WrenchRecord,
-    o: &CycleOutput<N>,
-    out: &mut Vec<FieldDiff>,
-) {
-    let ext = o.status.external;
-    for i in 0..3 {
-        bits_diff(
-            out,
-            || format!("wrench/world force[{i}]"),
-            logged.force[i],
-            ext.force[i],
-        );
-        bits_diff(
-            out,
-            || format!("wrench/world torque[{i}]"),
-            logged.torque[i],
-            ext.torque[i],
-        );
-    }
-}
-
-/// The fields in which the logged controller state differs from the replayed one (the
-/// daemon's timing and log counters are not outputs of the controller and are not compared).
-fn state_diffs<const N: usize>(
-    logged: &ControllerStateRecord,
-    o: &CycleOutput<N>,
-    out: &mut Vec<FieldDiff>,
-) {
-    let mut text = |field: &str, recorded: String, replayed: String| {
-        if recorded != replayed {
-            out.push(FieldDiff {
-                field: field.to_string(),
-                recorded,
-                replayed,
-            });
-        }
-    };
-    text("state", state_name(logged.mode), o.state.name().to_string());
-    text(
-        "fault",
-        logged.fault_code.to_string(),
-        o.fault.code().to_string(),
-    );
-    let s = &o.status;
-    bits_diff(
-        out,
-        || "rcm_error".into(),
-        logged.rcm_error,
-        s.rcm_error_norm(),
-    );
-    bits_diff(
-        out,
-        || "trocar_force".into(),
-        logged.trocar_force,
-        s.trocar_force,
-    );
-    bits_diff(
-        out,
-        || "insertion_depth".into(),
-        logged.insertion_depth,
-        s.depth,
-    );
-    bits_diff(
-        out,
-        || "pivot_angle".into(),
-        logged.pivot_angle,
-        s.pivot_angle,
-    );
-    for i in 0..6 {
-        bits_diff(
-            out,
-            || format!("admittance_velocity[{i}]"),
-            logged.admittance_velocity[i],
-            o.admittance_velocity[i],
-        );
-    }
-}
-
-fn mode_name<const N: usize>(o: &CycleOutput<N>) -> &'static str {
-    match o.mode {
-        CommandMode::Position => "position",
-        CommandMode::Torque => "torque",
-        CommandMode::Hold => "hold",
-        CommandMode::Brake => "brake",
-    }
-}
-
-fn log_mode_name(r: &JointCommandRecord) -> &'static str {
-    match (r.mode, r.values.count) {
-        (_, 0) => "hold/brake",
-        (LogMode::Position, _) => "position",
-        (LogMode::Torque, _) => "torque",
-    }
-}
-
-/// The fields in which a logged command and a replayed one differ.
-fn field_diffs<const N: usize>(logged: &JointCommandRecord, o: &CycleOutput<N>) -> Vec<FieldDiff> {
-    let fresh = command_record(o, logged.time_ns);
-    let mut out = Vec::new();
-    let mut diff = |field: String, recorded: String, replayed: String| {
-        out.push(FieldDiff {
-            field,
-            recorded,
-            replayed,
-        });
-    };
-    if fresh.tick != logged.tick {
-        diff(
-            "tick".into(),
-            logged.tick.to_string(),
-            fresh.tick.to_string(),
-        );
-    }
-    if fresh.mode != logged.mode || fresh.values.count != logged.values.count {
-        diff(
-            "mode".into(),
-            log_mode_name(logged).into(),
-            mode_name(o).into(),
-        );
-    }
-    let a = logged.values.as_slice();
-    let b = fresh.values.as_slice();
-    for i in 0..a.len().max(b.len()) {
-        let (x, y) = (a.get(i), b.get(i));
-        if x.map(|v| v.to_bits()) != y.map(|v| v.to_bits()) {
-            let show = |v: Option<&f64>| match v {
-                Some(v) => format!("{v:?} ({:#018x})", v.to_bits()),
-                None => "-".to_string(),
-            };
-            diff(format!("values[{i}]"), show(x), show(y));
-        }
-    }
-    out
-}
-
-fn event<const N: usize>(o: &CycleOutput<N>, time_s: f64) -> Option<TransitionEvent> {
-    o.transition.map(|t| TransitionEvent {
-        tick: o.tick,
-        time_s,
-        from: t.from.name().to_string(),
-        to: t.to.name().to_string(),
-        reason: t.reason.to_string(),
-    })
 }
 
 /// RCM-error statistics over the steps that hold an RCM, as the daemon keeps them.
@@ -406,55 +173,8 @@ impl RcmStats {
     }
 }
 
-/// The open-loop what-if comparison, accumulated step by step.
-struct WhatIf<const N: usize> {
-    controller: Controller<N>,
-    report: WhatIfReport,
-    stats: RcmStats,
-}
-
-impl<const N: usize> WhatIf<N> {
-    fn compare(&mut self, step: u64, time_s: f64, base: &CycleOutput<N>, o: &CycleOutput<N>) {
-        let r = &mut self.report;
-        r.steps += 1;
-        if let Some(e) = event(o, time_s) {
-            r.transitions.push(e);
-        }
-        self.stats.add(o);
-        let same_mode = base.mode == o.mode;
-        let bits_differ = !same_mode
-            || base
-                .values
-                .iter()
-                .zip(o.values.iter())
-                .any(|(a, b)| a.to_bits() != b.to_bits());
-        if !same_mode {
-            r.mode_differences += 1;
-        }
-        if bits_differ {
-            r.steps_differing += 1;
-            if r.first_difference.is_none() {
-                let logged = command_record(base, 0);
-                r.first_difference = Some(Mismatch {
-                    step,
-                    tick: o.tick,
-                    time_s,
-                    fields: field_diffs(&logged, o),
-                });
-            }
-        }
-        if same_mode && matches!(o.mode, CommandMode::Position | CommandMode::Torque) {
-            for i in 0..N {
-                let d = (o.values[i] - base.values[i]).abs();
-                if d > r.max_abs_delta[i] {
-                    r.max_abs_delta[i] = d;
-                    r.max_delta_step[i] = step;
-                }
-            }
-        }
-    }
-}
-
+/// The replay's progress bar over `len` steps: hidden unless `enabled`, on a terminal, for a
+/// long log.
 fn progress_bar(enabled: bool, len: u64) -> indicatif::ProgressBar {
     use std::io::IsTerminal;
     // A short log finishes before a bar is worth drawing; a pipe never gets one.
@@ -470,6 +190,252 @@ fn progress_bar(enabled: bool, len: u64) -> indicatif::ProgressBar {
     bar
 }
 
+/// The daemon's loop timing, gathered from the logged controller states of the compared steps.
+#[derive(Default)]
+struct TimingLog {
+    summary: TimingSummary,
+    wake: Vec<u64>,
+    latency: Vec<u64>,
+    compute: Vec<u64>,
+}
+
+impl TimingLog {
+    fn add(&mut self, st: &ControllerStateRecord) {
+        self.wake.push(st.wakeup_latency_ns);
+        self.latency.push(st.sample_to_command_ns);
+        self.compute.push(st.compute_time_ns);
+        self.summary.overruns = self.summary.overruns.max(st.overruns);
+        self.summary.log_drops = self.summary.log_drops.max(st.log_drops);
+    }
+
+    /// The percentiles; `None` when the log has no controller state.
+    fn finish(mut self) -> Option<TimingSummary> {
+        let mut t = self.summary;
+        t.samples = self.wake.len() as u64;
+        t.wakeup = Percentiles::of(&mut self.wake);
+        t.sample_to_command = Percentiles::of(&mut self.latency);
+        t.compute = Percentiles::of(&mut self.compute);
+        (t.samples > 0).then_some(t)
+    }
+}
+
+/// What a replay gathers step by step: the report's counts and first mismatch, the lost
+/// inputs, the session's summary and the daemon's timing.
+struct Tally {
+    report: ReplayReport,
+    summary: Summary,
+    stats: RcmStats,
+    timing: TimingLog,
+    /// The sequence number the next input has when none was lost.
+    expected_sequence: u32,
+    /// Whether inputs were lost before this step (the steps are no longer comparable).
+    in_gap: bool,
+    /// The first and the last input's log time, ns.
+    first_time: Option<u64>,
+    last_time: u64,
+}
+
+impl Tally {
+    fn new(log: &LoadedLog, joints: usize) -> Self {
+        Tally {
+            report: ReplayReport {
+                path: log.path.clone(),
+                joints,
+                level: log.loaded.config.controller.level.clone(),
+                config_origin: log.config_origin.clone(),
+                urdf_origin: log.urdf_origin.clone(),
+                ..ReplayReport::default()
+            },
+            summary: Summary {
+                topic_counts: log.reader.topic_counts(),
+                ..Summary::default()
+            },
+            stats: RcmStats::default(),
+            timing: TimingLog::default(),
+            expected_sequence: 1,
+            in_gap: false,
+            first_time: None,
+            last_time: 0,
+        }
+    }
+
+    /// Notes input `m` of `step` (log time `time_s`, s): a gap when its sequence number says
+    /// inputs before it were lost.
+    fn input(&mut self, step: u64, m: &LogMessage<'_>, time_s: f64) {
+        if m.sequence != self.expected_sequence {
+            let missing = u64::from(m.sequence.wrapping_sub(self.expected_sequence));
+            self.report.gaps.push(Gap {
+                before_step: step,
+                missing_inputs: missing,
+                resumes_at_s: time_s,
+            });
+            self.in_gap = true;
+        }
+        self.expected_sequence = m.sequence.wrapping_add(1);
+        self.first_time.get_or_insert(m.log_time);
+        self.last_time = m.log_time;
+    }
+
+    /// Counts the replayed output `out` of `step` (the robot's `tick`, log time `time_s`, s)
+    /// against what was `logged` for it, and adds it to the summary.
+    fn output<const N: usize>(
+        &mut self,
+        step: u64,
+        tick: u64,
+        time_s: f64,
+        logged: &Logged,
+        out: &CycleOutput<N>,
+    ) {
+        self.report.steps += 1;
+        if let Some(st) = &logged.state {
+            self.timing.add(st);
+        }
+        if self.in_gap {
+            self.report.after_gap += 1;
+        } else if logged.command.is_some() {
+            self.compare(step, tick, time_s, logged, out);
+        } else {
+            self.report.without_command += 1;
+        }
+        if let Some(e) = event(out, time_s) {
+            if e.to == State::Fault.name() {
+                self.summary
+                    .faults
+                    .push(format!("{:.3} s: {}", time_s, e.reason));
+            }
+            self.summary.transitions.push(e);
+        }
+        self.stats.add(out);
+    }
+
+    /// Compares a step whose command was logged, bit for bit: the command, and the external
+    /// wrench and the controller state where they were logged.
+    fn compare<const N: usize>(
+        &mut self,
+        step: u64,
+        tick: u64,
+        time_s: f64,
+        logged: &Logged,
+        out: &CycleOutput<N>,
+    ) {
+        let report = &mut self.report;
+        let mut diffs = match &logged.command {
+            Some(c) if !same_command(c, out) => field_diffs(c, out),
+            _ => Vec::new(),
+        };
+        if let Some(w) = &logged.world {
+            report.compared_world_wrench += 1;
+            world_wrench_diffs(w, out, &mut diffs);
+        }
+        if let Some(st) = &logged.state {
+            report.compared_state += 1;
+            state_diffs(st, out, &mut diffs);
+        }
+        if diffs.is_empty() {
+            report.matched += 1;
+        } else {
+            report.mismatches += 1;
+            if report.first_mismatch.is_none() {
+                report.first_mismatch = Some(Mismatch {
+                    step,
+                    tick,
+                    time_s,
+                    fields: diffs,
+                });
+            }
+        }
+    }
+
+    /// The report: the loop's figures (`elapsed_s` of wall time, s), the summary, the
+    /// what-if's comparison and how much of the file could be read.
+    fn finish<const N: usize>(
+        self,
+        reader: &LogReader,
+        orphan_commands: u64,
+        elapsed_s: f64,
+        what_if: Option<WhatIf<N>>,
+    ) -> ReplayReport {
+        let mut report = self.report;
+        report.orphan_commands = orphan_commands;
+        report.elapsed_s = elapsed_s;
+        let mut summary = self.summary;
+        summary.timing = self.timing.finish();
+        summary.duration_s = self
+            .first_time
+            .map_or(0.0, |f| self.last_time.saturating_sub(f) as f64 * 1e-9);
+        summary.max_rcm_error_m = self.stats.max;
+        summary.rms_rcm_error_m = self.stats.rms();
+        summary.max_trocar_force_n = self.stats.max_force;
+        report.summary = summary;
+        report.what_if = what_if.map(WhatIf::finish);
+        report.recovery = recovery_info(reader);
+        if report.elapsed_s > 0.0 {
+            report.steps_per_s = report.steps as f64 / report.elapsed_s;
+        }
+        report
+    }
+}
+
+/// How much of the file could be read, and the chunks skipped on the way.
+fn recovery_info(reader: &LogReader) -> RecoveryInfo {
+    let recovery = reader.recovery();
+    RecoveryInfo {
+        complete: recovery.complete,
+        messages_recovered: recovery.messages_recovered,
+        stopped_at_offset: recovery.stopped_at_offset,
+        reason: recovery.reason.clone(),
+        skipped_chunks: reader.warnings().iter().map(|w| w.to_string()).collect(),
+    }
+}
+
+/// One step's signals: the logged input `rec` (as the controller's `input`), the replayed
+/// output `out` and, with a what-if, the changed controller's output.
+fn row<const N: usize>(
+    time_s: f64,
+    rec: &ControllerInputRecord,
+    input: &CycleInput<N>,
+    out: &CycleOutput<N>,
+    changed: Option<&CycleOutput<N>>,
+) -> Row {
+    let rot: Rotation3<f64> = out.tool_pose.rotation.to_rotation_matrix();
+    let values = |o: &CycleOutput<N>| match o.mode {
+        CommandMode::Position | CommandMode::Torque => o.values.as_slice().to_vec(),
+        CommandMode::Hold | CommandMode::Brake => Vec::new(),
+    };
+    let ext = out.status.external;
+    Row {
+        time_s,
+        state: out.state.name(),
+        q: input.q.as_slice().to_vec(),
+        cmd_mode: mode_name(out),
+        cmd: values(out),
+        wrench_sensor: [
+            rec.force[0],
+            rec.force[1],
+            rec.force[2],
+            rec.torque[0],
+            rec.torque[1],
+            rec.torque[2],
+        ],
+        wrench_world: [
+            ext.force.x,
+            ext.force.y,
+            ext.force.z,
+            ext.torque.x,
+            ext.torque.y,
+            ext.torque.z,
+        ],
+        tool_position: out.tool_pose.translation.vector.into(),
+        zxz: crate::euler::zxz(&rot),
+        rcm_error: out.status.rcm_error_norm(),
+        trocar_force: out.status.trocar_force,
+        what_if: changed.map(|o| (mode_name(o), values(o))),
+    }
+}
+
+/// Replays every logged input of `log` through the controller (and, with `changed`, through
+/// the changed one), compares and counts; keeps the signals when `keep_rows`, and writes the
+/// CSV when asked for.
 fn run<const N: usize>(
     log: &LoadedLog,
     changed: Option<&Loaded>,
@@ -478,68 +444,19 @@ fn run<const N: usize>(
 ) -> Result<(ReplayReport, Signals), ReplayError> {
     let mut controller = build::<N>(&log.loaded, log, &log.config_origin)?;
     log.start.restore(&mut controller, &log.path)?;
-    let mut what_if = match changed {
-        Some(loaded) => {
-            let origin = format!(
-                "{} with --set {}",
-                log.config_origin,
-                options.sets.join(" ")
-            );
-            let mut c = build::<N>(loaded, log, &origin)?;
-            log.start.restore(&mut c, &log.path)?;
-            Some(WhatIf {
-                controller: c,
-                report: WhatIfReport {
-                    sets: options.sets.clone(),
-                    max_abs_delta: vec![0.0; N],
-                    max_delta_step: vec![0; N],
-                    note: "open loop: the recorded inputs went through the changed controller, \
-                           but the recorded arm did not react to its commands; differences \
-                           after the first one compound on a history the changed controller \
-                           would not have produced"
-                        .to_string(),
-                    ..WhatIfReport::default()
-                },
-                stats: RcmStats::default(),
-            })
-        }
-        None => None,
-    };
+    let mut what_if = changed
+        .map(|loaded| WhatIf::<N>::start(log, loaded, &options.sets))
+        .transpose()?;
     let reader = &log.reader;
-
-    // Recorded order: the per-topic sequence numbers the writer gave each file.
-    let mut inputs: Vec<LogMessage<'_>> = reader.messages_on(topic::CONTROLLER_INPUT).collect();
-    inputs.sort_by_key(|m| m.sequence);
-    let mut commands = Cursor::new(reader, topic::JOINT_COMMAND);
-    let mut world = Cursor::new(reader, topic::WRENCH_WORLD);
-    let mut states = Cursor::new(reader, topic::CONTROLLER_STATE);
-
-    // Loop timing as the daemon logged it, gathered from the state messages compared below.
-    let mut timing = TimingSummary::default();
-    let (mut wake, mut latency, mut compute) = (Vec::new(), Vec::new(), Vec::new());
-
-    let mut report = ReplayReport {
-        path: log.path.clone(),
-        joints: N,
-        level: log.loaded.config.controller.level.clone(),
-        config_origin: log.config_origin.clone(),
-        urdf_origin: log.urdf_origin.clone(),
-        ..ReplayReport::default()
-    };
-    let mut summary = Summary {
-        topic_counts: reader.topic_counts(),
-        ..Summary::default()
-    };
-    let mut stats = RcmStats::default();
+    let inputs = recorded_inputs(reader);
+    let mut outputs = LoggedOutputs::new(reader);
+    let mut tally = Tally::new(log, N);
     let mut signals = Signals {
         joints: N,
         rows: Vec::new(),
     };
     let bar = progress_bar(options.progress, inputs.len() as u64);
     let started = Instant::now();
-    let mut expected_sequence = 1u32;
-    let mut in_gap = false;
-    let (mut first_time, mut last_time) = (None::<u64>, 0u64);
     for (step, m) in inputs.iter().enumerate() {
         let step = step as u64;
         if step.is_multiple_of(4096) {
@@ -555,158 +472,25 @@ fn run<const N: usize>(
             });
         };
         let time_s = m.log_time as f64 * 1e-9;
-        if m.sequence != expected_sequence {
-            let missing = u64::from(m.sequence.wrapping_sub(expected_sequence));
-            report.gaps.push(Gap {
-                before_step: step,
-                missing_inputs: missing,
-                resumes_at_s: time_s,
-            });
-            in_gap = true;
-        }
-        expected_sequence = m.sequence.wrapping_add(1);
-        first_time.get_or_insert(m.log_time);
-        last_time = m.log_time;
-
-        // The outputs logged for this step: same log time, same tick.
-        let logged = commands
-            .at(m.log_time)
-            .and_then(|c| decode_command(&c))
-            .filter(|c| c.tick == rec.tick);
-        let logged_world = world.at(m.log_time).and_then(|w| decode_world_wrench(&w));
-        let logged_state = states
-            .at(m.log_time)
-            .and_then(|c| decode_state(&c))
-            .filter(|c| c.tick == rec.tick);
-
+        tally.input(step, m, time_s);
+        let logged = outputs.at(m.log_time, rec.tick);
         let input = cycle_input::<N>(&rec).map_err(|e| ReplayError::Record {
             path: log.path.clone(),
             message: e.to_string(),
         })?;
         let out = controller.step(&input);
-        report.steps += 1;
-        if let Some(st) = &logged_state {
-            wake.push(st.wakeup_latency_ns);
-            latency.push(st.sample_to_command_ns);
-            compute.push(st.compute_time_ns);
-            timing.overruns = timing.overruns.max(st.overruns);
-            timing.log_drops = timing.log_drops.max(st.log_drops);
-        }
-        if in_gap {
-            report.after_gap += 1;
-        } else if let Some(c) = &logged {
-            let mut diffs = if same_command(c, &out) {
-                Vec::new()
-            } else {
-                field_diffs(c, &out)
-            };
-            if let Some(w) = &logged_world {
-                report.compared_world_wrench += 1;
-                world_wrench_diffs(w, &out, &mut diffs);
-            }
-            if let Some(st) = &logged_state {
-                report.compared_state += 1;
-                state_diffs(st, &out, &mut diffs);
-            }
-            if diffs.is_empty() {
-                report.matched += 1;
-            } else {
-                report.mismatches += 1;
-                if report.first_mismatch.is_none() {
-                    report.first_mismatch = Some(Mismatch {
-                        step,
-                        tick: rec.tick,
-                        time_s,
-                        fields: diffs,
-                    });
-                }
-            }
-        } else {
-            report.without_command += 1;
-        }
-        if let Some(e) = event(&out, time_s) {
-            if e.to == State::Fault.name() {
-                summary
-                    .faults
-                    .push(format!("{:.3} s: {}", time_s, e.reason));
-            }
-            summary.transitions.push(e);
-        }
-        stats.add(&out);
-
-        let changed_out = what_if.as_mut().map(|w| {
-            let o = w.controller.step(&input);
-            w.compare(step, time_s, &out, &o);
-            o
-        });
+        tally.output(step, rec.tick, time_s, &logged, &out);
+        let changed_out = what_if.as_mut().map(|w| w.step(step, time_s, &input, &out));
         if keep_rows {
-            let rot: Rotation3<f64> = out.tool_pose.rotation.to_rotation_matrix();
-            let values = |o: &CycleOutput<N>| match o.mode {
-                CommandMode::Position | CommandMode::Torque => o.values.as_slice().to_vec(),
-                CommandMode::Hold | CommandMode::Brake => Vec::new(),
-            };
-            let ext = out.status.external;
-            signals.rows.push(Row {
-                time_s,
-                state: out.state.name(),
-                q: input.q.as_slice().to_vec(),
-                cmd_mode: mode_name(&out),
-                cmd: values(&out),
-                wrench_sensor: [
-                    rec.force[0],
-                    rec.force[1],
-                    rec.force[2],
-                    rec.torque[0],
-                    rec.torque[1],
-                    rec.torque[2],
-                ],
-                wrench_world: [
-                    ext.force.x,
-                    ext.force.y,
-                    ext.force.z,
-                    ext.torque.x,
-                    ext.torque.y,
-                    ext.torque.z,
-                ],
-                tool_position: out.tool_pose.translation.vector.into(),
-                zxz: crate::euler::zxz(&rot),
-                rcm_error: out.status.rcm_error_norm(),
-                trocar_force: out.status.trocar_force,
-                what_if: changed_out.as_ref().map(|o| (mode_name(o), values(o))),
-            });
+            signals
+                .rows
+                .push(row(time_s, &rec, &input, &out, changed_out.as_ref()));
         }
     }
-    report.orphan_commands = commands.skipped + commands.left();
+    let orphan_commands = outputs.orphan_commands();
     bar.finish_and_clear();
-    report.elapsed_s = started.elapsed().as_secs_f64();
-
-    timing.samples = wake.len() as u64;
-    timing.wakeup = Percentiles::of(&mut wake);
-    timing.sample_to_command = Percentiles::of(&mut latency);
-    timing.compute = Percentiles::of(&mut compute);
-    summary.timing = (timing.samples > 0).then_some(timing);
-    summary.duration_s = first_time.map_or(0.0, |f| last_time.saturating_sub(f) as f64 * 1e-9);
-    summary.max_rcm_error_m = stats.max;
-    summary.rms_rcm_error_m = stats.rms();
-    summary.max_trocar_force_n = stats.max_force;
-    report.summary = summary;
-    if let Some(mut w) = what_if {
-        w.report.max_rcm_error_m = w.stats.max;
-        w.report.max_trocar_force_n = w.stats.max_force;
-        report.what_if = Some(w.report);
-    }
-    let recovery = reader.recovery();
-    report.recovery = RecoveryInfo {
-        complete: recovery.complete,
-        messages_recovered: recovery.messages_recovered,
-        stopped_at_offset: recovery.stopped_at_offset,
-        reason: recovery.reason.clone(),
-        skipped_chunks: reader.warnings().iter().map(|w| w.to_string()).collect(),
-    };
-    if report.elapsed_s > 0.0 {
-        report.steps_per_s = report.steps as f64 / report.elapsed_s;
-    }
-
+    let elapsed_s = started.elapsed().as_secs_f64();
+    let mut report = tally.finish(reader, orphan_commands, elapsed_s, what_if);
     if let Some(dir) = &options.csv_dir {
         report.outputs.push(signals.write_csv(dir)?);
     }

@@ -244,6 +244,25 @@ impl ReplayReport {
     /// The report as the lines a person reads.
     pub fn render(&self) -> String {
         let mut s = String::new();
+        self.render_file(&mut s);
+        self.render_verdict(&mut s);
+        self.summary.render(&mut s);
+        if let Some(w) = &self.what_if {
+            w.render(&mut s);
+        }
+        for o in &self.outputs {
+            let _ = writeln!(s, "wrote {}", o.display());
+        }
+        let _ = writeln!(
+            s,
+            "speed: {:.2} s in all ({:.1}x real time), the replay loop {:.0} steps/s",
+            self.total_s, self.realtime_factor, self.steps_per_s
+        );
+        s
+    }
+
+    /// The file, its model and configuration, and what could not be read of it.
+    fn render_file(&self, s: &mut String) {
         let r = &self.recovery;
         let _ = writeln!(
             s,
@@ -276,6 +295,10 @@ impl ReplayReport {
                 g.missing_inputs, g.before_step, g.resumes_at_s
             );
         }
+    }
+
+    /// The verdict with the counts behind it, and the first mismatch field by field.
+    fn render_verdict(&self, s: &mut String) {
         let verdict = if self.all_matched() {
             "bit-exact"
         } else if self.mismatches > 0 {
@@ -307,9 +330,15 @@ impl ReplayReport {
                 );
             }
         }
-        let su = &self.summary;
-        let _ = writeln!(s, "summary: {:.3} s of log", su.duration_s);
-        let counts: Vec<String> = su
+    }
+}
+
+impl Summary {
+    /// The session's lines of the report: duration, messages, RCM error and force, transitions,
+    /// faults and the loop's timing.
+    fn render(&self, s: &mut String) {
+        let _ = writeln!(s, "summary: {:.3} s of log", self.duration_s);
+        let counts: Vec<String> = self
             .topic_counts
             .iter()
             .map(|(t, n)| format!("{t} {n}"))
@@ -318,14 +347,14 @@ impl ReplayReport {
         let _ = writeln!(
             s,
             "  RCM error: max {:.3} mm, RMS {:.3} mm; trocar force: max {:.2} N estimated from the load cell",
-            su.max_rcm_error_m * 1e3,
-            su.rms_rcm_error_m * 1e3,
-            su.max_trocar_force_n
+            self.max_rcm_error_m * 1e3,
+            self.rms_rcm_error_m * 1e3,
+            self.max_trocar_force_n
         );
-        if su.transitions.is_empty() {
+        if self.transitions.is_empty() {
             let _ = writeln!(s, "  transitions: none");
         }
-        for t in &su.transitions {
+        for t in &self.transitions {
             let _ = writeln!(
                 s,
                 "  {:>9.3} s  tick {:<8} {} -> {}: {}",
@@ -335,73 +364,80 @@ impl ReplayReport {
         let _ = writeln!(
             s,
             "  faults: {}",
-            if su.faults.is_empty() {
+            if self.faults.is_empty() {
                 "none".to_string()
             } else {
-                su.faults.join("; ")
+                self.faults.join("; ")
             }
         );
-        if let Some(t) = &su.timing {
-            let us = |p: &Percentiles| {
-                format!(
-                    "p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
-                    p.p50_ns as f64 * 1e-3,
-                    p.p99_ns as f64 * 1e-3,
-                    p.p999_ns as f64 * 1e-3,
-                    p.max_ns as f64 * 1e-3
-                )
-            };
-            let _ = writeln!(s, "  loop timing ({} samples):", t.samples);
-            let _ = writeln!(s, "    wake-up:           {}", us(&t.wakeup));
-            let _ = writeln!(s, "    sample-to-command: {}", us(&t.sample_to_command));
-            let _ = writeln!(s, "    compute:           {}", us(&t.compute));
+        if let Some(t) = &self.timing {
+            t.render(s);
+        }
+    }
+}
+
+impl TimingSummary {
+    /// The loop timing's lines of the report, in us.
+    fn render(&self, s: &mut String) {
+        let us = |p: &Percentiles| {
+            format!(
+                "p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
+                p.p50_ns as f64 * 1e-3,
+                p.p99_ns as f64 * 1e-3,
+                p.p999_ns as f64 * 1e-3,
+                p.max_ns as f64 * 1e-3
+            )
+        };
+        let _ = writeln!(s, "  loop timing ({} samples):", self.samples);
+        let _ = writeln!(s, "    wake-up:           {}", us(&self.wakeup));
+        let _ = writeln!(s, "    sample-to-command: {}", us(&self.sample_to_command));
+        let _ = writeln!(s, "    compute:           {}", us(&self.compute));
+        let _ = writeln!(
+            s,
+            "    overruns {}, log records dropped {}",
+            self.overruns, self.log_drops
+        );
+    }
+}
+
+impl WhatIfReport {
+    /// The open-loop what-if's lines of the report.
+    fn render(&self, s: &mut String) {
+        let _ = writeln!(s, "what-if (open loop): {}", self.sets.join(" "));
+        let _ = writeln!(
+            s,
+            "  {} of {} steps differ, {} with a different command mode",
+            self.steps_differing, self.steps, self.mode_differences
+        );
+        if let Some(m) = &self.first_difference {
             let _ = writeln!(
                 s,
-                "    overruns {}, log records dropped {}",
-                t.overruns, t.log_drops
+                "  first difference: step {} (tick {}, t = {:.6} s)",
+                m.step, m.tick, m.time_s
             );
         }
-        if let Some(w) = &self.what_if {
-            let _ = writeln!(s, "what-if (open loop): {}", w.sets.join(" "));
-            let _ = writeln!(
-                s,
-                "  {} of {} steps differ, {} with a different command mode",
-                w.steps_differing, w.steps, w.mode_differences
-            );
-            if let Some(m) = &w.first_difference {
-                let _ = writeln!(
-                    s,
-                    "  first difference: step {} (tick {}, t = {:.6} s)",
-                    m.step, m.tick, m.time_s
-                );
-            }
-            for (j, (d, k)) in w.max_abs_delta.iter().zip(&w.max_delta_step).enumerate() {
-                let _ = writeln!(s, "  joint {}: max |delta| {:.3e} at step {}", j + 1, d, k);
-            }
-            for t in &w.transitions {
-                let _ = writeln!(
-                    s,
-                    "  changed run {:>9.3} s  tick {:<8} {} -> {}: {}",
-                    t.time_s, t.tick, t.from, t.to, t.reason
-                );
-            }
-            let _ = writeln!(
-                s,
-                "  changed run: RCM error max {:.3} mm, trocar force max {:.2} N",
-                w.max_rcm_error_m * 1e3,
-                w.max_trocar_force_n
-            );
-            let _ = writeln!(s, "  note: {}", w.note);
+        for (j, (d, k)) in self
+            .max_abs_delta
+            .iter()
+            .zip(&self.max_delta_step)
+            .enumerate()
+        {
+            let _ = writeln!(s, "  joint {}: max |delta| {:.3e} at step {}", j + 1, d, k);
         }
-        for o in &self.outputs {
-            let _ = writeln!(s, "wrote {}", o.display());
+        for t in &self.transitions {
+            let _ = writeln!(
+                s,
+                "  changed run {:>9.3} s  tick {:<8} {} -> {}: {}",
+                t.time_s, t.tick, t.from, t.to, t.reason
+            );
         }
         let _ = writeln!(
             s,
-            "speed: {:.2} s in all ({:.1}x real time), the replay loop {:.0} steps/s",
-            self.total_s, self.realtime_factor, self.steps_per_s
+            "  changed run: RCM error max {:.3} mm, trocar force max {:.2} N",
+            self.max_rcm_error_m * 1e3,
+            self.max_trocar_force_n
         );
-        s
+        let _ = writeln!(s, "  note: {}", self.note);
     }
 }
 

@@ -16,12 +16,13 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use holder_log::{Compression, Logger, LoggerConfig, SnapshotRecord};
+use holder_log::{Compression, CycleRecords, Logger, LoggerConfig, LoggerHandle, SnapshotRecord};
 use holderd::config::Loaded;
 use holderd::controller::{Action, CommandMode, CycleInput, Level, WrenchIn};
 use holderd::records;
 use nalgebra::{SVector, Vector3};
 use rcm_core::kinematics::forward;
+use rcm_core::laws::Params;
 use rcm_core::wrench::{Wrench, payload_wrench};
 
 use crate::error::ReplayError;
@@ -154,6 +155,127 @@ pub fn write_session(dir: &Path, name: &str, session: &Session) -> Result<PathBu
     }
 }
 
+/// The logger of the session's file `dir/name.mcap`, started with the daemon's own header and
+/// the marker snapshot replay starts a synthetic log from.
+fn start_logger<const N: usize>(
+    dir: &Path,
+    name: &str,
+    session: &Session,
+    model: &holder_model::Model<N>,
+) -> Result<(Logger, LoggerHandle), ReplayError> {
+    let mut lc = LoggerConfig::new(dir, name);
+    lc.compression = session.compression;
+    lc.chunk_max_bytes = session.chunk_bytes;
+    lc.chunk_max_duration = Duration::from_secs(1);
+    lc.queue_capacity = 1 << 13;
+    let snapshot = SnapshotRecord::new(0, 0, START_SNAPSHOT)
+        .ok_or_else(|| ReplayError::Option("the start snapshot does not fit a record".into()))?;
+    let header = holderd::daemon::log_header(&session.config, &session.urdf, model, snapshot);
+    Ok(Logger::start(lc, header)?)
+}
+
+/// The load cell's reading at `tick` with the arm at `q` (rad), sensor frame, N and N m: the
+/// payload's weight, the surgeon's hand at the tool origin, the bias, and the noise.
+fn load_cell<const N: usize>(
+    params: &Params<N>,
+    session: &Session,
+    q: &SVector<f64, N>,
+    tick: u64,
+    noise: &mut Noise,
+) -> Wrench {
+    let fk = forward(&params.chain, q);
+    let sensor = fk.frame(&params.tool.sensor);
+    let tool = fk.frame(&params.tool.tool);
+    let weight = payload_wrench(
+        &params.tool.payload,
+        &sensor.rotation,
+        &params.chain.gravity,
+    );
+    let f_world = session.hand_force(tick);
+    let f_s = sensor.rotation.inverse_transform_vector(&f_world);
+    let arm = sensor
+        .rotation
+        .inverse_transform_vector(&(tool.translation.vector - sensor.translation.vector));
+    let hand = Wrench::new(f_s, arm.cross(&f_s));
+    let b = session.bias;
+    let mut reading = weight
+        + hand
+        + Wrench::new(
+            Vector3::new(b[0], b[1], b[2]),
+            Vector3::new(b[3], b[4], b[5]),
+        );
+    for i in 0..3 {
+        reading.force[i] += session.noise * noise.next();
+        reading.torque[i] += 0.01 * session.noise * noise.next();
+    }
+    reading
+}
+
+/// The operator's requests at `tick`: the deadman every cycle, and the tare, the
+/// registration and the enable at their ticks, with the request's sequence number.
+fn operator(session: &Session, tick: u64) -> (u32, u64) {
+    let mut requests = Action::Deadman.bit();
+    let mut request_seq = 0;
+    for (at, action) in [
+        (session.tare_at, Action::Tare),
+        (session.register_at, Action::Register),
+        (session.enable_at, Action::Enable),
+    ] {
+        if tick == at {
+            requests |= action.bit();
+            request_seq = tick;
+        }
+    }
+    (requests, request_seq)
+}
+
+/// The ideal robot: the arm at `q` (rad) moving at `qd` (rad/s), whose load cell reads
+/// `reading`; its cycle's input to the controller at `tick` (time `t`, ns).
+fn cycle_input<const N: usize>(
+    session: &Session,
+    tick: u64,
+    t: u64,
+    q: SVector<f64, N>,
+    qd: SVector<f64, N>,
+    reading: &Wrench,
+) -> CycleInput<N> {
+    let (requests, request_seq) = operator(session, tick);
+    CycleInput::<N> {
+        tick,
+        robot_time_ns: t,
+        q,
+        qd,
+        tau: SVector::zeros(),
+        joint_flags: holder_msgs::joint_state_flags::SIMULATED,
+        wrench: WrenchIn {
+            seq: tick,
+            stamp_ns: t,
+            force: reading.force.into(),
+            torque: reading.torque.into(),
+            flags: 0,
+        },
+        requests,
+        request_seq,
+        request_arg: [0.0; 4],
+        raised: 0,
+    }
+}
+
+/// Pushes a cycle's records to the log, first waiting while more than 32768 records wait to be
+/// written (droppable records would be lost from a full hand-off queue); `pushed` counts the
+/// records pushed so far.
+fn log_cycle(log: &LoggerHandle, cycle: CycleRecords, pushed: &mut u64) -> Result<(), ReplayError> {
+    while pushed.saturating_sub(log.health().written + log.health().dropped) > 32_768 {
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    log.push_cycle(cycle)
+        .map_err(|e| ReplayError::Option(format!("log push: {e}")))?;
+    *pushed += cycle.len() as u64;
+    Ok(())
+}
+
+/// Runs the session on an `N`-joint arm: each cycle the load cell reads, the controller steps,
+/// the cycle is logged, and the ideal position servo follows the command.
 fn run<const N: usize>(
     dir: &Path,
     name: &str,
@@ -170,17 +292,7 @@ fn run<const N: usize>(
     let level = controller.settings().level;
     let period_ns = (1e9 / c.robot.rate_hz).round() as u64;
     let dt = period_ns as f64 * 1e-9;
-
-    let mut lc = LoggerConfig::new(dir, name);
-    lc.compression = session.compression;
-    lc.chunk_max_bytes = session.chunk_bytes;
-    lc.chunk_max_duration = Duration::from_secs(1);
-    lc.queue_capacity = 1 << 13;
-    // The daemon's own header, with the marker snapshot replay starts a synthetic log from.
-    let snapshot = SnapshotRecord::new(0, 0, START_SNAPSHOT)
-        .ok_or_else(|| ReplayError::Option("the start snapshot does not fit a record".into()))?;
-    let header = holderd::daemon::log_header(loaded, &session.urdf, &model, snapshot);
-    let (logger, log) = Logger::start(lc, header)?;
+    let (logger, log) = start_logger(dir, name, session, &model)?;
 
     let params = *controller.params();
     let mut q = SVector::<f64, N>::from_column_slice(&session.start);
@@ -189,66 +301,9 @@ fn run<const N: usize>(
     let mut pushed = 0u64;
     for tick in 1..=session.cycles {
         let t = tick * period_ns;
-        // The load cell: payload weight + bias + the hand at the tool origin.
-        let fk = forward(&params.chain, &q);
-        let sensor = fk.frame(&params.tool.sensor);
-        let tool = fk.frame(&params.tool.tool);
-        let weight = payload_wrench(
-            &params.tool.payload,
-            &sensor.rotation,
-            &params.chain.gravity,
-        );
-        let f_world = session.hand_force(tick);
-        let f_s = sensor.rotation.inverse_transform_vector(&f_world);
-        let arm = sensor
-            .rotation
-            .inverse_transform_vector(&(tool.translation.vector - sensor.translation.vector));
-        let hand = Wrench::new(f_s, arm.cross(&f_s));
-        let b = session.bias;
-        let mut reading = weight
-            + hand
-            + Wrench::new(
-                Vector3::new(b[0], b[1], b[2]),
-                Vector3::new(b[3], b[4], b[5]),
-            );
-        for i in 0..3 {
-            reading.force[i] += session.noise * noise.next();
-            reading.torque[i] += 0.01 * session.noise * noise.next();
-        }
-
-        let mut requests = Action::Deadman.bit();
-        let mut request_seq = 0;
-        for (at, action) in [
-            (session.tare_at, Action::Tare),
-            (session.register_at, Action::Register),
-            (session.enable_at, Action::Enable),
-        ] {
-            if tick == at {
-                requests |= action.bit();
-                request_seq = tick;
-            }
-        }
-        let input = CycleInput::<N> {
-            tick,
-            robot_time_ns: t,
-            q,
-            qd,
-            tau: SVector::zeros(),
-            joint_flags: holder_msgs::joint_state_flags::SIMULATED,
-            wrench: WrenchIn {
-                seq: tick,
-                stamp_ns: t,
-                force: reading.force.into(),
-                torque: reading.torque.into(),
-                flags: 0,
-            },
-            requests,
-            request_seq,
-            request_arg: [0.0; 4],
-            raised: 0,
-        };
+        let reading = load_cell(&params, session, &q, tick, &mut noise);
+        let input = cycle_input(session, tick, t, q, qd, &reading);
         let out = controller.step(&input);
-
         let cycle = records::cycle_records(
             &input,
             &out,
@@ -258,14 +313,7 @@ fn run<const N: usize>(
             0,
             0,
         );
-        // Keep the hand-off queue from overflowing: droppable records would be lost.
-        while pushed.saturating_sub(log.health().written + log.health().dropped) > 32_768 {
-            std::thread::sleep(Duration::from_micros(200));
-        }
-        log.push_cycle(cycle)
-            .map_err(|e| ReplayError::Option(format!("log push: {e}")))?;
-        pushed += cycle.len() as u64;
-
+        log_cycle(&log, cycle, &mut pushed)?;
         // The ideal position servo.
         match out.mode {
             CommandMode::Position => {
