@@ -40,7 +40,7 @@ use holderd::config::{Loaded, RealtimeConfig};
 use holderd::daemon::thread_cpu_ns;
 use holderd::rt;
 
-use crate::up::{UpOptions, up};
+use crate::up::{UpOptions, UpReport, up};
 
 /// Options of `holder bench loop`.
 #[derive(Clone, Debug)]
@@ -455,8 +455,9 @@ fn pacer_process(root: &Path, rate: f64, ticks: u64, stop: &AtomicBool) -> Resul
     holder_sim::process::read_pacing_log(&out)
 }
 
-/// Run the system in real time, then the reference loop, and gather the figures.
-pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopReport> {
+/// Refuses options the bench cannot run, before anything starts; returns the reference loop's
+/// seconds.
+fn check_options(opts: &LoopOptions) -> Result<f64> {
     if !(opts.rate.is_finite() && opts.rate > 0.0 && opts.rate <= 20_000.0) {
         bail!("--rate must be in (0, 20000] Hz, not {}", opts.rate);
     }
@@ -476,14 +477,194 @@ pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopRepor
     if opts.rounds == 0 {
         bail!("--rounds must be at least 1");
     }
-    let rounds = f64::from(opts.rounds);
-    if opts.seconds / rounds < 1.0 {
+    if opts.seconds / f64::from(opts.rounds) < 1.0 {
         bail!(
             "--seconds {} in {} rounds leaves under 1 s of the system in each",
             opts.seconds,
             opts.rounds
         );
     }
+    Ok(ref_seconds)
+}
+
+/// Adds `part` to a steal total; either unknown leaves it unknown.
+fn add_steal(total: &mut Option<Duration>, part: Option<Duration>) {
+    *total = total.zip(part).map(|(a, b)| a + b);
+}
+
+/// The figures of every round so far, the system's and the reference's.
+struct Totals {
+    /// The system's cycle-period jitter, wake-up, sample-to-command and compute, ns.
+    system: [Histogram<u64>; 4],
+    /// The reference's jitter, wake-up and compute, ns.
+    reference: [Histogram<u64>; 3],
+    cycles: u64,
+    overruns_wall: u64,
+    overruns_cpu: u64,
+    late_at_robot: u64,
+    reference_overruns: [u64; 3],
+    steal: [Option<Duration>; 2],
+    summary: String,
+    /// The reference waiter's CPU share of each round.
+    shares: Vec<f64>,
+    applied: Option<rt::Applied>,
+}
+
+impl Totals {
+    fn new() -> Result<Totals> {
+        Ok(Totals {
+            system: [histogram()?, histogram()?, histogram()?, histogram()?],
+            reference: [histogram()?, histogram()?, histogram()?],
+            cycles: 0,
+            overruns_wall: 0,
+            overruns_cpu: 0,
+            late_at_robot: 0,
+            reference_overruns: [0; 3],
+            steal: [Some(Duration::ZERO); 2],
+            summary: String::new(),
+            shares: Vec::new(),
+            applied: None,
+        })
+    }
+
+    /// Adds a system round: its tick starts (monotonic ns, at `period_ns`), what its log says,
+    /// and the daemon's summary.
+    fn add_system(
+        &mut self,
+        starts: &[u64],
+        period_ns: u64,
+        logged: &Logged,
+        summary: &str,
+    ) -> Result<()> {
+        let [jitter, wake, latency, compute] = &mut self.system;
+        record_jitter(starts, period_ns, jitter)?;
+        if logged.cycles == 0 || starts.len() < 2 {
+            bail!("the system run recorded no cycles");
+        }
+        self.cycles += logged.cycles;
+        self.overruns_wall += logged.overruns[0];
+        self.overruns_cpu += logged.overruns[1];
+        self.late_at_robot += logged.late_at_robot;
+        let [w, l, c] = &logged.histograms;
+        for (total, part) in [(wake, w), (latency, l), (compute, c)] {
+            total.add(part).context("merging the rounds' histograms")?;
+        }
+        self.summary.push_str(summary);
+        Ok(())
+    }
+
+    /// Adds a reference round.
+    fn add_reference(&mut self, bare: Reference) -> Result<()> {
+        if bare.waited.wake.is_empty() {
+            bail!("the reference loop recorded no wake-ups");
+        }
+        let [jitter, wake, compute] = &mut self.reference;
+        for (total, part) in [
+            (jitter, &bare.jitter),
+            (wake, &bare.waited.wake),
+            (compute, &bare.waited.compute),
+        ] {
+            total.add(part).context("merging the rounds' histograms")?;
+        }
+        for (total, part) in self.reference_overruns.iter_mut().zip(bare.waited.overruns) {
+            *total += part;
+        }
+        self.shares.push(bare.waited.share);
+        self.applied.get_or_insert(bare.waited.applied);
+        Ok(())
+    }
+
+    /// The report of the rounds, the reference having run for `ref_seconds` in all.
+    fn into_report(self, opts: &LoopOptions, ref_seconds: f64) -> LoopReport {
+        let [jitter, wake, latency, compute] = self.system;
+        let [ref_jitter, ref_wake, ref_compute] = self.reference;
+        LoopReport {
+            rate: opts.rate,
+            seconds: [opts.seconds, ref_seconds],
+            rounds: opts.rounds,
+            wake: opts.wake.clone(),
+            applied: self.applied.unwrap_or_default(),
+            waiter_cpu_share: self.shares.iter().sum::<f64>() / self.shares.len().max(1) as f64,
+            cycles: self.cycles,
+            metrics: [
+                Metric {
+                    name: "robot cycle-period jitter",
+                    system: jitter,
+                    reference: Some(ref_jitter),
+                    ratio: true,
+                },
+                Metric {
+                    name: "holderd wake-up latency",
+                    system: wake,
+                    reference: Some(ref_wake),
+                    ratio: true,
+                },
+                Metric {
+                    name: "sample-to-command",
+                    system: latency,
+                    reference: None,
+                    ratio: false,
+                },
+                Metric {
+                    name: "compute (thread CPU time)",
+                    system: compute,
+                    reference: Some(ref_compute),
+                    ratio: false,
+                },
+            ],
+            overruns_wall: self.overruns_wall,
+            overruns_cpu: self.overruns_cpu,
+            late_at_robot: self.late_at_robot,
+            reference_overruns: self.reference_overruns,
+            steal: self.steal,
+            summary: self.summary,
+        }
+    }
+}
+
+/// Round `round`'s system run: `holder up` in real time for `seconds` with the simulator's
+/// pacing log, logged into `dir`; returns the run, its tick starts (monotonic ns) and the
+/// host's steal time over it.
+fn system_round(
+    opts: &LoopOptions,
+    round: u32,
+    seconds: f64,
+    set: &[String],
+    dir: &Path,
+    stop: &Arc<AtomicBool>,
+) -> Result<(UpReport, Vec<u64>, Option<Duration>)> {
+    let log = dir.join(format!("bench-loop-{round}.mcap"));
+    let pacing = dir.join(format!("pacing-{round}.bin"));
+    let up_opts = UpOptions {
+        scenario: "push-x".into(),
+        level: "command".into(),
+        mode: "realtime".into(),
+        log,
+        config: opts.config.clone(),
+        plant: "nominal".into(),
+        seed: 1,
+        duration: Some(seconds),
+        rate: opts.rate,
+        set: set.to_vec(),
+        sim_args: vec!["--pacing-log".into(), pacing.display().to_string()],
+        root: opts.root.clone(),
+        verbose: opts.verbose,
+        iceoryx_root: None,
+    };
+    let steal_start = host_steal();
+    let run = up(&up_opts, stop.clone())?;
+    let steal = steal_between(steal_start, host_steal());
+    if !run.clean {
+        bail!("the system run did not end cleanly:\n{}", run.summary);
+    }
+    let starts = holder_sim::process::read_pacing_log(&pacing)?;
+    Ok((run, starts, steal))
+}
+
+/// Run the system in real time, then the reference loop, and gather the figures.
+pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopReport> {
+    let ref_seconds = check_options(opts)?;
+    let rounds = f64::from(opts.rounds);
     let period_ns = (1e9 / opts.rate).round() as u64;
     let dir = tempfile::tempdir().context("a folder for the run's log")?;
     let mut set = vec![format!("realtime.wake={:?}", opts.wake)];
@@ -499,131 +680,30 @@ pub fn bench_loop(opts: &LoopOptions, stop: Arc<AtomicBool>) -> Result<LoopRepor
     };
     let realtime = base.with_overrides(&set)?.config.realtime;
 
-    let mut jitter = histogram()?;
-    let [mut wake, mut latency, mut compute] = [histogram()?, histogram()?, histogram()?];
-    let (mut cycles, mut overruns_wall, mut overruns_cpu) = (0, 0, 0);
-    let [mut ref_jitter, mut ref_wake, mut ref_compute] =
-        [histogram()?, histogram()?, histogram()?];
-    let mut reference_overruns = [0u64; 3];
-    let mut steal = [Some(Duration::ZERO); 2];
-    let add_steal = |total: &mut Option<Duration>, part: Option<Duration>| {
-        *total = total.zip(part).map(|(a, b)| a + b);
-    };
-    let mut summary = String::new();
-    let mut late_at_robot = 0;
-    let mut shares = Vec::new();
-    let mut applied = None;
+    let mut totals = Totals::new()?;
     for round in 0..opts.rounds {
         if round > 0 && stop.load(Ordering::Relaxed) {
             break;
         }
-        let log = dir.path().join(format!("bench-loop-{round}.mcap"));
-        let pacing = dir.path().join(format!("pacing-{round}.bin"));
-        let up_opts = UpOptions {
-            scenario: "push-x".into(),
-            level: "command".into(),
-            mode: "realtime".into(),
-            log,
-            config: opts.config.clone(),
-            plant: "nominal".into(),
-            seed: 1,
-            duration: Some(opts.seconds / rounds),
-            rate: opts.rate,
-            set: set.clone(),
-            sim_args: vec!["--pacing-log".into(), pacing.display().to_string()],
-            root: opts.root.clone(),
-            verbose: opts.verbose,
-            iceoryx_root: None,
-        };
-        let steal_start = host_steal();
-        let run = up(&up_opts, stop.clone())?;
-        add_steal(&mut steal[0], steal_between(steal_start, host_steal()));
-        if !run.clean {
-            bail!("the system run did not end cleanly:\n{}", run.summary);
-        }
-        let starts = holder_sim::process::read_pacing_log(&pacing)?;
-        record_jitter(&starts, period_ns, &mut jitter)?;
+        let seconds = opts.seconds / rounds;
+        let (run, starts, steal) = system_round(opts, round, seconds, &set, dir.path(), &stop)?;
+        add_steal(&mut totals.steal[0], steal);
         let logged = read_log(&run.log, period_ns)?;
-        if logged.cycles == 0 || starts.len() < 2 {
-            bail!("the system run recorded no cycles");
-        }
-        cycles += logged.cycles;
-        overruns_wall += logged.overruns[0];
-        overruns_cpu += logged.overruns[1];
-        late_at_robot += logged.late_at_robot;
-        let [w, l, c] = &logged.histograms;
-        for (total, part) in [(&mut wake, w), (&mut latency, l), (&mut compute, c)] {
-            total.add(part).context("merging the rounds' histograms")?;
-        }
-        summary.push_str(&run.summary);
+        totals.add_system(&starts, period_ns, &logged, &run.summary)?;
 
         let steal_ref = host_steal();
         // The reference's waiter spends this round's mean compute time on each wake-up.
         let bare = reference(
             opts.rate,
             ref_seconds / rounds,
-            c.mean().round() as u64,
+            logged.histograms[2].mean().round() as u64,
             &realtime,
             &stop,
         )?;
-        add_steal(&mut steal[1], steal_between(steal_ref, host_steal()));
-        if bare.waited.wake.is_empty() {
-            bail!("the reference loop recorded no wake-ups");
-        }
-        for (total, part) in [
-            (&mut ref_jitter, &bare.jitter),
-            (&mut ref_wake, &bare.waited.wake),
-            (&mut ref_compute, &bare.waited.compute),
-        ] {
-            total.add(part).context("merging the rounds' histograms")?;
-        }
-        for (total, part) in reference_overruns.iter_mut().zip(bare.waited.overruns) {
-            *total += part;
-        }
-        shares.push(bare.waited.share);
-        applied.get_or_insert(bare.waited.applied);
+        add_steal(&mut totals.steal[1], steal_between(steal_ref, host_steal()));
+        totals.add_reference(bare)?;
     }
-    Ok(LoopReport {
-        rate: opts.rate,
-        seconds: [opts.seconds, ref_seconds],
-        rounds: opts.rounds,
-        wake: opts.wake.clone(),
-        applied: applied.unwrap_or_default(),
-        waiter_cpu_share: shares.iter().sum::<f64>() / shares.len().max(1) as f64,
-        cycles,
-        metrics: [
-            Metric {
-                name: "robot cycle-period jitter",
-                system: jitter,
-                reference: Some(ref_jitter),
-                ratio: true,
-            },
-            Metric {
-                name: "holderd wake-up latency",
-                system: wake,
-                reference: Some(ref_wake),
-                ratio: true,
-            },
-            Metric {
-                name: "sample-to-command",
-                system: latency,
-                reference: None,
-                ratio: false,
-            },
-            Metric {
-                name: "compute (thread CPU time)",
-                system: compute,
-                reference: Some(ref_compute),
-                ratio: false,
-            },
-        ],
-        overruns_wall,
-        overruns_cpu,
-        late_at_robot,
-        reference_overruns,
-        steal,
-        summary,
-    })
+    Ok(totals.into_report(opts, ref_seconds))
 }
 
 /// The report as the lines a person reads.

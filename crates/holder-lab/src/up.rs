@@ -206,14 +206,43 @@ fn os(args: &[&str]) -> Vec<OsString> {
     args.iter().map(OsString::from).collect()
 }
 
-/// Run the whole system once. `stop` (Ctrl-C) ends it early.
-pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
-    if !matches!(opts.level.as_str(), "command" | "servo") {
-        bail!("--level must be command or servo, not {}", opts.level);
+/// Where a run's log goes: the folder and the file name's stem (holderd's `log.dir` and
+/// `log.name`).
+struct LogPlace {
+    dir: PathBuf,
+    name: String,
+}
+
+impl LogPlace {
+    /// The folder and stem of `log` (the working directory for a bare name; "holder" without a
+    /// stem), the folder created.
+    fn of(log: &Path) -> Result<LogPlace> {
+        let dir = log
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+        let name = log
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("holder")
+            .to_string();
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("cannot create the log folder {}", dir.display()))?;
+        Ok(LogPlace { dir, name })
     }
-    if !matches!(opts.mode.as_str(), "realtime" | "lockstep") {
-        bail!("--mode must be realtime or lockstep, not {}", opts.mode);
+
+    /// The file holderd writes.
+    fn file(&self) -> PathBuf {
+        self.dir.join(format!("{}.mcap", self.name))
     }
+}
+
+/// The service-name prefix of every run's instance.
+const PREFIX: &str = "holder";
+
+/// Creates the run's private folder (removed when the returned guard drops) and its iceoryx2
+/// root (`--iceoryx-root` or a folder inside it).
+fn run_folders(opts: &UpOptions) -> Result<(RemoveOnDrop, PathBuf)> {
     let run_dir = std::env::temp_dir().join(format!(
         "holder-up-{}-{}",
         std::process::id(),
@@ -223,7 +252,7 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
     std::os::unix::fs::DirBuilderExt::mode(std::fs::DirBuilder::new().recursive(true), 0o700)
         .create(&run_dir)
         .with_context(|| format!("cannot create {}", run_dir.display()))?;
-    let _cleanup = RemoveOnDrop(run_dir.clone());
+    let cleanup = RemoveOnDrop(run_dir.clone());
     let iox_root = opts
         .iceoryx_root
         .clone()
@@ -233,24 +262,14 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
             .create(&iox_root)
             .with_context(|| format!("cannot create {}", iox_root.display()))?;
     }
-    let prefix = "holder";
-    let (reserved, port) = reserve_udp_port()?;
-    let urdf = opts.root.join("models/ra605_710.urdf");
-    let log_dir = opts
-        .log
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
-    let log_name = opts
-        .log
-        .file_stem()
-        .and_then(|s| s.to_str())
-        .unwrap_or("holder")
-        .to_string();
-    std::fs::create_dir_all(&log_dir)
-        .with_context(|| format!("cannot create the log folder {}", log_dir.display()))?;
+    Ok((cleanup, iox_root))
+}
 
-    // The daemon's configuration: the user's file (or the defaults) with this run's wiring.
+/// The daemon's configuration for the run: the user's file (or the defaults with the shipped
+/// robot) with this run's wiring (its instance, log, level and rate, the simulation's
+/// settings), the session notes and the user's `--set`s.
+fn daemon_config(opts: &UpOptions, iox_root: &Path, log: &LogPlace) -> Result<Loaded> {
+    let urdf = opts.root.join("models/ra605_710.urdf");
     let base = match &opts.config {
         Some(p) => Loaded::from_file(p)?,
         None => Loaded::from_str(
@@ -260,11 +279,11 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
     };
     let quote = |p: &Path| format!("{:?}", p.display().to_string());
     let mut sets = vec![
-        format!("ipc.prefix={prefix:?}"),
-        format!("ipc.root={}", quote(&iox_root)),
+        format!("ipc.prefix={PREFIX:?}"),
+        format!("ipc.root={}", quote(iox_root)),
         format!("controller.level={:?}", opts.level),
-        format!("log.dir={}", quote(&std::path::absolute(&log_dir)?)),
-        format!("log.name={log_name:?}"),
+        format!("log.dir={}", quote(&std::path::absolute(&log.dir)?)),
+        format!("log.name={:?}", log.name),
         format!("robot.rate_hz={}", opts.rate),
         // The robot and the sensor are holder-sim's.
         "procedure.simulation=true".into(),
@@ -273,8 +292,14 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
         sets.push("procedure.pairing=\"lockstep\"".into());
         sets.push(LOCKSTEP_ROBOT_WATCHDOG.into());
     }
-    // The log explains the run: the simulator's scenario, plant and seed as session notes, so
-    // `holder replay --resim` can rerun it.
+    sets.extend(session_notes(opts)?);
+    sets.extend(opts.set.iter().cloned());
+    Ok(base.with_overrides(&sets)?)
+}
+
+/// The log's session notes as daemon settings: the simulator's scenario, plant and seed, so
+/// `holder replay --resim` can rerun the session.
+fn session_notes(opts: &UpOptions) -> Result<Vec<String>> {
     let session = [
         ("sim_scenario", opts.scenario.clone()),
         (
@@ -294,70 +319,30 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
             opts.duration.map(|d| d.to_string()).unwrap_or_default(),
         ),
     ];
-    for (key, value) in session {
-        sets.push(format!("log.session.{key}={}", toml::Value::String(value)));
-    }
-    sets.extend(opts.set.iter().cloned());
-    let loaded = base.with_overrides(&sets)?;
-    // The simulator runs the daemon's own robot model.
-    let urdf = loaded.urdf_path();
-    let config_path = run_dir.join("holderd.toml");
-    std::fs::write(&config_path, loaded.effective_toml())?;
-    holderd::daemon::check(&loaded).context("the daemon's configuration")?;
+    Ok(session
+        .into_iter()
+        .map(|(key, value)| format!("log.session.{key}={}", toml::Value::String(value)))
+        .collect())
+}
 
-    let summary = Arc::new(Mutex::new(String::new()));
-    let mut daemon = spawn(
-        "holderd",
-        vec![
-            "daemon".into(),
-            "--config".into(),
-            config_path.clone().into(),
-        ],
-        opts.verbose,
-        Some(summary.clone()),
-    )?;
-    let iox = iox_root.to_string_lossy().to_string();
-    // The sensor driver, started here and again by the supervision if it dies.
-    let spawn_driver = || {
-        spawn(
-            "holder-ft",
-            os(&[
-                "ft",
-                "--sensor",
-                &format!("127.0.0.1:{port}"),
-                "--prefix",
-                prefix,
-                "--iceoryx-root",
-                &iox,
-            ]),
-            opts.verbose,
-            None,
-        )
-    };
-    let mut driver = spawn_driver()?;
+/// The sensor driver's arguments: the simulator's load cell on loopback `port`, the run's
+/// instance.
+fn driver_args(port: u16, iox: &str) -> Vec<OsString> {
+    os(&[
+        "ft",
+        "--sensor",
+        &format!("127.0.0.1:{port}"),
+        "--prefix",
+        PREFIX,
+        "--iceoryx-root",
+        iox,
+    ])
+}
 
-    // Wait for the daemon's node before the robot starts driving the loop.
-    let ipc = Ipc::open(IpcConfig::isolated(&iox_root, prefix, "holder-up"))?;
-    let until = Instant::now() + Duration::from_secs(20);
-    while !matches!(ipc.peer_state("holderd"), Ok(PeerState::Alive)) {
-        if let Ok(Some(s)) = daemon.child.try_wait() {
-            std::thread::sleep(Duration::from_millis(100));
-            bail!(
-                "holderd exited at start ({s}):\n{}",
-                summary.lock().map(|s| s.clone()).unwrap_or_default()
-            );
-        }
-        if Instant::now() > until {
-            terminate(&mut daemon.child);
-            terminate(&mut driver.child);
-            bail!("holderd did not come up within 20 s");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    // Give the daemon time to create its subscribers after its node appears.
-    std::thread::sleep(Duration::from_millis(300));
-
-    let mut sim_args = os(&[
+/// The simulator's arguments: the scenario, mode, plant, seed and rate, the run's instance,
+/// the load cell's `port` and the daemon's robot model `urdf`, then the user's.
+fn sim_args(opts: &UpOptions, iox: &str, port: u16, urdf: &Path) -> Vec<OsString> {
+    let mut args = os(&[
         "sim",
         "--scenario",
         &opts.scenario,
@@ -366,9 +351,9 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
         "--plant",
         &opts.plant,
         "--prefix",
-        prefix,
+        PREFIX,
         "--iceoryx-root",
-        &iox,
+        iox,
         "--rdt-port",
         &port.to_string(),
         "--seed",
@@ -381,19 +366,46 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
         &opts.root.join("config").to_string_lossy(),
     ]);
     if let Some(d) = opts.duration {
-        sim_args.extend(os(&["--duration", &d.to_string()]));
+        args.extend(os(&["--duration", &d.to_string()]));
     }
-    sim_args.extend(opts.sim_args.iter().map(OsString::from));
-    drop(reserved);
-    let mut sim = spawn("holder-sim", sim_args, opts.verbose, None)?;
+    args.extend(opts.sim_args.iter().map(OsString::from));
+    args
+}
 
-    let seen = supervise([&mut sim, &mut daemon, &mut driver], spawn_driver, &stop);
-    let mut clean = seen.died.is_none() && seen.driver_restarts == 0;
-    if let Some(d) = &seen.died {
-        eprintln!("holder up: {d}; stopping the others");
+/// Waits up to 20 s for the daemon's node on `ipc`, then 300 ms more for its subscribers; a
+/// daemon that exits first, or never comes up, is an error (and the children are told to stop).
+fn wait_for_daemon(
+    ipc: &Ipc,
+    daemon: &mut Proc,
+    driver: &mut Proc,
+    output: &Mutex<String>,
+) -> Result<()> {
+    let until = Instant::now() + Duration::from_secs(20);
+    while !matches!(ipc.peer_state("holderd"), Ok(PeerState::Alive)) {
+        if let Ok(Some(s)) = daemon.child.try_wait() {
+            std::thread::sleep(Duration::from_millis(100));
+            bail!(
+                "holderd exited at start ({s}):\n{}",
+                output.lock().map(|s| s.clone()).unwrap_or_default()
+            );
+        }
+        if Instant::now() > until {
+            terminate(&mut daemon.child);
+            terminate(&mut driver.child);
+            bail!("holderd did not come up within 20 s");
+        }
+        std::thread::sleep(Duration::from_millis(20));
     }
-    let died = seen.died;
-    for p in [&mut sim, &mut driver, &mut daemon] {
+    // Give the daemon time to create its subscribers after its node appears.
+    std::thread::sleep(Duration::from_millis(300));
+    Ok(())
+}
+
+/// Stops the simulator, the driver and the daemon (SIGTERM, then a kill after 10 s); whether
+/// each ended cleanly. A child's failure is reported unless `died` already ended the run.
+fn stop_all(procs: [&mut Proc; 3], died: Option<&str>) -> bool {
+    let mut clean = true;
+    for p in procs {
         terminate(&mut p.child);
         match wait_for(p, Duration::from_secs(10)) {
             Some(s) if s.success() => {}
@@ -406,6 +418,72 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
             None => clean = false,
         }
     }
+    clean
+}
+
+/// The daemon's summary from its `output` (from its `summary:` line, without its `log:` line),
+/// with the driver's restarts.
+fn summary_lines(output: &str, driver_restarts: u32) -> String {
+    let mut lines: String = output
+        .lines()
+        .skip_while(|l| !l.starts_with("summary:"))
+        .filter(|l| !l.trim_start().starts_with("log:"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    if driver_restarts > 0 {
+        lines.push_str(&format!(
+            "  sensor driver: died and restarted {driver_restarts} time(s)\n"
+        ));
+    }
+    lines
+}
+
+/// Run the whole system once. `stop` (Ctrl-C) ends it early.
+pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
+    if !matches!(opts.level.as_str(), "command" | "servo") {
+        bail!("--level must be command or servo, not {}", opts.level);
+    }
+    if !matches!(opts.mode.as_str(), "realtime" | "lockstep") {
+        bail!("--mode must be realtime or lockstep, not {}", opts.mode);
+    }
+    let (run_dir, iox_root) = run_folders(opts)?;
+    let (reserved, port) = reserve_udp_port()?;
+    let log = LogPlace::of(&opts.log)?;
+    let loaded = daemon_config(opts, &iox_root, &log)?;
+    // The simulator runs the daemon's own robot model.
+    let urdf = loaded.urdf_path();
+    let config_path = run_dir.0.join("holderd.toml");
+    std::fs::write(&config_path, loaded.effective_toml())?;
+    holderd::daemon::check(&loaded).context("the daemon's configuration")?;
+
+    let output = Arc::new(Mutex::new(String::new()));
+    let mut daemon = spawn(
+        "holderd",
+        vec!["daemon".into(), "--config".into(), config_path.into()],
+        opts.verbose,
+        Some(output.clone()),
+    )?;
+    let iox = iox_root.to_string_lossy().to_string();
+    // The sensor driver, started here and again by the supervision if it dies.
+    let spawn_driver = || spawn("holder-ft", driver_args(port, &iox), opts.verbose, None);
+    let mut driver = spawn_driver()?;
+    // Wait for the daemon's node before the robot starts driving the loop.
+    let ipc = Ipc::open(IpcConfig::isolated(&iox_root, PREFIX, "holder-up"))?;
+    wait_for_daemon(&ipc, &mut daemon, &mut driver, &output)?;
+    drop(reserved);
+    let mut sim = spawn(
+        "holder-sim",
+        sim_args(opts, &iox, port, &urdf),
+        opts.verbose,
+        None,
+    )?;
+
+    let seen = supervise([&mut sim, &mut daemon, &mut driver], spawn_driver, &stop);
+    if let Some(d) = &seen.died {
+        eprintln!("holder up: {d}; stopping the others");
+    }
+    let stopped = stop_all([&mut sim, &mut driver, &mut daemon], seen.died.as_deref());
+    let clean = seen.died.is_none() && seen.driver_restarts == 0 && stopped;
     // Every process of a run's own instance has ended: its objects in /dev/shm (iceoryx2's node
     // counter, the segments of a process that was killed) would outlive the run folder.
     drop(ipc);
@@ -414,26 +492,14 @@ pub fn up(opts: &UpOptions, stop: Arc<AtomicBool>) -> Result<UpReport> {
     }
     // Let the output threads finish.
     std::thread::sleep(Duration::from_millis(100));
-    let text = summary.lock().map(|s| s.clone()).unwrap_or_default();
-    let mut summary_lines: String = text
-        .lines()
-        .skip_while(|l| !l.starts_with("summary:"))
-        .filter(|l| !l.trim_start().starts_with("log:"))
-        .map(|l| format!("{l}\n"))
-        .collect();
-    if seen.driver_restarts > 0 {
-        summary_lines.push_str(&format!(
-            "  sensor driver: died and restarted {} time(s)\n",
-            seen.driver_restarts
-        ));
-    }
-    let log = log_dir.join(format!("{log_name}.mcap"));
+    let text = output.lock().map(|s| s.clone()).unwrap_or_default();
+    let summary = summary_lines(&text, seen.driver_restarts);
     let scenario_toml = config_text(&opts.root, &opts.scenario, "scenarios")?;
     let never_started = wants_coworking(&scenario_toml, &opts.sim_args)
-        && summary_lines.contains("procedure: never reached co-working");
+        && summary.contains("procedure: never reached co-working");
     Ok(UpReport {
-        summary: summary_lines,
-        log,
+        summary,
+        log: log.file(),
         clean,
         never_started,
     })
